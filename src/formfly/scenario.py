@@ -1,0 +1,524 @@
+"""Scenarios: the TOML format of CONTRACT.md, loading, ``--set`` overrides and validation.
+
+A scenario file carries its units in its key names (``a_km``, ``i_deg``, …); loading validates
+every value and converts it to SI (m, s, kg, rad) in the frozen dataclasses below, which is what
+the rest of formfly uses. Validation is declarative (pydantic models, strict types, no NaN or
+infinity) plus the physical checks a flight-dynamics engineer would make: 0 ≤ e < 1, perigee
+above the Earth's surface, positive mass, a realizable inertia tensor, a unit quaternion.
+
+Every problem is raised as :class:`ScenarioError`, which names the key and the offending value.
+
+Defaults: ``[chief]``, ``[target]`` and the deputy's initial relative state (``r0_m``,
+``v0_mps``) define a problem and are required; every other key defaults to the paper's value
+(Wu et al. 2010, §4; SPEC §8).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from formfly.constants import R_EARTH
+
+Array = NDArray[np.float64]
+
+#: Quaternions whose norm differs from 1 by at most this are normalized; worse ones rejected.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+class ScenarioError(ValueError):
+    """A scenario value that is missing, of the wrong type or shape, or non-physical.
+
+    Attributes
+    ----------
+    key : str
+        Dotted scenario key, e.g. ``"guidance.N"``.
+    value : Any
+        The offending value as given.
+    reason : str
+        What is wrong with it.
+    """
+
+    def __init__(self, key: str, value: Any, reason: str) -> None:
+        self.key = key
+        self.value = value
+        self.reason = reason
+        super().__init__(f"{key} = {_show(value)}: {reason}")
+
+
+def _show(value: Any, limit: int = 80) -> str:
+    """One-line rendering of a value for an error message."""
+    try:
+        text = json.dumps(value, allow_nan=True, default=repr)
+    except (TypeError, ValueError):
+        text = repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------------------
+# The file format, as written (units in the key names)
+# ---------------------------------------------------------------------------------------------
+
+_STRICT = ConfigDict(
+    extra="forbid", strict=True, allow_inf_nan=False, frozen=True, validate_default=True
+)
+Positive = Annotated[float, Field(gt=0.0)]
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+def _finite_numbers(value: Any, shape_name: str) -> Array:
+    """Numbers only (no bool, no string), finite; raise ValueError with a plain message."""
+
+    def check(x: Any) -> float:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise ValueError(f"expected a {shape_name} of numbers")
+        if not math.isfinite(x):
+            raise ValueError("must be finite (no nan or inf)")
+        return float(x)
+
+    if isinstance(value, list) and value and all(isinstance(row, list) for row in value):
+        return np.array([[check(x) for x in row] for row in value])
+    if isinstance(value, list):
+        return np.array([check(x) for x in value])
+    return np.array(check(value))
+
+
+class _Orbit(BaseModel):
+    model_config = _STRICT
+    a_km: Positive
+    e: Annotated[float, Field(ge=0.0, lt=1.0)]
+    i_deg: Annotated[float, Field(ge=0.0, le=180.0)]
+    raan_deg: float
+    argp_deg: float
+    mean_anomaly_deg: float
+
+
+class _Deputy(BaseModel):
+    model_config = _STRICT
+    mass_kg: Positive = 200.0
+    inertia_kgm2: Any = Field(default_factory=lambda: [37.25, 18.32, 38.95])
+    isp_s: Positive = 400.0
+    r0_m: Vector3
+    v0_mps: Vector3
+    q0: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(
+        default_factory=lambda: [0.0, -0.8165, -0.4082, 0.4082]
+    )
+    w0_radps: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    @field_validator("inertia_kgm2")
+    @classmethod
+    def _inertia(cls, value: Any) -> list:
+        J = _finite_numbers(value, "3-vector or 3x3 list")
+        if J.shape == (3,):
+            J = np.diag(J)
+        if J.shape != (3, 3):
+            raise ValueError("expected 3 principal moments or a 3x3 matrix")
+        if not np.allclose(J, J.T, rtol=1e-12, atol=0.0):
+            raise ValueError("inertia matrix must be symmetric")
+        moments = np.linalg.eigvalsh(J)
+        if moments[0] <= 0.0:
+            raise ValueError("inertia must be positive definite")
+        if moments[0] + moments[1] < moments[2] * (1.0 - 1e-12):
+            raise ValueError("principal moments violate the triangle inequality J1 + J2 >= J3")
+        return J.tolist()
+
+    @field_validator("q0")
+    @classmethod
+    def _unit_quaternion(cls, q: list[float]) -> list[float]:
+        norm = math.sqrt(sum(x * x for x in q))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+            raise ValueError(
+                f"quaternion norm {norm:.6g} is not within {QUATERNION_NORM_TOLERANCE:g} of 1"
+            )
+        return [x / norm for x in q]
+
+
+class _Guidance(BaseModel):
+    model_config = _STRICT
+    a_max_mps2: Positive = 0.002
+    omega_max_deg_s: Positive = 0.8
+    Ts_s: Positive = 5.0
+    N: Annotated[int, Field(ge=2)] = 200
+    box_position_m: Positive = 0.05
+    box_velocity_mps: Positive = 0.0004
+
+
+class _Attitude(BaseModel):
+    model_config = _STRICT
+    k: Positive = 0.06
+    G: Any = 0.02
+    epsilon: Any = 0.008
+    T_s: Positive = 0.5
+
+    @field_validator("G")
+    @classmethod
+    def _gain_matrix(cls, value: Any) -> list:
+        G = _finite_numbers(value, "scalar, 3-vector or 3x3 list")
+        if G.ndim == 0:
+            G = G * np.eye(3)
+        elif G.shape == (3,):
+            G = np.diag(G)
+        if G.shape != (3, 3):
+            raise ValueError("expected a scalar, 3 diagonal entries or a 3x3 matrix")
+        if np.any(np.linalg.eigvals(G).real <= 0.0):
+            raise ValueError("gain matrix must be positive definite")
+        return G.tolist()
+
+    @field_validator("epsilon")
+    @classmethod
+    def _boundary_layer(cls, value: Any) -> list:
+        eps = _finite_numbers(value, "scalar or 3-vector")
+        if eps.ndim == 0:
+            eps = np.full(3, float(eps))
+        if eps.shape != (3,):
+            raise ValueError("expected a scalar or 3 values")
+        if np.any(eps <= 0.0):
+            raise ValueError("boundary-layer widths must be > 0")
+        return eps.tolist()
+
+
+class _ScenarioFile(BaseModel):
+    model_config = _STRICT
+    name: Annotated[str, Field(min_length=1)] = "scenario"
+    chief: _Orbit
+    target: _Orbit
+    deputy: _Deputy
+    guidance: _Guidance = Field(default_factory=_Guidance)
+    attitude: _Attitude = Field(default_factory=_Attitude)
+
+
+# ---------------------------------------------------------------------------------------------
+# The scenario in SI units, as the rest of formfly uses it
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OrbitElements:
+    """Classical elements at t = 0, SI: m and rad."""
+
+    a_m: float
+    e: float
+    i_rad: float
+    raan_rad: float
+    argp_rad: float
+    mean_anomaly_rad: float
+
+    @property
+    def perigee_radius_m(self) -> float:
+        """r_p = a (1 − e), m."""
+        return self.a_m * (1.0 - self.e)
+
+    @property
+    def apogee_radius_m(self) -> float:
+        """r_a = a (1 + e), m."""
+        return self.a_m * (1.0 + self.e)
+
+
+@dataclass(frozen=True)
+class DeputySpec:
+    """The deputy: mass properties, propulsion and initial state (RM frame, scalar-last q̄)."""
+
+    mass_kg: float
+    inertia_kgm2: Array
+    isp_s: float
+    r0_m: Array
+    v0_mps: Array
+    q0: Array
+    w0_radps: Array
+
+    @property
+    def initial_state(self) -> Array:
+        """The 13-state X₀ = [r₀; v₀; q̄₀; ω₀]."""
+        return np.concatenate([self.r0_m, self.v0_mps, self.q0, self.w0_radps])
+
+
+@dataclass(frozen=True)
+class GuidanceSpec:
+    """Planner settings (SPEC §5): thrust and rate bounds, grid, terminal box. SI units."""
+
+    a_max_mps2: float
+    omega_max_rad_s: float
+    Ts_s: float
+    N: int
+    box_position_m: float
+    box_velocity_mps: float
+
+    @property
+    def t_f_s(self) -> float:
+        """Maneuver time t_f = N Ts, s."""
+        return self.N * self.Ts_s
+
+
+@dataclass(frozen=True)
+class AttitudeSpec:
+    """Variable-structure controller gains (SPEC §6): k, G (3×3), ε (3), period T (s)."""
+
+    k: float
+    G: Array
+    epsilon: Array
+    T_s: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario in SI units.
+
+    Build one with :func:`load_scenario`; derive variants with :meth:`with_overrides`.
+    """
+
+    name: str
+    chief: OrbitElements
+    target: OrbitElements
+    deputy: DeputySpec
+    guidance: GuidanceSpec
+    attitude: AttitudeSpec
+    #: The scenario as written (file units) after overrides; the source of :meth:`with_overrides`.
+    raw: dict = field(repr=False, compare=False)
+    #: Where it came from: a file path or ``"<builtin>/NAME"``.
+    source: str = field(default="<dict>", compare=False)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+        """A new scenario with ``{"section.key": value}`` overrides applied (file units)."""
+        return scenario_from_dict(apply_overrides(self.raw, overrides), source=self.source)
+
+    def to_si_dict(self) -> dict[str, Any]:
+        """Plain-JSON view in SI units (for summaries)."""
+
+        def plain(obj: Any) -> Any:
+            if isinstance(obj, np.ndarray):
+                return obj.tolist()
+            if hasattr(obj, "__dataclass_fields__"):
+                return {k: plain(getattr(obj, k)) for k in obj.__dataclass_fields__}
+            return obj
+
+        return {
+            "name": self.name,
+            "chief": plain(self.chief),
+            "target": plain(self.target),
+            "deputy": plain(self.deputy),
+            "guidance": plain(self.guidance),
+            "attitude": plain(self.attitude),
+        }
+
+
+def _orbit_si(o: _Orbit) -> OrbitElements:
+    return OrbitElements(
+        a_m=o.a_km * 1e3,
+        e=o.e,
+        i_rad=math.radians(o.i_deg),
+        raan_rad=math.radians(o.raan_deg),
+        argp_rad=math.radians(o.argp_deg),
+        mean_anomaly_rad=math.radians(o.mean_anomaly_deg),
+    )
+
+
+def _key_of(loc: tuple) -> str:
+    key = ""
+    for part in loc:
+        if isinstance(part, int):
+            key += f"[{part}]"
+        elif "[" in str(part) or "function-" in str(part):
+            continue  # pydantic's internal union/validator markers
+        else:
+            key += ("." if key else "") + str(part)
+    return key or "scenario"
+
+
+def _lookup(raw: Any, loc: tuple) -> Any:
+    node = raw
+    for part in loc:
+        try:
+            node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return node
+
+
+def _error_from_pydantic(exc: ValidationError, raw: dict) -> ScenarioError:
+    err = exc.errors(include_url=False)[0]
+    loc = tuple(err["loc"])
+    key = _key_of(loc)
+    kind = err["type"]
+    value = err.get("input")
+    if kind == "extra_forbidden":
+        return ScenarioError(key, value, "unknown key")
+    if kind == "missing":
+        return ScenarioError(key, None, "missing required key")
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    if kind in ("too_short", "too_long"):
+        value = _lookup(raw, loc)
+    return ScenarioError(key, value, msg[0].lower() + msg[1:])
+
+
+def _check_physics(model: _ScenarioFile) -> None:
+    """Checks that involve more than one key: perigee above the Earth's surface."""
+    for section in ("chief", "target"):
+        orbit: _Orbit = getattr(model, section)
+        perigee_m = orbit.a_km * 1e3 * (1.0 - orbit.e)
+        if perigee_m <= R_EARTH:
+            # Blame a when even a circular orbit of that size would be inside the Earth.
+            key, value = ("a_km", orbit.a_km) if orbit.a_km * 1e3 <= R_EARTH else ("e", orbit.e)
+            raise ScenarioError(
+                f"{section}.{key}",
+                value,
+                f"perigee radius {perigee_m / 1e3:.3f} km (a_km = {orbit.a_km}, e = {orbit.e}) "
+                f"is below the Earth's surface ({R_EARTH / 1e3} km)",
+            )
+
+
+def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
+    """Validate a scenario given as a dict in file units (as parsed from TOML).
+
+    Raises
+    ------
+    ScenarioError
+        For any invalid key or value.
+    """
+    if not isinstance(raw, dict):
+        raise ScenarioError("scenario", raw, "expected a table")
+    try:
+        model = _ScenarioFile.model_validate(raw)
+    except ValidationError as exc:
+        raise _error_from_pydantic(exc, raw) from None
+    _check_physics(model)
+    d, g, att = model.deputy, model.guidance, model.attitude
+    return Scenario(
+        name=model.name,
+        chief=_orbit_si(model.chief),
+        target=_orbit_si(model.target),
+        deputy=DeputySpec(
+            mass_kg=d.mass_kg,
+            inertia_kgm2=np.array(d.inertia_kgm2, dtype=float),
+            isp_s=d.isp_s,
+            r0_m=np.array(d.r0_m, dtype=float),
+            v0_mps=np.array(d.v0_mps, dtype=float),
+            q0=np.array(d.q0, dtype=float),
+            w0_radps=np.array(d.w0_radps, dtype=float),
+        ),
+        guidance=GuidanceSpec(
+            a_max_mps2=g.a_max_mps2,
+            omega_max_rad_s=math.radians(g.omega_max_deg_s),
+            Ts_s=g.Ts_s,
+            N=g.N,
+            box_position_m=g.box_position_m,
+            box_velocity_mps=g.box_velocity_mps,
+        ),
+        attitude=AttitudeSpec(
+            k=att.k,
+            G=np.array(att.G, dtype=float),
+            epsilon=np.array(att.epsilon, dtype=float),
+            T_s=att.T_s,
+        ),
+        raw=copy.deepcopy(raw),
+        source=source,
+    )
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse one ``section.key=value`` override; the value is a TOML value, else a string.
+
+    >>> parse_override("guidance.N=140")
+    ('guidance.N', 140)
+    """
+    key, sep, value_text = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ScenarioError("--set", text, "expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {value_text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = value_text.strip()
+    return key, value
+
+
+def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
+    """A deep copy of ``raw`` with dotted-key overrides set (file units)."""
+    out = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if len(parts) > 2 or not all(parts):
+            raise ScenarioError(key, value, "override keys are 'key' or 'section.key'")
+        node = out
+        if len(parts) == 2:
+            section = node.setdefault(parts[0], {})
+            if not isinstance(section, dict):
+                raise ScenarioError(key, value, f"'{parts[0]}' is not a section")
+            node = section
+        node[parts[-1]] = value
+    return out
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with formfly."""
+    folder = resources.files("formfly") / "scenarios"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, source: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("scenario", source, f"not valid TOML ({exc})") from None
+
+
+def load_scenario(
+    scenario: str | Path | dict = "wu2010", overrides: dict[str, Any] | list[str] | None = None
+) -> Scenario:
+    """Load and validate a scenario by shipped name, file path or dict.
+
+    Parameters
+    ----------
+    scenario : str, Path or dict
+        ``"wu2010"`` (or another name from :func:`builtin_scenarios`), a path to a TOML file, or
+        a dict in file units.
+    overrides : dict or list of str, optional
+        ``{"guidance.N": 140}`` or ``["guidance.N=140"]`` (the CLI's ``--set``).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable file, invalid TOML, unknown key, wrong type or shape, non-physical value.
+    """
+    if isinstance(scenario, dict):
+        raw, source = scenario, "<dict>"
+    else:
+        name = str(scenario)
+        path = Path(name)
+        if path.suffix != ".toml" and path.name == name and name in builtin_scenarios():
+            source = f"<builtin>/{name}"
+            text = (resources.files("formfly") / "scenarios" / f"{name}.toml").read_text("utf-8")
+        else:
+            source = str(path)
+            try:
+                text = path.read_text(encoding="utf-8")
+            except FileNotFoundError:
+                known = ", ".join(builtin_scenarios())
+                raise ScenarioError(
+                    "scenario", name, f"no such file or shipped scenario (shipped: {known})"
+                ) from None
+            except (OSError, UnicodeDecodeError) as exc:
+                reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+                raise ScenarioError("scenario", name, f"cannot read file ({reason})") from None
+        raw = _read_toml(text, source)
+    if overrides:
+        if isinstance(overrides, list):
+            overrides = dict(parse_override(item) for item in overrides)
+        raw = apply_overrides(raw, overrides)
+    return scenario_from_dict(raw, source=source)

@@ -1,0 +1,130 @@
+"""The command line: describe, and bad input as CONTRACT says (exit 2, one line, no traceback)."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from formfly import Formation, load_scenario
+from formfly.cli import main
+
+
+def run_cli(capsys, *argv):
+    """Run ``formfly ARGV`` in-process; (exit status, stdout, stderr)."""
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_describe_json_contract_keys(capsys, paper):
+    status, out, err = run_cli(capsys, "describe", "--json")
+    assert status == 0 and err == ""
+    summary = json.loads(out)
+    for key in (
+        "chief_period_s",
+        "desired_state_t0",
+        "desired_state_tf",
+        "initial_error",
+        "t_f_s",
+        "scenario",
+    ):
+        assert key in summary
+    # the chief's period from Kepler's third law, independently
+    assert summary["chief_period_s"] == pytest.approx(
+        2 * math.pi * math.sqrt(paper.chief.a_m**3 / 3.986e14)
+    )
+    assert summary["t_f_s"] == 1000.0
+    x0 = np.concatenate([paper.deputy.r0_m, paper.deputy.v0_mps])
+    assert np.allclose(np.array(summary["initial_error"]) + summary["desired_state_t0"], x0)
+    # the desired state at t_f is the natural motion from t = 0
+    from formfly import propagate_relative
+
+    f = Formation.from_scenario(paper)
+    xf = propagate_relative(f, summary["desired_state_t0"], [0.0, 1000.0])[-1]
+    assert np.allclose(xf, summary["desired_state_tf"], atol=1e-6)
+    assert summary["scenario"]["guidance"]["omega_max_rad_s"] == pytest.approx(math.radians(0.8))
+
+
+def test_describe_text_and_overrides(capsys):
+    status, out, _ = run_cli(
+        capsys, "describe", "--set", "guidance.N=140", "--set", "guidance.Ts_s=5"
+    )
+    assert status == 0
+    assert "t_f = 700 s" in out and "perigee altitude 492.444 km" in out
+
+
+def test_describe_from_file(capsys, tmp_path, paper):
+    import tomli_w
+
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(dict(paper.raw, name="fromfile")))
+    status, out, _ = run_cli(capsys, "describe", str(path), "--json")
+    assert status == 0 and json.loads(out)["name"] == "fromfile"
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["describe", "--set", "guidance.N=1"], "guidance.N = 1"),
+        (["describe", "--set", "chief.e=1.5"], "chief.e = 1.5"),
+        (["describe", "--set", "deputy.colour=3"], "deputy.colour = 3: unknown key"),
+        (["describe", "--set", "deputy.r0_m=[1, nan, 2]"], "deputy.r0_m[1] = NaN"),
+        (["describe", "--set", "guidance.Ts_s=abc"], 'guidance.Ts_s = "abc"'),
+        (["describe", "--set", "nonsense"], "--set"),
+        (["describe", "no/such/file.toml"], "no/such/file.toml"),
+        (["describe", "--bogus"], "unrecognized arguments"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
+    try:
+        status = main(argv)
+    except SystemExit as exc:  # argparse's own usage errors leave through SystemExit
+        status = exc.code
+    _, err = capsys.readouterr()
+    assert status == 2
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+@given(
+    st.sampled_from(["guidance.N", "chief.e", "deputy.q0", "deputy.inertia_kgm2", "attitude.G"]),
+    st.sampled_from(["-1", "1e400", "nan", "[1,2]", "'x'", "[[1]]", "true", "{a=1}", "0"]),
+)
+def test_cli_bad_values_never_traceback(key, value):
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        status = main(["describe", "--set", f"{key}={value}"])
+    if status != 0:
+        assert status == 2
+        assert err.getvalue().count("\n") == 1 and key in err.getvalue()
+    else:
+        load_scenario("wu2010", [f"{key}={value}"])  # really valid
+
+
+def test_console_script_subprocess():
+    """The installed entry point, as a user runs it: exit 2 and one stderr line, no traceback."""
+    bad = subprocess.run(
+        [sys.executable, "-m", "formfly", "describe", "--set", "deputy.mass_kg=-5"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [
+        "formfly: error: deputy.mass_kg = -5: input should be greater than 0"
+    ]
+    good = subprocess.run(
+        [sys.executable, "-m", "formfly", "describe", "--json"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert good.returncode == 0 and json.loads(good.stdout)["name"] == "wu2010"
