@@ -22,7 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -152,6 +152,9 @@ class _Guidance(BaseModel):
     N: Annotated[int, Field(ge=2)] = 200
     box_position_m: Positive = 0.05
     box_velocity_mps: Positive = 0.0004
+    relaxation: Literal["wu2010", "none", "exact"] = "wu2010"
+    control_hold: Literal["zoh", "foh"] = "zoh"
+    respect_initial_attitude: bool = False
 
 
 class _Attitude(BaseModel):
@@ -253,6 +256,12 @@ class GuidanceSpec:
     N: int
     box_position_m: float
     box_velocity_mps: float
+    #: Direction-rate formulation: ``wu2010`` (the paper's relaxation), ``none``, ``exact``.
+    relaxation: str = "wu2010"
+    #: How a_k acts between nodes: ``zoh`` (constant) or ``foh`` (linear between nodes).
+    control_hold: str = "zoh"
+    #: First burns within reach of the initial body −x axis (ω_max per Ts of turning).
+    respect_initial_attitude: bool = False
 
     @property
     def t_f_s(self) -> float:
@@ -415,6 +424,9 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             N=g.N,
             box_position_m=g.box_position_m,
             box_velocity_mps=g.box_velocity_mps,
+            relaxation=g.relaxation,
+            control_hold=g.control_hold,
+            respect_initial_attitude=g.respect_initial_attitude,
         ),
         attitude=AttitudeSpec(
             k=att.k,

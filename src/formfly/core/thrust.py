@@ -1,0 +1,61 @@
+"""Measures of a thrust sequence: fuel and include angles (SPEC §5; Wu et al. 2010, Eq. 21).
+
+Pure functions on node thrust accelerations a_k (m/s², shape (n, 3)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+def node_weights(n: int, hold: str) -> Array:
+    """Quadrature weights of node thrusts over the horizon, in units of Δt.
+
+    ``zoh``: a_k acts for a whole interval, weight 1. ``foh``: the trapezoid rule, ½ at both ends.
+    """
+    w = np.ones(n)
+    if hold == "foh":
+        w[[0, -1]] = 0.5
+    return w
+
+
+def delta_v(a: ArrayLike, dt: float, hold: str = "zoh") -> float:
+    """Δv = Σ_k w_k |a_k| Δt, m/s: the fuel the node thrusts command (SPEC §5)."""
+    a = np.asarray(a, dtype=float)
+    return float(node_weights(len(a), hold) @ np.linalg.norm(a, axis=1) * dt)
+
+
+def include_angles(a: ArrayLike, threshold: float) -> Array:
+    """Angle between successive thrust vectors, rad, where both are on (Eq. 21).
+
+    Parameters
+    ----------
+    a : (n, 3) array_like
+        Node thrust accelerations.
+    threshold : float
+        A node is *on* when |a_k| > threshold (same unit as a).
+
+    Returns
+    -------
+    (n − 1,) ndarray
+        θ_k = ∠(a_k, a_{k−1}) for k = 1 … n−1; NaN where either node is off.
+    """
+    a = np.asarray(a, dtype=float)
+    norms = np.linalg.norm(a, axis=1)
+    on = norms > threshold
+    both = on[1:] & on[:-1]
+    # atan2(|a×b|, a·b) is accurate at small angles, where arccos of the cosine is not
+    cross = np.linalg.norm(np.cross(a[1:], a[:-1]), axis=1)
+    dot = np.sum(a[1:] * a[:-1], axis=1)
+    theta = np.arctan2(cross, dot)
+    return np.where(both, theta, np.nan)
+
+
+def angle_between(u: ArrayLike, v: ArrayLike) -> float:
+    """Angle between two vectors, rad (atan2 form)."""
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
+    return float(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v))

@@ -1,0 +1,11 @@
+"""Guidance: the fuel-optimal SOCP plan of SPEC §5 (Wu et al. 2010, §3.1).
+
+:func:`plan` is the entry point; :mod:`~formfly.guidance.discretize` (exact discretization and
+condensing), :mod:`~formfly.guidance.program` (formulation, scaling, solvers) and
+:mod:`~formfly.guidance.planner` (successive linearization, measurement, infeasibility) are its
+steps.
+"""
+
+from formfly.guidance.planner import Plan, PlanOptions, plan
+
+__all__ = ["Plan", "PlanOptions", "plan"]

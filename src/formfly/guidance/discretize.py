@@ -1,0 +1,290 @@
+"""Exact discretization of the linearized relative dynamics along a reference, and its condensing.
+
+SPEC §5 item 4. The paper writes the dynamics as Ẋ = Φ(X) + B a (Wu et al. 2010, Eq. 44) and
+says only that they "can be easily converted into discrete form". A convex program needs linear
+dynamics, so formfly linearizes the nonlinear relative dynamics (Eq. 1–4) about a reference
+trajectory x̄(t) flown with a reference thrust ā(t):
+
+    δẋ = A(t) δx + B δa,   A = ∂f/∂x along x̄ (:func:`formfly.core.dynamics.relative_jacobian`),
+    B = [0; I],
+
+and discretizes it *exactly* for the stated hold of a between nodes t_k = k Δt:
+
+* ``zoh``: a(t) = a_k on [t_k, t_{k+1}); δx_{k+1} = Φ_k δx_k + Γ_k δa_k, Γ_k = ∫ Φ(t_{k+1}, τ) B dτ.
+* ``foh``: a(t) = (1 − λ) a_k + λ a_{k+1}, λ = (t − t_k)/Δt;
+  δx_{k+1} = Φ_k δx_k + Γ⁻_k δa_k + Γ⁺_k δa_{k+1}, with the weights (1 − λ), λ inside Γ∓.
+
+Φ_k and Γ_k come from the variational equations Φ̇ = AΦ, Γ̇ = AΓ + Bλ(t), integrated together with
+x̄ by classical RK4 for *all* intervals at once (one batched evaluation per stage) — the
+successive-convexification practice of Malyuta et al., "Convex optimization for trajectory
+generation", IEEE Control Systems 42(5), 2022, §"Discretization". The reference itself is a
+single-shooting push of ā through the nonlinear dynamics (:func:`push`) with the same RK4 steps,
+so it is dynamically feasible and the discrete model has no defect terms.
+
+Only the terminal state is constrained (SPEC §5), so the program is *condensed*: the terminal
+state is an affine map of the node thrusts, x_N = x̄_N + Ψ₀ δx₀ + Σ_k G_k δa_k, with Ψ_k the
+transition from t_k to t_N (:func:`condense`).
+
+Step size: RK4 with ``substeps`` steps per node interval. At Δt = 5 s and the chief's orbit rate
+n ≈ 1.1e-3 rad/s the local error is of order (n h)⁵ ≈ 1e-12 of the state: a single step per
+interval is already at the millimetre's millionth; two are used by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formfly.core.dynamics import _relative_rhs_one, relative_jacobian, relative_rhs
+from formfly.core.orbit import radial_state
+from formfly.geometry import Formation
+
+Array = NDArray[np.float64]
+
+HOLDS = ("zoh", "foh")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A node grid t_k = t₀ + k Δt, k = 0 … N, with the chief's geometry at every RK4 stage.
+
+    The chief's R, ω_o, ω̇_o do not depend on the plan, so they are tabulated once per grid at
+    the half-steps t₀ + i h/2 (h = Δt / substeps) and read by index in every iteration.
+    """
+
+    t0: float
+    Ts: float
+    N: int
+    substeps: int
+    mu: float
+    R: Array  #: (2 N substeps + 1,) chief radius at the half-steps, m
+    omega_o: Array  #: same times, rad/s
+    omega_o_dot: Array  #: same times, rad/s²
+
+    @classmethod
+    def build(
+        cls, formation: Formation, Ts: float, N: int, t0: float = 0.0, substeps: int = 2
+    ) -> Grid:
+        """Tabulate the chief along N intervals of Ts from t0."""
+        el = formation.chief.elements
+        h = Ts / substeps
+        t_half = t0 + 0.5 * h * np.arange(2 * N * substeps + 1)
+        R, _, w, wd = radial_state(formation.mu, el.a_m, el.e, el.mean_anomaly_rad, t_half)
+        return cls(t0, Ts, N, substeps, formation.mu, R, w, wd)
+
+    @property
+    def t(self) -> Array:
+        """Node times, (N + 1,), s."""
+        return self.t0 + self.Ts * np.arange(self.N + 1)
+
+
+def n_controls(N: int, hold: str) -> int:
+    """Number of thrust nodes: N for ``zoh`` (a_0 … a_{N−1}), N + 1 for ``foh`` (a_0 … a_N)."""
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, not {hold!r}")
+    return N if hold == "zoh" else N + 1
+
+
+def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> Array:
+    """Fly node thrusts through the *nonlinear* relative dynamics (Eq. 1–4), perfect pointing.
+
+    Single shooting from x0 with RK4 at the grid's step; plain floats (the hot path of every
+    iteration).
+
+    Parameters
+    ----------
+    grid : Grid
+    x0 : (6,) array
+        State at t₀, RM, m and m/s.
+    a_nodes : (n_controls, 3) array
+        Thrust accelerations at the nodes, m/s², applied per ``hold``.
+    hold : {"zoh", "foh"}
+    k_start : int
+        Node at which x0 is given (a re-plan mid-maneuver); earlier rows of the result are NaN.
+
+    Returns
+    -------
+    (N + 1, 6) ndarray
+        The state at every node.
+    """
+    m = grid.substeps
+    h = grid.Ts / m
+    mu = grid.mu
+    R, W, WD = grid.R.tolist(), grid.omega_o.tolist(), grid.omega_o_dot.tolist()
+    a = np.asarray(a_nodes, dtype=float).tolist()
+    x = [float(v) for v in x0]
+    out = [[math.nan] * 6] * k_start + [x]
+    for k in range(k_start, grid.N):
+        a_k = a[k]
+        a_next = a[k + 1] if hold == "foh" else a_k
+        for j in range(m):
+            i = 2 * (k * m + j)
+            lam0, lam1 = j / m, (j + 0.5) / m
+            lam2 = (j + 1.0) / m
+            u0 = [a_k[c] + lam0 * (a_next[c] - a_k[c]) for c in range(3)]
+            u1 = [a_k[c] + lam1 * (a_next[c] - a_k[c]) for c in range(3)]
+            u2 = [a_k[c] + lam2 * (a_next[c] - a_k[c]) for c in range(3)]
+            k1 = _relative_rhs_one(x, u0, R[i], W[i], WD[i], mu)
+            x2 = [x[c] + 0.5 * h * k1[c] for c in range(6)]
+            k2 = _relative_rhs_one(x2, u1, R[i + 1], W[i + 1], WD[i + 1], mu)
+            x3 = [x[c] + 0.5 * h * k2[c] for c in range(6)]
+            k3 = _relative_rhs_one(x3, u1, R[i + 1], W[i + 1], WD[i + 1], mu)
+            x4 = [x[c] + h * k3[c] for c in range(6)]
+            k4 = _relative_rhs_one(x4, u2, R[i + 2], W[i + 2], WD[i + 2], mu)
+            x = [x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c]) for c in range(6)]
+        out.append(x)
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """Φ_k, Γ_k of every interval along a reference (x̄_k, ā_k); see the module docstring."""
+
+    hold: str
+    x_ref: Array  #: (N + 1, 6) reference node states
+    a_ref: Array  #: (n_controls, 3) reference node thrusts
+    Phi: Array  #: (N, 6, 6)
+    Gamma_minus: Array  #: (N, 6, 3): weight of a_k in interval k (zoh: the only one)
+    Gamma_plus: Array  #: (N, 6, 3): weight of a_{k+1} in interval k (zoh: zeros)
+    k_start: int = 0  #: first live interval; earlier ones are identity (already flown)
+
+
+def discretize(
+    grid: Grid, x_ref: Array, a_ref: Array, hold: str, k_start: int = 0
+) -> Discretization:
+    """Exact discretization of the dynamics linearized along a reference, all intervals at once.
+
+    Parameters
+    ----------
+    grid : Grid
+    x_ref : (N + 1, 6) array
+        Reference node states, normally ``push(grid, x0, a_ref, hold)``.
+    a_ref : (n_controls, 3) array
+        Reference node thrusts, m/s².
+    hold : {"zoh", "foh"}
+    k_start : int
+        First interval to discretize; earlier ones (already flown) get Φ = I, Γ = 0.
+
+    Returns
+    -------
+    Discretization
+    """
+    N, m = grid.N, grid.substeps
+    h = grid.Ts / m
+    mu = grid.mu
+    a_ref = np.asarray(a_ref, dtype=float)
+    live = np.arange(k_start, N)
+    a_k = a_ref[live]
+    a_next = a_ref[live + 1] if hold == "foh" else a_k
+    B = np.zeros((6, 3))
+    B[3:] = np.eye(3)
+    x = np.array(x_ref[live], dtype=float)
+    n_live = len(live)
+    Phi = np.broadcast_to(np.eye(6), (n_live, 6, 6)).copy()
+    Gm = np.zeros((n_live, 6, 3))
+    Gp = np.zeros((n_live, 6, 3))
+    base = 2 * m * live
+
+    def f(x, Phi, Gm, Gp, idx, lam):
+        R, w, wd = grid.R[idx], grid.omega_o[idx], grid.omega_o_dot[idx]
+        u = a_k + lam * (a_next - a_k)
+        A = relative_jacobian(x[:, :3], R, w, wd, mu)
+        return (
+            relative_rhs(x, u, R, w, wd, mu),
+            A @ Phi,
+            A @ Gm + (1.0 - lam) * B,
+            A @ Gp + lam * B,
+        )
+
+    for j in range(m):
+        idx = base + 2 * j
+        lams = (j / m, (j + 0.5) / m, (j + 1.0) / m)
+        state = (x, Phi, Gm, Gp)
+        k1 = f(*state, idx, lams[0])
+        s2 = tuple(s + 0.5 * h * d for s, d in zip(state, k1, strict=True))
+        k2 = f(*s2, idx + 1, lams[1])
+        s3 = tuple(s + 0.5 * h * d for s, d in zip(state, k2, strict=True))
+        k3 = f(*s3, idx + 1, lams[1])
+        s4 = tuple(s + h * d for s, d in zip(state, k3, strict=True))
+        k4 = f(*s4, idx + 2, lams[2])
+        x, Phi, Gm, Gp = (
+            s + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+            for s, d1, d2, d3, d4 in zip(state, k1, k2, k3, k4, strict=True)
+        )
+    if hold == "zoh":
+        Gm, Gp = Gm + Gp, np.zeros_like(Gp)  # a constant thrust weighs (1 − λ) + λ = 1
+    Phi_all = np.broadcast_to(np.eye(6), (N, 6, 6)).copy()
+    Gm_all = np.zeros((N, 6, 3))
+    Gp_all = np.zeros((N, 6, 3))
+    Phi_all[live], Gm_all[live], Gp_all[live] = Phi, Gm, Gp
+    return Discretization(
+        hold, np.asarray(x_ref, dtype=float), a_ref, Phi_all, Gm_all, Gp_all, k_start
+    )
+
+
+@dataclass(frozen=True)
+class TerminalMap:
+    """The condensed program's only dynamics: x_N = x_N_ref + Psi0 (x₀ − x̄₀) + G (a − ā).
+
+    ``G`` is (6, 3 n_controls), columns ordered a_0x, a_0y, a_0z, a_1x, ….
+    """
+
+    G: Array
+    Psi0: Array
+    x_N_ref: Array
+    a_ref_flat: Array
+    x0_ref: Array
+
+    def terminal_state(self, a_nodes: Array, x0: Array | None = None) -> Array:
+        """x_N predicted by the linear model for node thrusts ``a_nodes`` (and start x0)."""
+        x = self.x_N_ref + self.G @ (np.ravel(a_nodes) - self.a_ref_flat)
+        if x0 is not None:
+            x = x + self.Psi0 @ (np.asarray(x0, dtype=float) - self.x0_ref)
+        return x
+
+    def offset(self, x0: Array | None = None) -> Array:
+        """Terminal state for zero thrust under the linear model: x_N = G a + offset."""
+        return self.terminal_state(np.zeros_like(self.a_ref_flat), x0)
+
+
+def condense(disc: Discretization) -> TerminalMap:
+    """Eliminate the states: Ψ_N = I, Ψ_k = Ψ_{k+1} Φ_k, G_k = Ψ_{k+1} Γ⁻_k + Ψ_k Γ⁺_{k−1}.
+
+    From ``disc.k_start`` on; ``Psi0`` is then Ψ at that node, the sensitivity of x_N to the
+    state there.
+    """
+    N = disc.Phi.shape[0]
+    nu = disc.a_ref.shape[0]
+    G = np.zeros((nu, 6, 3))
+    psi = np.eye(6)
+    for k in range(N - 1, disc.k_start - 1, -1):
+        G[k] += psi @ disc.Gamma_minus[k]
+        if disc.hold == "foh":
+            G[k + 1] += psi @ disc.Gamma_plus[k]
+        psi = psi @ disc.Phi[k]
+    a_ref = disc.a_ref.copy()
+    a_ref[: disc.k_start] = 0.0  # flown nodes have zero columns in G and no say in x_N
+    return TerminalMap(
+        G=G.transpose(1, 0, 2).reshape(6, 3 * nu),
+        Psi0=psi,
+        x_N_ref=disc.x_ref[-1].copy(),
+        a_ref_flat=a_ref.ravel(),
+        x0_ref=disc.x_ref[disc.k_start].copy(),
+    )
+
+
+def linear_states(disc: Discretization, x0: Array, a_nodes: Array) -> Array:
+    """Node states of the discrete linear model: δx_{k+1} = Φ_k δx_k + Γ⁻_k δa_k + Γ⁺_k δa_{k+1}."""
+    N, k0 = disc.Phi.shape[0], disc.k_start
+    da = np.asarray(a_nodes, dtype=float) - disc.a_ref
+    dx = np.asarray(x0, dtype=float) - disc.x_ref[k0]
+    out = [np.full(6, np.nan)] * k0 + [disc.x_ref[k0] + dx]
+    for k in range(k0, N):
+        dx = disc.Phi[k] @ dx + disc.Gamma_minus[k] @ da[k]
+        if disc.hold == "foh":
+            dx = dx + disc.Gamma_plus[k] @ da[k + 1]
+        out.append(disc.x_ref[k + 1] + dx)
+    return np.array(out)

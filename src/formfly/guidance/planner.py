@@ -1,0 +1,673 @@
+"""The fuel-optimal relative-orbit plan (SPEC §5; Wu et al. 2010 §3.1), consistent with the
+nonlinear dynamics.
+
+:class:`Planner` (and the one-call :func:`plan`) runs successive linearization: linearize the
+relative dynamics about a reference (first the natural motion from the initial state),
+discretize exactly, solve the condensed SOCP
+(:mod:`formfly.guidance.program`), fly the planned thrust through the *nonlinear* dynamics with
+perfect pointing, and repeat about that flown trajectory until the plan is **consistent**:
+
+* the flown terminal state lies inside the terminal box on every axis, and
+* it is within a tenth of the box (δ/10, ξ/10) of the plan's own terminal state.
+
+For ``exact`` the loop also updates the include-angle cones from the previous iterate until no
+pair of burning nodes exceeds ω_max Δt. Everything the user needs to judge the plan is measured
+after the last solve (:func:`measure`).
+
+A :class:`Planner` keeps its grid, its canonicalized program and its last linearization, so a
+re-plan from a new state (:meth:`Planner.replan`, the MPC use) is one solve and one check.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from formfly.constants import G0
+from formfly.core.attitude import body_minus_x_axis
+from formfly.core.thrust import angle_between, delta_v, include_angles, node_weights
+from formfly.geometry import Formation
+from formfly.guidance.discretize import Grid, condense, discretize, linear_states, n_controls, push
+from formfly.guidance.program import ProgramData, ProgramSolution, Scaling, get_program, solve
+from formfly.scenario import Scenario
+
+Array = NDArray[np.float64]
+
+#: A node is "on" (burning) when |a_k| exceeds this fraction of a_max (SPEC §5 threshold).
+THRUST_ON_FRACTION = 1e-3
+#: The exact formulation aims this fraction inside the include-angle limit, so that solver
+#: tolerance on its bilinear constraint (≈1e-8 / sin θ rad) cannot count as a violation.
+EXACT_MARGIN = 1e-3
+#: Price of the exact formulation's cone buffer: start, growth per pass, cap.
+EXACT_PENALTY = (1e2, 3.0, 3e3)
+#: The exact formulation's iteration is done when its objective changes by less than this
+#: fraction between passes (and no pair violates the limit).
+EXACT_OBJECTIVE_TOL = 1e-6
+#: Longest horizon the infeasibility diagnosis searches, steps.
+HORIZON_SEARCH_MAX = 4000
+
+
+@dataclass
+class Plan:
+    """A planned maneuver: node thrusts, the plan's states, and what was measured.
+
+    Attributes
+    ----------
+    status : str
+        ``optimal``, ``infeasible``, or the solver's word.
+    t : (N + 1,) ndarray
+        Node times, s.
+    x : (N + 1, 6) ndarray or None
+        The plan's states (the discrete linear model), RM, m and m/s.
+    x_flown : (N + 1, 6) ndarray or None
+        The planned thrust flown through the nonlinear dynamics with perfect pointing.
+    desired : (N + 1, 6) ndarray
+        Desired relative state at the nodes.
+    a : (n, 3) ndarray or None
+        Node thrust accelerations, RM, m/s² (n = N for ``zoh``, N + 1 for ``foh``).
+    sigma : (n,) ndarray or None
+        The program's slack σ_k, m/s².
+    hold : str
+        ``zoh`` or ``foh``.
+    summary : dict
+        The plan summary of CONTRACT.md (and more).
+    message : str
+        For an infeasible plan: which limit binds and the shortest feasible horizon.
+    """
+
+    status: str
+    t: Array
+    x: Array | None
+    x_flown: Array | None
+    desired: Array
+    a: Array | None
+    sigma: Array | None
+    hold: str
+    summary: dict[str, Any]
+    message: str = ""
+    scenario: Scenario | None = field(default=None, repr=False)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "optimal"
+
+    def thrust_at(self, t: ArrayLike) -> Array:
+        """Planned thrust acceleration a(t) per the hold, (..., 3) m/s²; zero outside [t₀, t_f]."""
+        if self.a is None:
+            raise ValueError(f"no thrust in a plan with status {self.status!r}")
+        t = np.asarray(t, dtype=float)
+        Ts = self.t[1] - self.t[0]
+        s = (t - self.t[0]) / Ts
+        k = np.clip(np.floor(s).astype(int), 0, len(self.t) - 2)
+        inside = (s >= 0.0) & (s < len(self.t) - 1)
+        if self.hold == "zoh":
+            out = self.a[k]
+        else:
+            lam = (s - k)[..., None]
+            out = (1.0 - lam) * self.a[k] + lam * self.a[k + 1]
+        return np.where(inside[..., None], out, 0.0)
+
+    def node_table(self) -> Array:
+        """Rows k = 0 … N of CONTRACT's ``plan.csv``: t, x, v, a_k (as the hold applies it), σ_k."""
+        n_nodes = len(self.t)
+        a = np.zeros((n_nodes, 3))
+        sigma = np.zeros(n_nodes)
+        a[: len(self.a)] = self.a
+        sigma[: len(self.sigma)] = self.sigma
+        return np.column_stack([self.t, self.x, a, sigma])
+
+
+def measure(
+    a: Array,
+    sigma: Array,
+    x_flown_N: Array,
+    desired_N: Array,
+    scenario: Scenario,
+    hold: str,
+) -> dict[str, Any]:
+    """The plan summary's measured quantities (SPEC §5; CONTRACT plan summary)."""
+    g = scenario.guidance
+    dt = g.Ts_s
+    threshold = THRUST_ON_FRACTION * g.a_max_mps2
+    theta = include_angles(a, threshold)
+    limit = g.omega_max_rad_s * dt
+    on = ~np.isnan(theta)
+    dv = delta_v(a, dt, hold)
+    err = x_flown_N - desired_N
+    box = _box(scenario)
+    return {
+        "delta_v_mps": dv,
+        "objective_mps": float(node_weights(len(sigma), hold) @ sigma * dt),
+        "propellant_kg": scenario.deputy.mass_kg * dv / (scenario.deputy.isp_s * G0),
+        "include_angle_max_deg": float(np.degrees(np.max(theta[on]))) if on.any() else 0.0,
+        "include_angle_limit_deg": math.degrees(limit),
+        "include_angle_violations": int(np.sum(theta[on] > limit)),
+        "include_angle_threshold_mps2": threshold,
+        "terminal_position_error_m": err[:3].tolist(),
+        "terminal_velocity_error_mps": err[3:].tolist(),
+        "in_box": (np.abs(err) <= box).tolist(),
+        "thrust_max_mps2": float(np.max(np.linalg.norm(a, axis=1))),
+        "burning_nodes": int(np.sum(np.linalg.norm(a, axis=1) > threshold)),
+    }
+
+
+def node_directions(a: Array, threshold: float) -> Array:
+    """Unit thrust direction of every node; a coasting node takes its nearest burn's.
+
+    The axes of the exact formulation's cones. Zero rows where nothing burns at all.
+    """
+    norms = np.linalg.norm(a, axis=1)
+    on = np.flatnonzero(norms > threshold)
+    if on.size == 0:
+        return np.zeros_like(a)
+    nearest = on[np.argmin(np.abs(np.arange(len(a))[:, None] - on[None, :]), axis=1)]
+    return a[nearest] / norms[nearest][:, None]
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Numerical settings of :func:`plan` (the physics comes from the scenario)."""
+
+    max_iterations: int = 30
+    substeps: int = 2
+    #: The program aims at this fraction of the terminal box, so that solver tolerance (~1e-6 m
+    #: at the box's corner, where fuel-optimal plans end) cannot carry the flown state past it.
+    box_fraction: float = 0.999
+    scaling: Scaling = field(default_factory=Scaling)
+    solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
+    #: On infeasibility, search the shortest feasible N (CLI: yes; studies: no).
+    suggest_horizon: bool = True
+
+
+def _box(scenario: Scenario) -> Array:
+    g = scenario.guidance
+    return np.r_[np.full(3, g.box_position_m), np.full(3, g.box_velocity_mps)]
+
+
+class Planner:
+    """The fuel-optimal planner of one scenario on one node grid, built once, solved many times.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    t0 : float
+        Time of node 0, s since the scenario epoch; the grid is t0 + k Ts, k = 0 … N.
+    formulation, hold, respect_initial_attitude : optional
+        Override ``guidance.relaxation``, ``guidance.control_hold`` and
+        ``guidance.respect_initial_attitude``.
+    options : PlanOptions, optional
+    formation : Formation, optional
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        t0: float = 0.0,
+        formulation: str | None = None,
+        hold: str | None = None,
+        respect_initial_attitude: bool | None = None,
+        options: PlanOptions | None = None,
+        formation: Formation | None = None,
+    ) -> None:
+        g = scenario.guidance
+        self.scenario = scenario
+        self.options = options or PlanOptions()
+        self.formulation = formulation or g.relaxation
+        self.hold = hold or g.control_hold
+        self.respect = (
+            g.respect_initial_attitude
+            if respect_initial_attitude is None
+            else respect_initial_attitude
+        )
+        self.formation = formation or Formation.from_scenario(scenario)
+        self.grid = Grid.build(self.formation, g.Ts_s, g.N, t0, self.options.substeps)
+        self.desired = self.formation.desired_state6(self.grid.t)
+        self.box = _box(scenario)
+        self.theta_max = g.omega_max_rad_s * g.Ts_s
+        self.n = n_controls(g.N, self.hold)
+        self.threshold = THRUST_ON_FRACTION * g.a_max_mps2
+        self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
+        self._last_tmap = None
+
+    # -- one solve -------------------------------------------------------------------------------
+    def _data(
+        self,
+        tmap,
+        x_start: Array | None,
+        form: str,
+        d0: Array,
+        k_start: int,
+        previous: Array | None,
+        exact_pass: int,
+    ) -> ProgramData:
+        g = self.scenario.guidance
+        data = ProgramData(
+            G=tmap.G,
+            offset=tmap.offset(x_start) - self.desired[-1],
+            box=self.box * self.options.box_fraction,
+            a_max=g.a_max_mps2,
+            theta_max=self.theta_max * (1.0 - EXACT_MARGIN) if form == "exact" else self.theta_max,
+            dt=g.Ts_s,
+            d0=d0,
+            k_start=k_start,
+        )
+        if form == "exact":
+            data.directions = node_directions(previous, self.threshold)
+            data.penalty = min(EXACT_PENALTY[0] * EXACT_PENALTY[1] ** exact_pass, EXACT_PENALTY[2])
+        return data
+
+    def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
+        program = get_program(self.n, self.hold, form, self.respect)
+        return solve(program, data, self.options.scaling, self.options.solvers)
+
+    def _violations(self, a: Array) -> int:
+        theta = include_angles(a, self.threshold)
+        return int(np.nansum(theta > self.theta_max))
+
+    # -- the successive linearization --------------------------------------------------------------
+    def plan(
+        self,
+        x0: ArrayLike | None = None,
+        initial_axis: ArrayLike | None = None,
+        k_start: int = 0,
+        reference: ArrayLike | None = None,
+    ) -> Plan:
+        """Plan from state x0 at node ``k_start`` to the terminal box, consistent (module doc).
+
+        Parameters
+        ----------
+        x0 : (6,) array_like, optional
+            State at node ``k_start`` (RM, m, m/s); default the scenario's r₀, v₀.
+        initial_axis : (3,) array_like, optional
+            Body −x axis in RM at that node, for ``respect_initial_attitude``; default that of q̄₀.
+        k_start : int
+            First node still to fly; earlier node thrusts are held at zero.
+        reference : (n, 3) array_like, optional
+            Node thrusts to linearize about first (a previous plan); default none (natural
+            motion).
+
+        Returns
+        -------
+        Plan
+        """
+        start = time.perf_counter()
+        scn = self.scenario
+        x0 = (
+            np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] if x0 is None else np.asarray(x0, dtype=float)
+        )
+        d0 = (
+            body_minus_x_axis(scn.deputy.q0)
+            if initial_axis is None
+            else np.asarray(initial_axis, float)
+        )
+        d0 = d0 / np.linalg.norm(d0)
+        grid, hold = self.grid, self.hold
+        a_ref = np.zeros((self.n, 3)) if reference is None else np.array(reference, dtype=float)
+        a_ref[:k_start] = 0.0
+        x_ref = push(grid, x0, a_ref, hold, k_start)
+
+        solve_time = 0.0
+        solution: ProgramSolution | None = None
+        history: list[dict[str, Any]] = []
+        consistent = False
+        exact_pass = 0
+        best: tuple | None = None
+        for iteration in range(1, self.options.max_iterations + 1):
+            disc = discretize(grid, x_ref, a_ref, hold, k_start)
+            tmap = condense(disc)
+            # exact: the first pass (from no reference) is the paper's relaxation, for the axes
+            form = self.formulation
+            if form == "exact" and solution is None and reference is None:
+                form = "wu2010"
+            previous = solution.a if solution is not None else a_ref
+            data = self._data(tmap, None, form, d0, k_start, previous, exact_pass)
+            exact_pass += form == "exact"
+            solution = self._solve(data, form)
+            solve_time += solution.solve_time_s
+            if solution.status != "optimal":
+                break
+            x_flown = push(grid, x0, solution.a, hold, k_start)
+            gap = x_flown[-1] - tmap.terminal_state(solution.a)
+            consistent = self._consistent(x_flown[-1], gap)
+            violations = self._violations(solution.a) if self.formulation != "none" else 0
+            history.append(
+                {
+                    "iteration": iteration,
+                    "formulation": form,
+                    "solver": solution.solver,
+                    "objective_mps": solution.objective,
+                    "gap_position_m": float(np.max(np.abs(gap[:3]))),
+                    "gap_velocity_mps": float(np.max(np.abs(gap[3:]))),
+                    "include_angle_violations": violations,
+                    "consistent": consistent,
+                }
+            )
+            rank = (not consistent, violations, solution.objective)
+            if best is None or rank < best[0]:
+                best = (rank, solution, disc, tmap, x_flown, consistent)
+            a_ref, x_ref = solution.a, x_flown
+            if self._done(history, form, consistent, violations, solution.objective):
+                break
+        if best is not None and (solution is None or solution.status == "optimal"):
+            _, solution, disc, tmap, x_flown, consistent = best
+        return self._finish(
+            start,
+            solve_time,
+            solution,
+            disc,
+            tmap,
+            x0,
+            d0,
+            k_start,
+            x_flown if best is not None else None,
+            consistent,
+            history,
+        )
+
+    def replan(
+        self, x0: ArrayLike, initial_axis: ArrayLike | None = None, k_start: int = 0
+    ) -> Plan:
+        """Re-plan from a new state, re-using the last linearization (the MPC step).
+
+        One solve with the new start mapped through the stored transition Ψ, one nonlinear
+        check; only if that plan is not consistent does it fall back to :meth:`plan` from the
+        last thrusts.
+        """
+        if self._last is None or self.formulation == "exact":
+            ref = None if self._last is None else self._last[0]
+            return self.plan(x0, initial_axis, k_start, reference=ref)
+        start = time.perf_counter()
+        scn = self.scenario
+        x0 = np.asarray(x0, dtype=float)
+        d0 = (
+            body_minus_x_axis(scn.deputy.q0)
+            if initial_axis is None
+            else np.asarray(initial_axis, float)
+        )
+        d0 = d0 / np.linalg.norm(d0)
+        a_last, k_last = self._last
+        disc, tmap = self._last_tmap
+        if k_start != k_last:
+            # shift the stored linearization to the new start node: same Φ, Γ, re-condensed
+            disc = type(disc)(
+                disc.hold,
+                disc.x_ref,
+                disc.a_ref,
+                disc.Phi,
+                disc.Gamma_minus,
+                disc.Gamma_plus,
+                k_start,
+            )
+            tmap = condense(disc)
+        data = self._data(tmap, x0, self.formulation, d0, k_start, None, 0)
+        solution = self._solve(data, self.formulation)
+        if solution.status != "optimal":
+            return self.plan(x0, initial_axis, k_start, reference=a_last)
+        x_flown = push(self.grid, x0, solution.a, self.hold, k_start)
+        gap = x_flown[-1] - tmap.terminal_state(solution.a, x0)
+        consistent = self._consistent(x_flown[-1], gap)
+        if not consistent:
+            return self.plan(x0, initial_axis, k_start, reference=solution.a)
+        history = [
+            {
+                "iteration": 1,
+                "formulation": self.formulation,
+                "solver": solution.solver,
+                "objective_mps": solution.objective,
+                "gap_position_m": float(np.max(np.abs(gap[:3]))),
+                "gap_velocity_mps": float(np.max(np.abs(gap[3:]))),
+                "include_angle_violations": self._violations(solution.a),
+                "consistent": True,
+                "reused_linearization": True,
+            }
+        ]
+        return self._finish(
+            start,
+            solution.solve_time_s,
+            solution,
+            disc,
+            tmap,
+            x0,
+            d0,
+            k_start,
+            x_flown,
+            consistent,
+            history,
+        )
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _consistent(self, x_flown_N: Array, gap: Array) -> bool:
+        in_box = np.all(np.abs(x_flown_N - self.desired[-1]) <= self.box)
+        return bool(in_box and np.all(np.abs(gap) <= self.box / 10.0))
+
+    def _done(self, history, form, consistent, violations, objective) -> bool:
+        if self.formulation != "exact":
+            return consistent
+        previous = history[-2]["objective_mps"] if len(history) > 1 else math.inf
+        settled = abs(previous - objective) <= EXACT_OBJECTIVE_TOL * objective
+        return consistent and form == "exact" and violations == 0 and settled
+
+    def _finish(
+        self, start, solve_time, solution, disc, tmap, x0, d0, k_start, x_flown, consistent, history
+    ) -> Plan:
+        g = self.scenario.guidance
+        base = {
+            "formulation": self.formulation,
+            "control_hold": self.hold,
+            "respect_initial_attitude": self.respect,
+            "N": g.N,
+            "Ts_s": g.Ts_s,
+            "t0_s": float(self.grid.t[k_start]),
+            "k_start": k_start,
+            "iterations": len(history) + (solution is not None and solution.status != "optimal"),
+            "box_fraction": self.options.box_fraction,
+            "solver": solution.solver if solution else None,
+            "solver_attempts": [list(x) for x in solution.attempts] if solution else [],
+            "history": history,
+        }
+        if solution is None or solution.status != "optimal":
+            status = solution.status if solution else "solver_error"
+            message = ""
+            if status == "infeasible":
+                message = self.diagnose_infeasible(x0, d0, k_start)
+            summary = {
+                "status": status,
+                **base,
+                "message": message,
+                "solve_time_s": solve_time,
+                "plan_time_s": time.perf_counter() - start,
+            }
+            return Plan(
+                status,
+                self.grid.t,
+                None,
+                None,
+                self.desired,
+                None,
+                None,
+                self.hold,
+                summary,
+                message,
+                self.scenario,
+            )
+        self._last = (solution.a, k_start)
+        self._last_tmap = (disc, tmap)
+        x_plan = linear_states(disc, x0, solution.a)
+        measured = measure(
+            solution.a, solution.sigma, x_flown[-1], self.desired[-1], self.scenario, self.hold
+        )
+        burning = np.flatnonzero(np.linalg.norm(solution.a, axis=1) > self.threshold)
+        first_angle = (
+            math.degrees(angle_between(solution.a[burning[0]], d0)) if burning.size else 0.0
+        )
+        gap = x_flown[-1] - x_plan[-1]
+        status = "optimal"
+        message = ""
+        if self.formulation == "exact" and measured["include_angle_violations"]:
+            status = "not_converged"
+            message = (
+                f"the exact formulation did not reach zero include-angle violations in "
+                f"{len(history)} iterations (best: {measured['include_angle_violations']})"
+            )
+        summary = {
+            "status": status,
+            **measured,
+            **base,
+            "message": message,
+            "consistent": consistent,
+            "consistency_position_m": gap[:3].tolist(),
+            "consistency_velocity_mps": gap[3:].tolist(),
+            "first_burn_node": int(burning[0]) if burning.size else None,
+            "first_burn_angle_from_initial_axis_deg": first_angle,
+            "solve_time_s": solve_time,
+            "plan_time_s": time.perf_counter() - start,
+        }
+        return Plan(
+            status,
+            self.grid.t,
+            x_plan,
+            x_flown,
+            self.desired,
+            solution.a,
+            solution.sigma,
+            self.hold,
+            summary,
+            message,
+            self.scenario,
+        )
+
+    # -- infeasibility -----------------------------------------------------------------------------
+    def feasible_once(
+        self,
+        x0: Array,
+        d0: Array,
+        k_start: int = 0,
+        formulation: str | None = None,
+        respect: bool | None = None,
+    ) -> bool:
+        """Whether one linearization about the natural motion is feasible (no iterations)."""
+        form = formulation or self.formulation
+        form = "wu2010" if form == "exact" else form
+        respect = self.respect if respect is None else respect
+        a_ref = np.zeros((self.n, 3))
+        tmap = condense(
+            discretize(
+                self.grid, push(self.grid, x0, a_ref, self.hold, k_start), a_ref, self.hold, k_start
+            )
+        )
+        data = self._data(tmap, None, form, d0, k_start, None, 0)
+        program = get_program(self.n, self.hold, form, respect)
+        return solve(program, data, self.options.scaling, self.options.solvers).status == "optimal"
+
+    def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:
+        """One line: which limit binds, and the shortest feasible horizon at the given Ts."""
+        g = self.scenario.guidance
+        if self.respect and self.feasible_once(x0, d0, k_start, respect=False):
+            binds = "the initial-attitude limit (guidance.respect_initial_attitude = true) binds"
+        elif self.formulation != "none" and self.feasible_once(x0, d0, k_start, "none", False):
+            binds = (
+                f"the thrust-direction rate limit (guidance.omega_max_deg_s = "
+                f"{math.degrees(g.omega_max_rad_s):g}) binds; without it the box is reachable"
+            )
+        else:
+            binds = (
+                f"the thrust bound (guidance.a_max_mps2 = {g.a_max_mps2:g}) binds: no thrust "
+                f"within it reaches the box in t_f = {g.t_f_s:g} s"
+            )
+        text = f"no feasible plan for N = {g.N}, Ts = {g.Ts_s:g} s: {binds}"
+        if self.options.suggest_horizon and k_start == 0:
+            n_min = shortest_feasible_horizon(self, x0, d0)
+            if n_min is None:
+                text += f"; no horizon up to {HORIZON_SEARCH_MAX} steps is feasible"
+            else:
+                text += (
+                    f"; shortest feasible horizon at Ts = {g.Ts_s:g} s: N = {n_min} "
+                    f"(t_f = {n_min * g.Ts_s:g} s)"
+                )
+        return text
+
+
+def shortest_feasible_horizon(planner: Planner, x0: Array, d0: Array) -> int | None:
+    """Smallest N at the scenario's Ts whose program is feasible: doubling, then bisection.
+
+    Each probe is one linearization about the natural motion (feasibility barely depends on the
+    linearization point at these scales).
+    """
+    scn = planner.scenario
+
+    def ok(N: int) -> bool:
+        probe = Planner(
+            scn.with_overrides({"guidance.N": N}),
+            t0=planner.grid.t0,
+            formulation=planner.formulation,
+            hold=planner.hold,
+            respect_initial_attitude=planner.respect,
+            options=planner.options,
+            formation=planner.formation,
+        )
+        return probe.feasible_once(x0, d0)
+
+    lo, hi = scn.guidance.N, scn.guidance.N
+    while not ok(hi):
+        lo, hi = hi, hi * 2
+        if hi > HORIZON_SEARCH_MAX:
+            return None
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
+def plan(
+    scenario: Scenario,
+    *,
+    x0: ArrayLike | None = None,
+    t0: float = 0.0,
+    initial_axis: ArrayLike | None = None,
+    formulation: str | None = None,
+    hold: str | None = None,
+    respect_initial_attitude: bool | None = None,
+    options: PlanOptions | None = None,
+    formation: Formation | None = None,
+) -> Plan:
+    """Plan the fuel-optimal maneuver of a scenario, consistent with the nonlinear dynamics.
+
+    The one-call form of :class:`Planner`: ``formfly.plan(load_scenario("wu2010"))``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    x0 : (6,) array_like, optional
+        Start state (RM, m and m/s) at ``t0``; default the scenario's r₀, v₀.
+    t0 : float
+        Start time, s since the scenario epoch; the horizon ends N Ts after it.
+    initial_axis : (3,) array_like, optional
+        Body −x axis in RM at ``t0``; default that of the scenario's q̄₀.
+    formulation, hold, respect_initial_attitude : optional
+        Override ``guidance.relaxation``, ``guidance.control_hold``,
+        ``guidance.respect_initial_attitude``.
+    options : PlanOptions, optional
+    formation : Formation, optional
+
+    Returns
+    -------
+    Plan
+        ``plan.status`` is ``optimal``, ``infeasible`` (with ``plan.message``),
+        ``not_converged`` (exact formulation), or the solver's word.
+    """
+    planner = Planner(
+        scenario,
+        t0=t0,
+        formulation=formulation,
+        hold=hold,
+        respect_initial_attitude=respect_initial_attitude,
+        options=options,
+        formation=formation,
+    )
+    return planner.plan(x0, initial_axis)

@@ -1,0 +1,247 @@
+"""The fuel-optimal second-order cone program of SPEC §5, built once and re-solved with new data.
+
+Formulation, scaling and solver choice are separate steps:
+
+1. **Scaling** (:class:`Scaling`): thrust in units of a_max, the terminal position in units of
+   ``length_m`` (100 m) and velocity in ``velocity_mps`` (0.1 m/s). Interior-point solvers then
+   see numbers of order one whatever the scenario; ECOS and QOCO reach ``optimal`` only so.
+2. **Formulation** (:class:`SocpProgram`): a CVXPY problem whose data enter as
+   :class:`cvxpy.Parameter` (DPP), so that it is canonicalized once per shape and every later
+   solve only maps new numbers into the solver's matrices:
+
+   * variables ã_k = a_k / a_max (3 per node), σ̃_k = σ_k / a_max;
+   * |ã_k| ≤ σ̃_k ≤ 1                                                    (Eq. 23–26)
+   * |P (G ã + h)| ≤ box, per axis: the condensed dynamics and terminal box  (Eq. 19–20)
+   * ``wu2010``: |[(√3/2)(ã_k − ã_{k−1}); ½(ã_k + ã_{k−1})]| ≤ √(1 − κ/2)(σ̃_{k−1} + σ̃_k)/√2,
+     κ = cos(ω_max Δt)                                                   (Eq. 29–41)
+   * ``exact``: every node within ω_max Δt of its neighbours' directions û in the previous
+     iterate, |(I − ûûᵀ) ã_k| ≤ tan(ω_max Δt) ûᵀ ã_k (successive convexification): at a fixed
+     point this is the include-angle limit itself, and the planner iterates to one;
+   * ``none``: no direction-rate limit (the fuel lower bound);
+   * optionally (``respect_initial_attitude``) cos((k+1) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
+     nodes (while the half-angle is below 90°): node k lies in the cone the body can reach from
+     its initial −x axis d₀ by t_{k+1};
+   * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
+   * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
+
+3. **Solver** (:func:`solve`): Clarabel first; on anything but a clean ``optimal`` or
+   ``infeasible`` the same scaled problem goes to a second conic solver (ECOS). The answer says
+   which solver answered.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+FORMULATIONS = ("wu2010", "none", "exact")
+#: Solvers tried in order; the first is the default, the next ones the fallback.
+SOLVERS = ("CLARABEL", "ECOS")
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Units of the scaled program (positions in hundreds of m, thrust in units of a_max)."""
+
+    length_m: float = 100.0
+    velocity_mps: float = 0.1
+
+    def state_weights(self) -> Array:
+        """Diagonal P with P x in program units."""
+        return np.r_[np.full(3, 1.0 / self.length_m), np.full(3, 1.0 / self.velocity_mps)]
+
+
+@dataclass
+class ProgramData:
+    """Numbers of one solve, SI units (the program scales them)."""
+
+    G: Array  #: (6, 3 n) terminal map per unit acceleration (m/s²)
+    offset: Array  #: (6,) terminal state minus desired for zero thrust
+    box: Array  #: (6,) half-widths δ, δ, δ, ξ, ξ, ξ
+    a_max: float
+    theta_max: float  #: include-angle limit ω_max Δt, rad
+    dt: float
+    directions: Array | None = None  #: (n, 3) exact: unit directions û_k of the previous iterate
+    penalty: float = 1e3  #: exact: price of the cone buffer per unit of ã, against Σ σ̃
+    d0: Array | None = None  #: (3,) initial body −x axis in RM (respect_initial_attitude)
+    k_start: int = 0  #: first live node (a re-plan mid-maneuver); earlier nodes are held at 0
+
+
+@dataclass
+class ProgramSolution:
+    status: str
+    a: Array | None  #: (n, 3) m/s²
+    sigma: Array | None  #: (n,) m/s²
+    objective: float  #: Σ w_k Δt σ_k, m/s
+    solver: str
+    solve_time_s: float
+    attempts: list[tuple[str, str]]
+
+
+class SocpProgram:
+    """The parametrized SOCP for one shape (nodes, hold, formulation, initial-attitude flag)."""
+
+    def __init__(self, n: int, hold: str, formulation: str, respect_initial_attitude: bool):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, not {formulation!r}")
+        self.n, self.hold, self.formulation = n, hold, formulation
+        self.respect_initial_attitude = respect_initial_attitude
+        u = cp.Variable(3 * n, name="a_scaled")
+        a = cp.reshape(u, (n, 3), order="C")
+        sigma = cp.Variable(n, name="sigma_scaled")
+        self.G = cp.Parameter((6, 3 * n), name="G_scaled")
+        self.h = cp.Parameter(6, name="offset_scaled")
+        self.box = cp.Parameter(6, nonneg=True, name="box_scaled")
+        weights = np.ones(n)
+        if hold == "foh":
+            weights[[0, -1]] = 0.5
+        self.weights = weights
+        # σ̃ ≤ 1 on live nodes, 0 on nodes already flown (a re-plan mid-maneuver)
+        self.sigma_max = cp.Parameter(n, nonneg=True, name="sigma_max")
+        cons = [
+            cp.SOC(sigma, a, axis=1),
+            sigma <= self.sigma_max,
+            cp.abs(self.G @ u + self.h) <= self.box,
+        ]
+        objective = weights @ sigma
+        if formulation == "wu2010":
+            self.c_pair = cp.Parameter(nonneg=True, name="sqrt(1-kappa/2)/sqrt2")
+            # a pair whose earlier node is already flown (held at 0) is not the program's to
+            # limit: there w_k = 1 − c turns the cone into |ã_k| ≤ σ̃_k
+            self.w_pair = cp.Parameter(n - 1, nonneg=True, name="flown_pair")
+            z = cp.hstack([(math.sqrt(3.0) / 2.0) * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])])
+            rhs = self.c_pair * (sigma[1:] + sigma[:-1]) + cp.multiply(self.w_pair, sigma[1:])
+            cons.append(cp.SOC(rhs, z, axis=1))
+        elif formulation == "exact":
+            # Each burning node within θ of its neighbours' directions in the previous iterate:
+            # |(I − u uᵀ) ã_k| ≤ tan θ · uᵀã_k with u = û_{k−1}, and likewise ã_{k−1} about û_k.
+            # At a fixed point û = direction of ã, this *is* the include-angle limit; the cone is
+            # convex for θ < 90° and a coasting node (ã = 0) satisfies it. (u, f, g) is an
+            # orthonormal frame, so the cone reads |[fᵀã, gᵀã]| ≤ tan θ uᵀã.
+            # A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the
+            # limit feasible; its price grows every pass, so ν → 0 (an exact penalty).
+            self.penalty = cp.Parameter(nonneg=True, name="buffer_price")
+            nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
+            objective = objective + self.penalty * cp.sum(nu)
+            self.frames = []
+            for nodes in (a[1:], a[:-1]):
+                U = cp.Parameter((n - 1, 3), name="axis_tan_theta")
+                F = cp.Parameter((n - 1, 3), name="normal_1")
+                H = cp.Parameter((n - 1, 3), name="normal_2")
+                along = cp.sum(cp.multiply(U, nodes), axis=1) + nu
+                across = cp.vstack(
+                    [cp.sum(cp.multiply(F, nodes), axis=1), cp.sum(cp.multiply(H, nodes), axis=1)]
+                ).T
+                cons.append(cp.SOC(along, across, axis=1))
+                self.frames.append((U, F, H))
+        if respect_initial_attitude:
+            # |ã_k| ≤ sec((j+1)θ) d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start: rows D0 = sec((j+1)θ) d₀ᵀ,
+            # w = 0 while (j+1)θ < 90°; D0 = 0, w = 1 (nothing new) elsewhere
+            self.D0 = cp.Parameter((n, 3), name="initial_axis_over_cos")
+            self.W0 = cp.Parameter(n, nonneg=True, name="initial_cone_off")
+            lhs0 = cp.sum(cp.multiply(self.D0, a), axis=1) + cp.multiply(self.W0, sigma)
+            cons.append(cp.SOC(lhs0, a, axis=1))
+        self.u, self.a, self.sigma = u, a, sigma
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        assert self.problem.is_dcp(dpp=True)
+
+    def set_data(self, data: ProgramData, scaling: Scaling) -> None:
+        """Scale the numbers of one solve into the parameters."""
+        P = scaling.state_weights()
+        live = np.arange(self.n) >= data.k_start
+        self.sigma_max.value = live.astype(float)
+        self.G.value = (P[:, None] * data.G) * data.a_max
+        self.h.value = P * data.offset
+        self.box.value = P * data.box
+        if self.formulation == "wu2010":
+            kappa = math.cos(data.theta_max)
+            c = math.sqrt(1.0 - kappa / 2.0) / math.sqrt(2.0)
+            self.c_pair.value = c
+            self.w_pair.value = np.where(np.arange(1, self.n) - 1 < data.k_start, 1.0 - c, 0.0)
+        elif self.formulation == "exact":
+            # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
+            axes = np.asarray(data.directions, dtype=float)
+            t = math.tan(data.theta_max)
+            for (U, F, H), u in zip(self.frames, (axes[:-1], axes[1:]), strict=True):
+                f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
+                U.value, F.value, H.value = u * t, f, g
+            self.penalty.value = data.penalty
+        if self.respect_initial_attitude:
+            half = (np.arange(self.n) - data.k_start + 1) * data.theta_max
+            cone = live & (half < math.pi / 2.0)
+            sec = np.where(cone, 1.0 / np.cos(np.where(cone, half, 0.0)), 0.0)
+            self.D0.value = sec[:, None] * np.asarray(data.d0, dtype=float)[None, :]
+            self.W0.value = (~cone).astype(float)
+
+
+def _normals(e: Array) -> tuple[Array, Array]:
+    """Two unit vectors completing each row of e to an orthonormal frame (zero rows: zero)."""
+    helper = np.where(np.abs(e[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    f = np.cross(e, helper)
+    norm = np.linalg.norm(f, axis=1, keepdims=True)
+    f = np.where(norm > 0.0, f / np.maximum(norm, 1e-300), 0.0)
+    return f, np.cross(e, f)
+
+
+@lru_cache(maxsize=64)
+def get_program(n: int, hold: str, formulation: str, respect_initial_attitude: bool) -> SocpProgram:
+    """The cached program of one shape: canonicalized on first use, re-used afterwards."""
+    return SocpProgram(n, hold, formulation, respect_initial_attitude)
+
+
+def _solver_time(problem: cp.Problem, wall: float) -> float:
+    stats = problem.solver_stats
+    if stats is not None and stats.solve_time is not None:
+        return float(stats.solve_time)
+    return wall
+
+
+def solve(
+    program: SocpProgram,
+    data: ProgramData,
+    scaling: Scaling | None = None,
+    solvers: tuple[str, ...] = SOLVERS,
+) -> ProgramSolution:
+    """Solve the program for one data set, falling back to the next solver on a numerical failure.
+
+    Returns
+    -------
+    ProgramSolution
+        ``status`` is ``"optimal"``, ``"infeasible"``, or the last solver's word when none
+        succeeded; ``solver`` names the one that answered.
+    """
+    scaling = scaling or Scaling()
+    program.set_data(data, scaling)
+    attempts: list[tuple[str, str]] = []
+    total = 0.0
+    status, solver = "solver_error", solvers[0]
+    for solver in solvers:
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter(
+                    "ignore"
+                )  # cvxpy warns on inaccurate solutions; we report them
+                program.problem.solve(solver=solver, warm_start=False)
+            status = str(program.problem.status)
+        except cp.error.SolverError:
+            status = "solver_error"
+        total += _solver_time(program.problem, time.perf_counter() - t0)
+        attempts.append((solver, status))
+        if status in (cp.OPTIMAL, cp.INFEASIBLE):
+            break
+    if status != cp.OPTIMAL:
+        return ProgramSolution(status, None, None, math.nan, solver, total, attempts)
+    a = np.asarray(program.a.value, dtype=float) * data.a_max
+    sigma = np.maximum(np.asarray(program.sigma.value, dtype=float), 0.0) * data.a_max
+    objective = float(program.weights @ sigma) * data.dt
+    return ProgramSolution("optimal", a, sigma, objective, solver, total, attempts)
