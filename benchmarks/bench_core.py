@@ -79,8 +79,10 @@ def main() -> None:
     r_vec, _ = chief.state(t[:n_loop])
     r_loop = np.array([chief.state(tk)[0] for tk in t[:n_loop]])
     assert np.max(np.abs(r_vec - r_loop)) < 1e-6
-    print(f"Kepler, {n} times:  vectorized {vec * 1e3:8.2f} ms   per-call loop {loop * 1e3:8.1f} ms"
-          f"   speed-up x{loop / vec:,.0f}")
+    print(
+        f"Kepler, {n} times:  vectorized {vec * 1e3:8.2f} ms   per-call loop {loop * 1e3:8.1f} ms"
+        f"   speed-up x{loop / vec:,.0f}"
+    )
 
     # --- coupled right-hand side -----------------------------------------------------------------
     X = scn.deputy.initial_state.copy()
@@ -101,8 +103,10 @@ def main() -> None:
         return coupled_rhs(X, 0.3, T, R, w, wd, m, J, mu, J_inv)
 
     ours = best_of(ours_with_chief, number=20_000)
-    print(f"coupled RHS, one state (chief geometry included):  formfly {ours * 1e6:6.2f} us"
-          f"   reference {ref * 1e6:7.1f} us   speed-up x{ref / ours:.1f}")
+    print(
+        f"coupled RHS, one state (chief geometry included):  formfly {ours * 1e6:6.2f} us"
+        f"   reference {ref * 1e6:7.1f} us   speed-up x{ref / ours:.1f}"
+    )
 
     nb = 10_000
     rng = np.random.default_rng(0)
@@ -127,11 +131,15 @@ def main() -> None:
     assert np.allclose(batched(), loop_fast(), rtol=1e-9, atol=1e-13)
     b = best_of(batched, repeat=5)
     lf = best_of(loop_fast, repeat=3)
-    lr = best_of(lambda: [reference_coupled_rhs(tb[k], XB[k], uB[k], TB[k], f, m, J)
-                          for k in range(1000)], repeat=3) * (nb / 1000)
-    print(f"coupled RHS, {nb} states:  batched {b * 1e3:7.2f} ms   per-call loop (formfly) "
-          f"{lf * 1e3:7.1f} ms (x{lf / b:.0f})   per-call loop (reference) {lr * 1e3:7.1f} ms "
-          f"(x{lr / b:.0f})")
+    lr = best_of(
+        lambda: [reference_coupled_rhs(tb[k], XB[k], uB[k], TB[k], f, m, J) for k in range(1000)],
+        repeat=3,
+    ) * (nb / 1000)
+    print(
+        f"coupled RHS, {nb} states:  batched {b * 1e3:7.2f} ms   per-call loop (formfly) "
+        f"{lf * 1e3:7.1f} ms (x{lf / b:.0f})   per-call loop (reference) {lr * 1e3:7.1f} ms "
+        f"(x{lr / b:.0f})"
+    )
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ Data flow: scenario → orbit geometry → dynamics → guidance → attitude �
 """
 
 from formfly.geometry import Formation, KeplerOrbit
+from formfly.guidance import Plan, PlanOptions, plan
+from formfly.guidance.planner import Planner
 from formfly.propagate import propagate_coupled, propagate_relative
 from formfly.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
@@ -16,11 +18,15 @@ __version__ = "0.1.0"
 __all__ = [
     "Formation",
     "KeplerOrbit",
+    "Plan",
+    "PlanOptions",
+    "Planner",
     "Scenario",
     "ScenarioError",
     "__version__",
     "builtin_scenarios",
     "load_scenario",
+    "plan",
     "propagate_coupled",
     "propagate_relative",
 ]

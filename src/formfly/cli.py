@@ -7,12 +7,12 @@ traceback); 3 no feasible plan.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from formfly.describe import describe, format_describe
+from formfly.output import dumps
 from formfly.scenario import Scenario, ScenarioError, load_scenario
 
 EXIT_OK = 0
@@ -58,7 +58,22 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = commands.add_parser("describe", help="the scenario, the chief's orbit, the desired state")
     _scenario_args(p)
+    p = commands.add_parser("plan", help="the fuel-optimal SOCP plan only")
+    _scenario_args(p)
+    _out_arg(p)
     return parser
+
+
+def _out_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out", metavar="DIR", help="output folder (default ./out/<command>-<name>)"
+    )
+
+
+def _out_dir(args: argparse.Namespace, scenario: Scenario):
+    from formfly.output import prepare_out
+
+    return prepare_out(args.out or f"out/{args.command}-{scenario.name}")
 
 
 def _load(args: argparse.Namespace) -> Scenario:
@@ -66,11 +81,7 @@ def _load(args: argparse.Namespace) -> Scenario:
 
 
 def _emit(summary: dict[str, Any], as_json: bool, text: str) -> None:
-    if as_json:
-        json.dump(summary, sys.stdout, indent=2, allow_nan=True)
-        sys.stdout.write("\n")
-    else:
-        print(text)
+    print(dumps(summary) if as_json else text)
 
 
 def _cmd_describe(args: argparse.Namespace) -> int:
@@ -79,7 +90,44 @@ def _cmd_describe(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"describe": _cmd_describe}
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from formfly.figures import plan_figures
+    from formfly.guidance import plan
+    from formfly.output import write_json, write_table
+    from formfly.report import format_plan
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario)
+    result = plan(scenario)
+    write_json(out / "summary.json", result.summary)
+    if result.a is not None:
+        write_table(out / "plan.csv", PLAN_CSV_HEADER, result.node_table())
+        plan_figures(result, out)
+    _emit(result.summary, args.json, format_plan(result.summary, out))
+    if result.status != "optimal":
+        print(
+            f"formfly: {result.status}: {result.message or 'the solver did not return a plan'}",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    return EXIT_OK
+
+
+PLAN_CSV_HEADER = [
+    "t_s",
+    "x_m",
+    "y_m",
+    "z_m",
+    "vx_mps",
+    "vy_mps",
+    "vz_mps",
+    "ax_mps2",
+    "ay_mps2",
+    "az_mps2",
+    "sigma_mps2",
+]
+
+_COMMANDS = {"describe": _cmd_describe, "plan": _cmd_plan}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -32,7 +32,15 @@ from formfly.constants import G0
 from formfly.core.attitude import body_minus_x_axis
 from formfly.core.thrust import angle_between, delta_v, include_angles, node_weights
 from formfly.geometry import Formation
-from formfly.guidance.discretize import Grid, condense, discretize, linear_states, n_controls, push
+from formfly.guidance.discretize import (
+    Discretization,
+    Grid,
+    condense,
+    discretize,
+    linear_states,
+    n_controls,
+    push,
+)
 from formfly.guidance.program import ProgramData, ProgramSolution, Scaling, get_program, solve
 from formfly.scenario import Scenario
 
@@ -91,6 +99,8 @@ class Plan:
     summary: dict[str, Any]
     message: str = ""
     scenario: Scenario | None = field(default=None, repr=False)
+    #: The last linearization (reference, Φ_k, Γ_k) the plan was solved on.
+    linearization: Discretization | None = field(default=None, repr=False)
 
     @property
     def feasible(self) -> bool:
@@ -540,6 +550,7 @@ class Planner:
             summary,
             message,
             self.scenario,
+            disc,
         )
 
     # -- infeasibility -----------------------------------------------------------------------------

@@ -1,0 +1,274 @@
+"""The fuel-optimal plan (SPEC §5): residuals, ordering, solvers, scaling, consistency against an
+independent ECI propagation, formulations, infeasibility."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from formfly import load_scenario
+from formfly.cli import main
+from formfly.core.dynamics import relative_jacobian, relative_rhs
+from formfly.core.thrust import include_angles
+from formfly.guidance import PlanOptions, plan
+from formfly.guidance.discretize import Grid, discretize, push
+from formfly.guidance.planner import Planner
+from formfly.guidance.program import Scaling
+
+A_MAX = 0.002
+
+
+@pytest.fixture(scope="module")
+def paper_plan(paper):
+    return plan(paper)
+
+
+@pytest.fixture(scope="module")
+def none_plan(paper):
+    return plan(paper, formulation="none")
+
+
+def _box(scn):
+    g = scn.guidance
+    return np.r_[[g.box_position_m] * 3, [g.box_velocity_mps] * 3]
+
+
+def test_paper_plan_is_optimal_consistent_and_in_box(paper, paper_plan):
+    s = paper_plan.summary
+    assert paper_plan.status == "optimal" and s["consistent"]
+    assert all(s["in_box"])
+    # the flown (nonlinear) terminal state inside the box and within a tenth of it of the plan's
+    err = paper_plan.x_flown[-1] - paper_plan.desired[-1]
+    assert np.all(np.abs(err) <= _box(paper))
+    assert np.all(np.abs(paper_plan.x_flown[-1] - paper_plan.x[-1]) <= _box(paper) / 10)
+    assert s["control_hold"] == "zoh" and s["N"] == 200 and s["Ts_s"] == 5.0
+    assert s["propellant_kg"] == pytest.approx(200.0 * s["delta_v_mps"] / (400.0 * 9.81))
+
+
+def test_constraint_residuals(paper, paper_plan):
+    """Dynamics of the discrete model to 1e-8 (scaled), every cone, the terminal box."""
+    p = paper_plan
+    lin = p.linearization
+    scale = Scaling().state_weights()
+    # the plan's states obey x_{k+1} = x̄_{k+1} + Φ_k (x_k − x̄_k) + Γ_k (a_k − ā_k)
+    dx = p.x - lin.x_ref
+    da = p.a - lin.a_ref
+    pred = np.einsum("kij,kj->ki", lin.Phi, dx[:-1]) + np.einsum("kij,kj->ki", lin.Gamma_minus, da)
+    assert np.max(np.abs((dx[1:] - pred) * scale)) < 1e-8
+    norms = np.linalg.norm(p.a, axis=1)
+    assert np.all(norms <= p.sigma * (1 + 1e-7) + 1e-12)
+    assert np.all(p.sigma <= A_MAX * (1 + 1e-7))
+    # the paper's relaxed direction-rate cone (Eq. 41), in units of a_max
+    kappa = math.cos(paper.guidance.omega_max_rad_s * paper.guidance.Ts_s)
+    a = p.a / A_MAX
+    sig = p.sigma / A_MAX
+    lhs = np.linalg.norm(np.hstack([math.sqrt(3) / 2 * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])]), axis=1)
+    rhs = math.sqrt(1 - kappa / 2) * (sig[1:] + sig[:-1]) / math.sqrt(2)
+    assert np.all(lhs <= rhs + 1e-7)
+    assert np.all(np.abs(p.x[-1] - p.desired[-1]) <= _box(paper))
+
+
+def test_discretization_matches_independent_variational_integration(paper, paper_plan):
+    """Φ_k, Γ_k of the batched RK4 against DOP853 on the variational equations, per interval."""
+    lin = paper_plan.linearization
+    grid = Grid.build(__import__("formfly").Formation.from_scenario(paper), 5.0, 200)
+    chief = __import__("formfly").Formation.from_scenario(paper).chief
+    B = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    for k in (0, 57, 199):
+        a_k = lin.a_ref[k]
+
+        def rhs(t, z, a_k=a_k):
+            x, phi, gam = z[:6], z[6:42].reshape(6, 6), z[42:].reshape(6, 3)
+            R, w, wd = chief.radial(t)
+            A = relative_jacobian(x[:3], R, w, wd, 3.986e14)
+            return np.r_[relative_rhs(x, a_k, R, w, wd, 3.986e14), (A @ phi).ravel(), (A @ gam + B).ravel()]
+
+        z0 = np.r_[lin.x_ref[k], np.eye(6).ravel(), np.zeros(18)]
+        sol = solve_ivp(rhs, (grid.t[k], grid.t[k + 1]), z0, method="DOP853", rtol=1e-12, atol=1e-14)
+        z = sol.y[:, -1]
+        assert np.allclose(z[:6], lin.x_ref[k + 1], atol=1e-9)
+        assert np.allclose(z[6:42].reshape(6, 6), lin.Phi[k], atol=1e-11)
+        assert np.allclose(z[42:].reshape(6, 3), lin.Gamma_minus[k], atol=1e-11)
+
+
+def test_ordering_of_formulations(paper_plan, none_plan):
+    assert none_plan.summary["objective_mps"] <= paper_plan.summary["objective_mps"] + 1e-9
+    for p in (paper_plan, none_plan):
+        assert p.summary["delta_v_mps"] <= p.summary["objective_mps"] * (1 + 1e-7)
+
+
+def test_two_solvers_agree(paper):
+    clarabel = plan(paper, options=PlanOptions(solvers=("CLARABEL",)))
+    ecos = plan(paper, options=PlanOptions(solvers=("ECOS",)))
+    assert clarabel.summary["solver"] == "CLARABEL" and ecos.summary["solver"] == "ECOS"
+    assert ecos.status == "optimal"
+    rel = abs(clarabel.summary["objective_mps"] - ecos.summary["objective_mps"]) / clarabel.summary["objective_mps"]
+    assert rel < 1e-5
+
+
+def test_rescaling_does_not_change_the_plan(paper, paper_plan):
+    other = plan(paper, options=PlanOptions(scaling=Scaling(length_m=1.0, velocity_mps=0.01)))
+    assert other.status == "optimal"
+    assert other.summary["objective_mps"] == pytest.approx(paper_plan.summary["objective_mps"], rel=1e-6)
+    assert np.max(np.abs(other.a - paper_plan.a)) < 1e-4 * A_MAX
+
+
+def _eci_two_body_flight(scn, p):
+    """Fly the plan's thrust on the deputy in ECI under point-mass gravity, independently of the
+    relative dynamics: r̈ = −μ r / |r|³ + C_RM←ECI(t)ᵀ a_RM(t)."""
+    from formfly import Formation
+
+    f = Formation.from_scenario(scn)
+    mu = f.mu
+    r0, v0 = f.rm_to_eci(0.0, scn.deputy.r0_m, scn.deputy.v0_mps)
+    y = np.r_[r0, v0]
+    for k in range(scn.guidance.N):
+        t0, t1 = p.t[k], p.t[k + 1]
+
+        def rhs(t, y, k=k):
+            C = f.chief_state(t).rm_matrix
+            a_rm = p.thrust_at(min(t, t1 - 1e-9)) if p.hold == "zoh" else p.thrust_at(t)
+            return np.r_[y[3:], -mu * y[:3] / np.linalg.norm(y[:3]) ** 3 + C.T @ a_rm]
+
+        y = solve_ivp(rhs, (t0, t1), y, method="DOP853", rtol=1e-12, atol=1e-9).y[:, -1]
+    r, v = f.eci_to_rm(p.t[-1], y[:3], y[3:])
+    return np.r_[r, v]
+
+
+@pytest.mark.parametrize("hold", ["zoh", "foh"])
+def test_consistency_against_independent_eci_propagation(paper, hold):
+    p = plan(paper, hold=hold)
+    assert p.status == "optimal"
+    xf = _eci_two_body_flight(paper, p)
+    box = _box(paper)
+    assert np.all(np.abs(xf - p.desired[-1]) <= box), (xf - p.desired[-1]) / box
+    assert np.all(np.abs(xf - p.x[-1]) <= box / 10)
+    # and the planner's own nonlinear push agrees with the independent flight far more closely
+    assert np.max(np.abs(xf[:3] - p.x_flown[-1, :3])) < 1e-5
+
+
+def test_first_linearization_alone_is_not_enough(paper):
+    """Linearized once (about the natural motion), the plan misses its own prediction by
+    millimetres — the reason for the successive linearization (SPEC §5)."""
+    p = plan(paper, options=PlanOptions(max_iterations=1))
+    gap = np.abs(np.array(p.summary["consistency_position_m"]))
+    assert gap.max() > 1e-3
+    assert not p.summary["consistent"]
+
+
+def test_short_horizon_is_infeasible_api_and_cli(paper, capsys, tmp_path):
+    scn = paper.with_overrides({"guidance.N": 60})
+    p = plan(scn)
+    assert p.status == "infeasible" and p.a is None
+    assert "thrust bound" in p.message and "shortest feasible horizon" in p.message
+    n_min = int(p.message.split("N = ")[-1].split()[0])
+    assert 60 < n_min < 200
+    assert plan(paper.with_overrides({"guidance.N": n_min})).status == "optimal"
+    assert plan(paper.with_overrides({"guidance.N": n_min - 1}),
+                options=PlanOptions(suggest_horizon=False)).status == "infeasible"
+    status = main(["plan", "--set", "guidance.N=60", "--out", str(tmp_path), "--json"])
+    out, err = capsys.readouterr()
+    assert status == 3
+    assert err.count("\n") == 1 and "infeasible" in err
+    assert '"status": "infeasible"' in out
+
+
+def test_include_angles_on_hand_made_sequences():
+    a = np.array([[1.0, 0, 0], [1.0, 0.1, 0], [0, 0, 0], [0, 1.0, 0], [0, 2.0, 0], [-1e-9, 1e-9, 0]])
+    theta = include_angles(a, threshold=1e-6)
+    assert theta[0] == pytest.approx(math.atan(0.1))
+    assert np.isnan(theta[1]) and np.isnan(theta[2])  # a zero node breaks the pair
+    assert theta[3] == pytest.approx(0.0, abs=1e-15)
+    assert np.isnan(theta[4])  # below threshold
+    tiny = include_angles(np.array([[1.0, 0, 0], [1.0, 1e-9, 0]]), 0.0)
+    assert tiny[0] == pytest.approx(1e-9, rel=1e-6)  # the atan2 form resolves tiny angles
+    assert include_angles(np.array([[1.0, 0, 0], [-1.0, 0, 0]]), 0.0)[0] == pytest.approx(math.pi)
+
+
+def test_exact_meets_the_limit_where_wu2010_does_not(paper):
+    scn = paper.with_overrides({"guidance.omega_max_deg_s": 0.1, "guidance.N": 150})
+    wu = plan(scn)
+    exact = plan(scn, formulation="exact")
+    assert wu.status == "optimal" and wu.summary["include_angle_violations"] > 0
+    assert exact.status == "optimal" and exact.summary["include_angle_violations"] == 0
+    theta = include_angles(exact.a, exact.summary["include_angle_threshold_mps2"])
+    assert np.nanmax(theta) <= scn.guidance.omega_max_rad_s * scn.guidance.Ts_s
+    assert all(exact.summary["in_box"]) and exact.summary["consistent"]
+    # it pays for the limit: no cheaper than the unlimited lower bound
+    assert exact.summary["delta_v_mps"] >= plan(scn, formulation="none").summary["delta_v_mps"] - 1e-9
+
+
+def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, paper):
+    assert paper_plan.summary["include_angle_violations"] == 0
+    exact = plan(paper, formulation="exact")
+    assert exact.summary["include_angle_violations"] == 0
+    assert exact.summary["delta_v_mps"] <= 1.01 * paper_plan.summary["delta_v_mps"]
+    assert exact.summary["delta_v_mps"] >= 0.99 * paper_plan.summary["delta_v_mps"]
+
+
+@pytest.mark.parametrize("formulation", ["wu2010", "exact"])
+def test_respect_initial_attitude(paper, paper_plan, formulation):
+    from formfly.core.attitude import body_minus_x_axis
+
+    assert paper_plan.summary["first_burn_angle_from_initial_axis_deg"] > 20.0  # SPEC §7: ~30°
+    p = plan(paper, formulation=formulation, respect_initial_attitude=True)
+    assert p.status == "optimal"
+    d0 = body_minus_x_axis(paper.deputy.q0)
+    theta = paper.guidance.omega_max_rad_s * paper.guidance.Ts_s
+    norms = np.linalg.norm(p.a, axis=1)
+    for k in range(20):
+        if norms[k] > 1e-3 * A_MAX:
+            angle = math.acos(np.clip(p.a[k] @ d0 / norms[k], -1, 1))
+            assert angle <= (k + 1) * theta + 1e-6
+    assert p.summary["first_burn_angle_from_initial_axis_deg"] <= math.degrees(
+        (p.summary["first_burn_node"] + 1) * theta) + 1e-4
+    assert p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] - 1e-9 or formulation == "exact"
+
+
+@pytest.mark.parametrize(("formulation", "k"), [("none", 40), ("none", 170), ("wu2010", 20)])
+def test_replan_from_a_flown_node_reproduces_the_tail(paper, formulation, k):
+    """Bellman: re-planning from the flown state at node k gives the rest of the same plan.
+
+    Exact for ``none``; for ``wu2010`` only where the dropped pair cone between the last flown
+    node and node k was not active (inside a full-thrust arc, node 20): the paper's cone couples
+    magnitudes of neighbours, so on a ramp the tail may legitimately change.
+    """
+    planner = Planner(paper, formulation=formulation)
+    first = planner.plan()
+    tail = planner.replan(first.x_flown[k], k_start=k)
+    assert tail.status == "optimal"
+    assert np.max(np.abs(tail.a[k:] - first.a[k:])) < 1e-4 * A_MAX  # solver tolerance
+    assert np.all(np.abs(tail.a[:k]) < 1e-9 * A_MAX)
+    assert tail.summary["delta_v_mps"] == pytest.approx(
+        first.summary["delta_v_mps"] - 5.0 * np.linalg.norm(first.a[:k], axis=1).sum(), rel=1e-6)
+
+
+def test_replan_from_a_perturbed_start_is_consistent(paper):
+    planner = Planner(paper)
+    planner.plan()
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps] + np.r_[2.0, -1.0, 0.5, 0.01, 0.0, -0.005]
+    again = planner.replan(x0)
+    fresh = Planner(paper).plan(x0)
+    assert again.status == fresh.status == "optimal"
+    assert again.summary["consistent"] and all(again.summary["in_box"])
+    assert again.summary["objective_mps"] == pytest.approx(fresh.summary["objective_mps"], rel=1e-6)
+
+
+def test_push_agrees_with_reference_integrator(paper):
+    """The planner's fixed-step RK4 flight against DOP853 at tight tolerance (zoh thrust)."""
+    from formfly import Formation, propagate_relative
+
+    f = Formation.from_scenario(paper)
+    grid = Grid.build(f, 5.0, 40)
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-A_MAX, A_MAX, (40, 3))
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    ours = push(grid, x0, a, "zoh")
+    ref = [x0]
+    for k in range(40):
+        ref.append(propagate_relative(f, ref[-1], [grid.t[k], grid.t[k + 1]],
+                                      acceleration=lambda t, x, k=k: a[k])[-1])
+    assert np.max(np.abs(ours - np.array(ref))[:, :3]) < 1e-7
+    lin = discretize(grid, ours, a, "zoh")
+    assert lin.Phi.shape == (40, 6, 6)
