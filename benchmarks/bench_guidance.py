@@ -52,21 +52,31 @@ class ReferencePlanner:
     def fly(self, a):
         x = [self.x0]
         for k in range(self.N):
+
             def rhs(t, x, k=k):
                 R, w, wd = self.f.chief.radial(t)
                 return relative_rhs(x, a[k], R, w, wd, self.mu)
-            x.append(solve_ivp(rhs, (self.t[k], self.t[k + 1]), x[-1], rtol=1e-10, atol=1e-10).y[:, -1])
+
+            x.append(
+                solve_ivp(rhs, (self.t[k], self.t[k + 1]), x[-1], rtol=1e-10, atol=1e-10).y[:, -1]
+            )
         return np.array(x)
 
     def discretize(self, x_ref, a_ref):
         B = np.vstack([np.zeros((3, 3)), np.eye(3)])
         Phi, Gam, c = [], [], []
         for k in range(self.N):
+
             def rhs(t, z, k=k):
                 x, P, G = z[:6], z[6:42].reshape(6, 6), z[42:].reshape(6, 3)
                 R, w, wd = self.f.chief.radial(t)
                 A = relative_jacobian(x[:3], R, w, wd, self.mu)
-                return np.r_[relative_rhs(x, a_ref[k], R, w, wd, self.mu), (A @ P).ravel(), (A @ G + B).ravel()]
+                return np.r_[
+                    relative_rhs(x, a_ref[k], R, w, wd, self.mu),
+                    (A @ P).ravel(),
+                    (A @ G + B).ravel(),
+                ]
+
             z0 = np.r_[x_ref[k], np.eye(6).ravel(), np.zeros(18)]
             z = solve_ivp(rhs, (self.t[k], self.t[k + 1]), z0, rtol=1e-10, atol=1e-12).y[:, -1]
             P, G = z[6:42].reshape(6, 6), z[42:].reshape(6, 3)
@@ -84,7 +94,9 @@ class ReferencePlanner:
         P = np.r_[[1 / L] * 3, [1 / V] * 3]
         cons = [cp.multiply(P, x[0] - x0) == 0]
         for k in range(self.N):
-            cons.append(cp.multiply(P, x[k + 1] - Phi[k] @ x[k] - Gam[k] @ (amax * a[k]) - c[k]) == 0)
+            cons.append(
+                cp.multiply(P, x[k + 1] - Phi[k] @ x[k] - Gam[k] @ (amax * a[k]) - c[k]) == 0
+            )
             cons += [cp.norm(a[k]) <= s[k], s[k] <= 1]
         kappa = math.cos(g.omega_max_rad_s * self.dt)
         for k in range(1, self.N):
@@ -113,17 +125,19 @@ def main() -> None:
     from formfly.guidance.program import get_program
 
     get_program.cache_clear()
-    cold, t_cold = timed(lambda: plan(scn), repeat=1)  # includes canonicalizing the program once
+    _, t_cold = timed(lambda: plan(scn), repeat=1)  # includes canonicalizing the program once
     print(f"first plan of a session (CVXPY canonicalization included): {t_cold * 1e3:.0f} ms")
     ours, t_ours = timed(lambda: plan(scn), repeat=15)
     iters = ours.summary["iterations"]
     ref = ReferencePlanner(scn)
-    (a_ref, obj_ref, lin), t_ref = timed(lambda: ref.plan(iterations=iters), repeat=3)
+    (_, obj_ref, lin), t_ref = timed(lambda: ref.plan(iterations=iters), repeat=3)
     rel = abs(obj_ref - ours.summary["objective_mps"]) / obj_ref
-    print(f"whole plan ({iters} linearizations): formfly {t_ours * 1e3:7.1f} ms "
-          f"(solver {ours.summary['solve_time_s'] * 1e3:.1f} ms, {ours.summary['solver']})   "
-          f"reference {t_ref * 1e3:8.0f} ms   speed-up x{t_ref / t_ours:.0f}   "
-          f"objective agreement {rel:.1e}")
+    print(
+        f"whole plan ({iters} linearizations): formfly {t_ours * 1e3:7.1f} ms "
+        f"(solver {ours.summary['solve_time_s'] * 1e3:.1f} ms, {ours.summary['solver']})   "
+        f"reference {t_ref * 1e3:8.0f} ms   speed-up x{t_ref / t_ours:.0f}   "
+        f"objective agreement {rel:.1e}"
+    )
 
     planner = Planner(scn)
     planner.plan()
@@ -133,10 +147,12 @@ def main() -> None:
     re, t_re = timed(lambda: planner.replan(next(it)), repeat=15)
     it_ref = iter(starts[:3])
     _, t_re_ref = timed(lambda: ref.solve(*lin, next(it_ref)), repeat=3)
-    print(f"re-plan from a new start, same grid: formfly {t_re * 1e3:6.1f} ms "
-          f"({re.summary['solver']}, consistent={re.summary['consistent']})   "
-          f"reference (rebuild + solve, discretization reused) {t_re_ref * 1e3:7.0f} ms   "
-          f"speed-up x{t_re_ref / t_re:.0f}")
+    print(
+        f"re-plan from a new start, same grid: formfly {t_re * 1e3:6.1f} ms "
+        f"({re.summary['solver']}, consistent={re.summary['consistent']})   "
+        f"reference (rebuild + solve, discretization reused) {t_re_ref * 1e3:7.0f} ms   "
+        f"speed-up x{t_re_ref / t_re:.0f}"
+    )
 
 
 if __name__ == "__main__":

@@ -128,3 +128,71 @@ def test_console_script_subprocess():
         check=False,
     )
     assert good.returncode == 0 and json.loads(good.stdout)["name"] == "wu2010"
+
+
+CONTRACT_PLAN_KEYS = [
+    "status",
+    "delta_v_mps",
+    "objective_mps",
+    "propellant_kg",
+    "include_angle_max_deg",
+    "include_angle_limit_deg",
+    "include_angle_violations",
+    "include_angle_threshold_mps2",
+    "terminal_position_error_m",
+    "terminal_velocity_error_mps",
+    "control_hold",
+    "N",
+    "Ts_s",
+    "solve_time_s",
+    "plan_time_s",
+]
+
+
+def test_plan_command_writes_contract_files(capsys, tmp_path):
+    """The shipped scenario's plan, end to end through the CLI."""
+    import csv
+
+    status, out, err = run_cli(capsys, "plan", "--out", str(tmp_path), "--json")
+    assert status == 0, err
+    summary = json.loads(out)
+    assert summary == json.loads((tmp_path / "summary.json").read_text())
+    for key in CONTRACT_PLAN_KEYS:
+        assert key in summary, key
+    assert summary["status"] == "optimal" and summary["control_hold"] == "zoh"
+    rows = list(csv.reader((tmp_path / "plan.csv").open()))
+    assert rows[0] == [
+        "t_s",
+        "x_m",
+        "y_m",
+        "z_m",
+        "vx_mps",
+        "vy_mps",
+        "vz_mps",
+        "ax_mps2",
+        "ay_mps2",
+        "az_mps2",
+        "sigma_mps2",
+    ]
+    table = np.array(rows[1:], dtype=float)
+    assert table.shape == (201, 11)
+    assert np.allclose(table[:, 0], np.arange(201) * 5.0)
+    # Δv recomputed from the CSV's thrust columns
+    assert np.sum(np.linalg.norm(table[:-1, 7:10], axis=1)) * 5.0 == pytest.approx(
+        summary["delta_v_mps"]
+    )
+    for name in (
+        "plan_trajectory_3d",
+        "plan_thrust_components",
+        "plan_thrust_magnitude",
+        "plan_include_angle",
+    ):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+
+
+def test_plan_text_output(capsys, tmp_path):
+    status, out, _ = run_cli(
+        capsys, "plan", "--out", str(tmp_path), "--set", "guidance.control_hold='foh'"
+    )
+    assert status == 0
+    assert "plan: optimal" in out and "foh" in out and "in box            all axes" in out

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from formfly import load_scenario
+from formfly import Formation
 from formfly.cli import main
 from formfly.core.dynamics import relative_jacobian, relative_rhs
 from formfly.core.thrust import include_angles
@@ -63,7 +63,9 @@ def test_constraint_residuals(paper, paper_plan):
     kappa = math.cos(paper.guidance.omega_max_rad_s * paper.guidance.Ts_s)
     a = p.a / A_MAX
     sig = p.sigma / A_MAX
-    lhs = np.linalg.norm(np.hstack([math.sqrt(3) / 2 * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])]), axis=1)
+    lhs = np.linalg.norm(
+        np.hstack([math.sqrt(3) / 2 * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])]), axis=1
+    )
     rhs = math.sqrt(1 - kappa / 2) * (sig[1:] + sig[:-1]) / math.sqrt(2)
     assert np.all(lhs <= rhs + 1e-7)
     assert np.all(np.abs(p.x[-1] - p.desired[-1]) <= _box(paper))
@@ -72,8 +74,8 @@ def test_constraint_residuals(paper, paper_plan):
 def test_discretization_matches_independent_variational_integration(paper, paper_plan):
     """Φ_k, Γ_k of the batched RK4 against DOP853 on the variational equations, per interval."""
     lin = paper_plan.linearization
-    grid = Grid.build(__import__("formfly").Formation.from_scenario(paper), 5.0, 200)
-    chief = __import__("formfly").Formation.from_scenario(paper).chief
+    grid = Grid.build(Formation.from_scenario(paper), 5.0, 200)
+    chief = Formation.from_scenario(paper).chief
     B = np.vstack([np.zeros((3, 3)), np.eye(3)])
     for k in (0, 57, 199):
         a_k = lin.a_ref[k]
@@ -82,10 +84,14 @@ def test_discretization_matches_independent_variational_integration(paper, paper
             x, phi, gam = z[:6], z[6:42].reshape(6, 6), z[42:].reshape(6, 3)
             R, w, wd = chief.radial(t)
             A = relative_jacobian(x[:3], R, w, wd, 3.986e14)
-            return np.r_[relative_rhs(x, a_k, R, w, wd, 3.986e14), (A @ phi).ravel(), (A @ gam + B).ravel()]
+            return np.r_[
+                relative_rhs(x, a_k, R, w, wd, 3.986e14), (A @ phi).ravel(), (A @ gam + B).ravel()
+            ]
 
         z0 = np.r_[lin.x_ref[k], np.eye(6).ravel(), np.zeros(18)]
-        sol = solve_ivp(rhs, (grid.t[k], grid.t[k + 1]), z0, method="DOP853", rtol=1e-12, atol=1e-14)
+        sol = solve_ivp(
+            rhs, (grid.t[k], grid.t[k + 1]), z0, method="DOP853", rtol=1e-12, atol=1e-14
+        )
         z = sol.y[:, -1]
         assert np.allclose(z[:6], lin.x_ref[k + 1], atol=1e-9)
         assert np.allclose(z[6:42].reshape(6, 6), lin.Phi[k], atol=1e-11)
@@ -103,22 +109,25 @@ def test_two_solvers_agree(paper):
     ecos = plan(paper, options=PlanOptions(solvers=("ECOS",)))
     assert clarabel.summary["solver"] == "CLARABEL" and ecos.summary["solver"] == "ECOS"
     assert ecos.status == "optimal"
-    rel = abs(clarabel.summary["objective_mps"] - ecos.summary["objective_mps"]) / clarabel.summary["objective_mps"]
+    rel = (
+        abs(clarabel.summary["objective_mps"] - ecos.summary["objective_mps"])
+        / clarabel.summary["objective_mps"]
+    )
     assert rel < 1e-5
 
 
 def test_rescaling_does_not_change_the_plan(paper, paper_plan):
     other = plan(paper, options=PlanOptions(scaling=Scaling(length_m=1.0, velocity_mps=0.01)))
     assert other.status == "optimal"
-    assert other.summary["objective_mps"] == pytest.approx(paper_plan.summary["objective_mps"], rel=1e-6)
+    assert other.summary["objective_mps"] == pytest.approx(
+        paper_plan.summary["objective_mps"], rel=1e-6
+    )
     assert np.max(np.abs(other.a - paper_plan.a)) < 1e-4 * A_MAX
 
 
 def _eci_two_body_flight(scn, p):
     """Fly the plan's thrust on the deputy in ECI under point-mass gravity, independently of the
     relative dynamics: r̈ = −μ r / |r|³ + C_RM←ECI(t)ᵀ a_RM(t)."""
-    from formfly import Formation
-
     f = Formation.from_scenario(scn)
     mu = f.mu
     r0, v0 = f.rm_to_eci(0.0, scn.deputy.r0_m, scn.deputy.v0_mps)
@@ -128,7 +137,7 @@ def _eci_two_body_flight(scn, p):
 
         def rhs(t, y, k=k):
             C = f.chief_state(t).rm_matrix
-            a_rm = p.thrust_at(min(t, t1 - 1e-9)) if p.hold == "zoh" else p.thrust_at(t)
+            a_rm = p.a[k] if p.hold == "zoh" else p.thrust_at(t)
             return np.r_[y[3:], -mu * y[:3] / np.linalg.norm(y[:3]) ** 3 + C.T @ a_rm]
 
         y = solve_ivp(rhs, (t0, t1), y, method="DOP853", rtol=1e-12, atol=1e-9).y[:, -1]
@@ -165,8 +174,13 @@ def test_short_horizon_is_infeasible_api_and_cli(paper, capsys, tmp_path):
     n_min = int(p.message.split("N = ")[-1].split()[0])
     assert 60 < n_min < 200
     assert plan(paper.with_overrides({"guidance.N": n_min})).status == "optimal"
-    assert plan(paper.with_overrides({"guidance.N": n_min - 1}),
-                options=PlanOptions(suggest_horizon=False)).status == "infeasible"
+    assert (
+        plan(
+            paper.with_overrides({"guidance.N": n_min - 1}),
+            options=PlanOptions(suggest_horizon=False),
+        ).status
+        == "infeasible"
+    )
     status = main(["plan", "--set", "guidance.N=60", "--out", str(tmp_path), "--json"])
     out, err = capsys.readouterr()
     assert status == 3
@@ -175,7 +189,9 @@ def test_short_horizon_is_infeasible_api_and_cli(paper, capsys, tmp_path):
 
 
 def test_include_angles_on_hand_made_sequences():
-    a = np.array([[1.0, 0, 0], [1.0, 0.1, 0], [0, 0, 0], [0, 1.0, 0], [0, 2.0, 0], [-1e-9, 1e-9, 0]])
+    a = np.array(
+        [[1.0, 0, 0], [1.0, 0.1, 0], [0, 0, 0], [0, 1.0, 0], [0, 2.0, 0], [-1e-9, 1e-9, 0]]
+    )
     theta = include_angles(a, threshold=1e-6)
     assert theta[0] == pytest.approx(math.atan(0.1))
     assert np.isnan(theta[1]) and np.isnan(theta[2])  # a zero node breaks the pair
@@ -196,7 +212,9 @@ def test_exact_meets_the_limit_where_wu2010_does_not(paper):
     assert np.nanmax(theta) <= scn.guidance.omega_max_rad_s * scn.guidance.Ts_s
     assert all(exact.summary["in_box"]) and exact.summary["consistent"]
     # it pays for the limit: no cheaper than the unlimited lower bound
-    assert exact.summary["delta_v_mps"] >= plan(scn, formulation="none").summary["delta_v_mps"] - 1e-9
+    assert (
+        exact.summary["delta_v_mps"] >= plan(scn, formulation="none").summary["delta_v_mps"] - 1e-9
+    )
 
 
 def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, paper):
@@ -221,9 +239,14 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
         if norms[k] > 1e-3 * A_MAX:
             angle = math.acos(np.clip(p.a[k] @ d0 / norms[k], -1, 1))
             assert angle <= (k + 1) * theta + 1e-6
-    assert p.summary["first_burn_angle_from_initial_axis_deg"] <= math.degrees(
-        (p.summary["first_burn_node"] + 1) * theta) + 1e-4
-    assert p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] - 1e-9 or formulation == "exact"
+    assert (
+        p.summary["first_burn_angle_from_initial_axis_deg"]
+        <= math.degrees((p.summary["first_burn_node"] + 1) * theta) + 1e-4
+    )
+    assert (
+        p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] - 1e-9
+        or formulation == "exact"
+    )
 
 
 @pytest.mark.parametrize(("formulation", "k"), [("none", 40), ("none", 170), ("wu2010", 20)])
@@ -241,7 +264,8 @@ def test_replan_from_a_flown_node_reproduces_the_tail(paper, formulation, k):
     assert np.max(np.abs(tail.a[k:] - first.a[k:])) < 1e-4 * A_MAX  # solver tolerance
     assert np.all(np.abs(tail.a[:k]) < 1e-9 * A_MAX)
     assert tail.summary["delta_v_mps"] == pytest.approx(
-        first.summary["delta_v_mps"] - 5.0 * np.linalg.norm(first.a[:k], axis=1).sum(), rel=1e-6)
+        first.summary["delta_v_mps"] - 5.0 * np.linalg.norm(first.a[:k], axis=1).sum(), rel=1e-6
+    )
 
 
 def test_replan_from_a_perturbed_start_is_consistent(paper):
@@ -257,7 +281,7 @@ def test_replan_from_a_perturbed_start_is_consistent(paper):
 
 def test_push_agrees_with_reference_integrator(paper):
     """The planner's fixed-step RK4 flight against DOP853 at tight tolerance (zoh thrust)."""
-    from formfly import Formation, propagate_relative
+    from formfly import propagate_relative
 
     f = Formation.from_scenario(paper)
     grid = Grid.build(f, 5.0, 40)
@@ -267,8 +291,29 @@ def test_push_agrees_with_reference_integrator(paper):
     ours = push(grid, x0, a, "zoh")
     ref = [x0]
     for k in range(40):
-        ref.append(propagate_relative(f, ref[-1], [grid.t[k], grid.t[k + 1]],
-                                      acceleration=lambda t, x, k=k: a[k])[-1])
+        ref.append(
+            propagate_relative(
+                f, ref[-1], [grid.t[k], grid.t[k + 1]], acceleration=lambda t, x, k=k: a[k]
+            )[-1]
+        )
     assert np.max(np.abs(ours - np.array(ref))[:, :3]) < 1e-7
     lin = discretize(grid, ours, a, "zoh")
     assert lin.Phi.shape == (40, 6, 6)
+
+
+def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch):
+    """A solver error on Clarabel is retried with ECOS on the same scaled problem."""
+    import cvxpy
+
+    real_solve = cvxpy.Problem.solve
+
+    def flaky(self, *args, solver=None, **kwargs):
+        if solver == "CLARABEL":
+            raise cvxpy.error.SolverError("simulated numerical failure")
+        return real_solve(self, *args, solver=solver, **kwargs)
+
+    monkeypatch.setattr(cvxpy.Problem, "solve", flaky)
+    p = plan(paper)
+    assert p.status == "optimal" and p.summary["solver"] == "ECOS"
+    assert p.summary["solver_attempts"] == [["CLARABEL", "solver_error"], ["ECOS", "optimal"]]
+    assert all(p.summary["in_box"])
