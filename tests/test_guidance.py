@@ -261,8 +261,8 @@ def test_replan_from_a_flown_node_reproduces_the_tail(paper, formulation, k):
     first = planner.plan()
     tail = planner.replan(first.x_flown[k], k_start=k)
     assert tail.status == "optimal"
-    assert np.max(np.abs(tail.a[k:] - first.a[k:])) < 1e-4 * A_MAX  # solver tolerance
-    assert np.all(np.abs(tail.a[:k]) < 1e-9 * A_MAX)
+    assert np.max(np.abs(tail.a[k:] - first.a[k:])) < 1e-3 * A_MAX  # solver tolerance 1e-7
+    assert np.all(np.abs(tail.a[:k]) < 1e-7 * A_MAX)
     assert tail.summary["delta_v_mps"] == pytest.approx(
         first.summary["delta_v_mps"] - 5.0 * np.linalg.norm(first.a[:k], axis=1).sum(), rel=1e-6
     )

@@ -155,6 +155,7 @@ class _Guidance(BaseModel):
     relaxation: Literal["wu2010", "none", "exact"] = "wu2010"
     control_hold: Literal["zoh", "foh"] = "zoh"
     respect_initial_attitude: bool = False
+    mode: Literal["mpc", "open-loop"] = "mpc"
 
 
 class _Attitude(BaseModel):
@@ -163,6 +164,8 @@ class _Attitude(BaseModel):
     G: Any = 0.02
     epsilon: Any = 0.008
     T_s: Positive = 0.5
+    rate_limit: bool = False
+    torque_max_Nm: Positive | None = None
 
     @field_validator("G")
     @classmethod
@@ -191,6 +194,11 @@ class _Attitude(BaseModel):
         return eps.tolist()
 
 
+class _Simulation(BaseModel):
+    model_config = _STRICT
+    step_s: Positive | None = None
+
+
 class _ScenarioFile(BaseModel):
     model_config = _STRICT
     name: Annotated[str, Field(min_length=1)] = "scenario"
@@ -199,6 +207,7 @@ class _ScenarioFile(BaseModel):
     deputy: _Deputy
     guidance: _Guidance = Field(default_factory=_Guidance)
     attitude: _Attitude = Field(default_factory=_Attitude)
+    simulation: _Simulation = Field(default_factory=_Simulation)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,6 +271,8 @@ class GuidanceSpec:
     control_hold: str = "zoh"
     #: First burns within reach of the initial body −x axis (ω_max per Ts of turning).
     respect_initial_attitude: bool = False
+    #: Closed loop: ``mpc`` (re-plan every Ts) or ``open-loop`` (fly the initial plan).
+    mode: str = "mpc"
 
     @property
     def t_f_s(self) -> float:
@@ -277,6 +288,17 @@ class AttitudeSpec:
     G: Array
     epsilon: Array
     T_s: float
+    #: Cap the approach rate so the body stays under ω_max (off in the paper).
+    rate_limit: bool = False
+    #: Per-axis torque bound, N m; None: unlimited (the paper).
+    torque_max_Nm: float | None = None
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Closed-loop integration: fixed RK4 step (s); None means T / 5."""
+
+    step_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -292,6 +314,7 @@ class Scenario:
     deputy: DeputySpec
     guidance: GuidanceSpec
     attitude: AttitudeSpec
+    simulation: SimulationSpec
     #: The scenario as written (file units) after overrides; the source of :meth:`with_overrides`.
     raw: dict = field(repr=False, compare=False)
     #: Where it came from: a file path or ``"<builtin>/NAME"``.
@@ -318,6 +341,7 @@ class Scenario:
             "deputy": plain(self.deputy),
             "guidance": plain(self.guidance),
             "attitude": plain(self.attitude),
+            "simulation": plain(self.simulation),
         }
 
 
@@ -372,8 +396,24 @@ def _error_from_pydantic(exc: ValidationError, raw: dict) -> ScenarioError:
     return ScenarioError(key, value, msg[0].lower() + msg[1:])
 
 
+def _divides(whole: float, part: float) -> bool:
+    ratio = whole / part
+    return abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio) and round(ratio) >= 1
+
+
 def _check_physics(model: _ScenarioFile) -> None:
-    """Checks that involve more than one key: perigee above the Earth's surface."""
+    """Checks that involve more than one key: perigee above the Earth's surface, and rates that
+    nest (the attitude period divides Ts, the integration step divides the attitude period)."""
+    T, Ts = model.attitude.T_s, model.guidance.Ts_s
+    if not _divides(Ts, T):
+        raise ScenarioError(
+            "attitude.T_s", T, f"must divide guidance.Ts_s = {Ts} a whole number of times"
+        )
+    step = model.simulation.step_s
+    if step is not None and not _divides(T, step):
+        raise ScenarioError(
+            "simulation.step_s", step, f"must divide attitude.T_s = {T} a whole number of times"
+        )
     for section in ("chief", "target"):
         orbit: _Orbit = getattr(model, section)
         perigee_m = orbit.a_km * 1e3 * (1.0 - orbit.e)
@@ -427,13 +467,17 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             relaxation=g.relaxation,
             control_hold=g.control_hold,
             respect_initial_attitude=g.respect_initial_attitude,
+            mode=g.mode,
         ),
         attitude=AttitudeSpec(
             k=att.k,
             G=np.array(att.G, dtype=float),
             epsilon=np.array(att.epsilon, dtype=float),
             T_s=att.T_s,
+            rate_limit=att.rate_limit,
+            torque_max_Nm=att.torque_max_Nm,
         ),
+        simulation=SimulationSpec(step_s=model.simulation.step_s),
         raw=copy.deepcopy(raw),
         source=source,
     )

@@ -33,6 +33,9 @@ def cross_matrix(w: ArrayLike) -> Array:
     (..., 3, 3) ndarray
     """
     w = np.asarray(w, dtype=float)
+    if w.ndim == 1:  # one vector: plain floats, no stacking overhead
+        x, y, z = w.tolist()
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     z = np.zeros_like(w[..., 0])
     return np.stack(
         [
@@ -59,6 +62,14 @@ def attitude_matrix(q: ArrayLike) -> Array:
     (..., 3, 3) ndarray
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:  # one quaternion: the matrix written out
+        q1, q2, q3, q4 = q.tolist()
+        d = q4 * q4 - q1 * q1 - q2 * q2 - q3 * q3
+        return np.array([
+            [d + 2 * q1 * q1, 2 * (q1 * q2 + q4 * q3), 2 * (q1 * q3 - q4 * q2)],
+            [2 * (q2 * q1 - q4 * q3), d + 2 * q2 * q2, 2 * (q2 * q3 + q4 * q1)],
+            [2 * (q3 * q1 + q4 * q2), 2 * (q3 * q2 - q4 * q1), d + 2 * q3 * q3],
+        ])  # fmt: skip
     v = q[..., :3]
     s = q[..., 3]
     eye = np.eye(3)
@@ -119,6 +130,15 @@ def quat_product(p: ArrayLike, q: ArrayLike) -> Array:
     """
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
+    if p.ndim == 1 and q.ndim == 1:
+        p1, p2, p3, p4 = p.tolist()
+        q1, q2, q3, q4 = q.tolist()
+        return np.array([
+            p4 * q1 + q4 * p1 - (p2 * q3 - p3 * q2),
+            p4 * q2 + q4 * p2 - (p3 * q1 - p1 * q3),
+            p4 * q3 + q4 * p3 - (p1 * q2 - p2 * q1),
+            p4 * q4 - (p1 * q1 + p2 * q2 + p3 * q3),
+        ])  # fmt: skip
     pv, ps = p[..., :3], p[..., 3:]
     qv, qs = q[..., :3], q[..., 3:]
     vec = ps * qv + qs * pv - np.cross(pv, qv)

@@ -41,7 +41,7 @@ from formfly.guidance.discretize import (
     n_controls,
     push,
 )
-from formfly.guidance.program import ProgramData, ProgramSolution, Scaling, get_program, solve
+from formfly.guidance.program import ProgramData, ProgramSolution, Scaling, solve
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -190,7 +190,12 @@ class PlanOptions:
     box_fraction: float = 0.999
     scaling: Scaling = field(default_factory=Scaling)
     solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
-    #: On infeasibility, search the shortest feasible N (CLI: yes; studies: no).
+    #: ``fuel`` (the paper's) or ``miss``: the closest approach to the box when it is out of
+    #: reach (the closed loop's last resort); its plans are judged on consistency alone.
+    objective: str = "fuel"
+    #: On infeasibility, say which limit binds (extra solves; the MPC loop skips it) ...
+    diagnose: bool = True
+    #: ... and search the shortest feasible N (CLI: yes; studies: no).
     suggest_horizon: bool = True
 
 
@@ -273,8 +278,8 @@ class Planner:
         return data
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
-        program = get_program(self.n, self.hold, form, self.respect)
-        return solve(program, data, self.options.scaling, self.options.solvers)
+        shape = (self.n, self.hold, form, self.respect, self.options.objective)
+        return solve(shape, data, self.options.scaling, self.options.solvers)
 
     def _violations(self, a: Array) -> int:
         theta = include_angles(a, self.threshold)
@@ -453,7 +458,9 @@ class Planner:
 
     # -- helpers ---------------------------------------------------------------------------------
     def _consistent(self, x_flown_N: Array, gap: Array) -> bool:
-        in_box = np.all(np.abs(x_flown_N - self.desired[-1]) <= self.box)
+        in_box = self.options.objective == "miss" or np.all(
+            np.abs(x_flown_N - self.desired[-1]) <= self.box
+        )
         return bool(in_box and np.all(np.abs(gap) <= self.box / 10.0))
 
     def _done(self, history, form, consistent, violations, objective) -> bool:
@@ -484,7 +491,7 @@ class Planner:
         if solution is None or solution.status != "optimal":
             status = solution.status if solution else "solver_error"
             message = ""
-            if status == "infeasible":
+            if status == "infeasible" and self.options.diagnose:
                 message = self.diagnose_infeasible(x0, d0, k_start)
             summary = {
                 "status": status,
@@ -573,8 +580,8 @@ class Planner:
             )
         )
         data = self._data(tmap, None, form, d0, k_start, None, 0)
-        program = get_program(self.n, self.hold, form, respect)
-        return solve(program, data, self.options.scaling, self.options.solvers).status == "optimal"
+        shape = (self.n, self.hold, form, respect, "fuel")
+        return solve(shape, data, self.options.scaling, self.options.solvers).status == "optimal"
 
     def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:
         """One line: which limit binds, and the shortest feasible horizon at the given Ts."""

@@ -19,8 +19,8 @@ Formulation, scaling and solver choice are separate steps:
      point this is the include-angle limit itself, and the planner iterates to one;
    * ``none``: no direction-rate limit (the fuel lower bound);
    * optionally (``respect_initial_attitude``) cos((k+1) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
-     nodes (while the half-angle is below 90°): node k lies in the cone the body can reach from
-     its initial −x axis d₀ by t_{k+1};
+     nodes (while the half-angle is at most 75°): node k lies in the cone the body can reach
+     from its initial −x axis d₀ by t_{k+1};
    * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
    * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
 
@@ -44,8 +44,23 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 FORMULATIONS = ("wu2010", "none", "exact")
+#: ``fuel``: Σ σ (the paper's); ``miss``: the smallest terminal error (in boxes), when the box
+#: itself cannot be reached (the closed loop's last resort).
+OBJECTIVES = ("fuel", "miss")
+#: The initial-attitude cones stop at this half-angle: wider ones are nearly half-spaces, whose
+#: sec(half-angle) coefficients ruin the conditioning, and constrain little.
+INITIAL_CONE_MAX = math.radians(75.0)
+#: Weight of the fuel (per node, in a_max Δt) against the miss (in boxes) in ``miss``.
+MISS_FUEL_WEIGHT = 1e-3
 #: Solvers tried in order; the first is the default, the next ones the fallback.
 SOLVERS = ("CLARABEL", "ECOS")
+#: Solver settings. In program units (100 m, 0.1 m/s, a_max) a feasibility tolerance of 1e-7 is
+#: 10 µm and 10 µm/s at the terminal box — 5000 and 40 times inside it. Clarabel's default 1e-8
+#: stalls at ~5e-8 on the terminal rows (a box 5e-5 of the drift it must cancel) and reports
+#: "almost solved" on feasible, well-posed plans.
+SOLVER_OPTIONS: dict[str, dict[str, float]] = {
+    "CLARABEL": {"tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
+}
 
 
 @dataclass(frozen=True)
@@ -81,7 +96,7 @@ class ProgramSolution:
     status: str
     a: Array | None  #: (n, 3) m/s²
     sigma: Array | None  #: (n,) m/s²
-    objective: float  #: Σ w_k Δt σ_k, m/s
+    objective: float  #: Σ w_k Δt σ_k, m/s (the fuel part, whatever the program's objective)
     solver: str
     solve_time_s: float
     attempts: list[tuple[str, str]]
@@ -90,10 +105,19 @@ class ProgramSolution:
 class SocpProgram:
     """The parametrized SOCP for one shape (nodes, hold, formulation, initial-attitude flag)."""
 
-    def __init__(self, n: int, hold: str, formulation: str, respect_initial_attitude: bool):
+    def __init__(
+        self,
+        n: int,
+        hold: str,
+        formulation: str,
+        respect_initial_attitude: bool,
+        objective: str = "fuel",
+    ):
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {FORMULATIONS}, not {formulation!r}")
-        self.n, self.hold, self.formulation = n, hold, formulation
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, not {objective!r}")
+        self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
         self.respect_initial_attitude = respect_initial_attitude
         u = cp.Variable(3 * n, name="a_scaled")
         a = cp.reshape(u, (n, 3), order="C")
@@ -107,12 +131,15 @@ class SocpProgram:
         self.weights = weights
         # σ̃ ≤ 1 on live nodes, 0 on nodes already flown (a re-plan mid-maneuver)
         self.sigma_max = cp.Parameter(n, nonneg=True, name="sigma_max")
-        cons = [
-            cp.SOC(sigma, a, axis=1),
-            sigma <= self.sigma_max,
-            cp.abs(self.G @ u + self.h) <= self.box,
-        ]
-        objective = weights @ sigma
+        if objective == "fuel":
+            terminal = cp.abs(self.G @ u + self.h) <= self.box
+            objective = weights @ sigma
+        else:
+            # the closest approach: the terminal error in units of the box, fuel as tie-break
+            miss = cp.Variable(nonneg=True, name="miss_in_boxes")
+            terminal = cp.abs(self.G @ u + self.h) <= self.box * miss
+            objective = miss + MISS_FUEL_WEIGHT * (weights @ sigma) / n
+        cons = [cp.SOC(sigma, a, axis=1), sigma <= self.sigma_max, terminal]
         if formulation == "wu2010":
             self.c_pair = cp.Parameter(nonneg=True, name="sqrt(1-kappa/2)/sqrt2")
             # a pair whose earlier node is already flown (held at 0) is not the program's to
@@ -145,7 +172,7 @@ class SocpProgram:
                 self.frames.append((U, F, H))
         if respect_initial_attitude:
             # |ã_k| ≤ sec((j+1)θ) d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start: rows D0 = sec((j+1)θ) d₀ᵀ,
-            # w = 0 while (j+1)θ < 90°; D0 = 0, w = 1 (nothing new) elsewhere
+            # w = 0 while (j+1)θ ≤ 75°; D0 = 0, w = 1 (nothing new) elsewhere
             self.D0 = cp.Parameter((n, 3), name="initial_axis_over_cos")
             self.W0 = cp.Parameter(n, nonneg=True, name="initial_cone_off")
             lhs0 = cp.sum(cp.multiply(self.D0, a), axis=1) + cp.multiply(self.W0, sigma)
@@ -177,7 +204,7 @@ class SocpProgram:
             self.penalty.value = data.penalty
         if self.respect_initial_attitude:
             half = (np.arange(self.n) - data.k_start + 1) * data.theta_max
-            cone = live & (half < math.pi / 2.0)
+            cone = live & (half <= INITIAL_CONE_MAX)
             sec = np.where(cone, 1.0 / np.cos(np.where(cone, half, 0.0)), 0.0)
             self.D0.value = sec[:, None] * np.asarray(data.d0, dtype=float)[None, :]
             self.W0.value = (~cone).astype(float)
@@ -193,9 +220,20 @@ def _normals(e: Array) -> tuple[Array, Array]:
 
 
 @lru_cache(maxsize=64)
-def get_program(n: int, hold: str, formulation: str, respect_initial_attitude: bool) -> SocpProgram:
-    """The cached program of one shape: canonicalized on first use, re-used afterwards."""
-    return SocpProgram(n, hold, formulation, respect_initial_attitude)
+def get_program(
+    n: int,
+    hold: str,
+    formulation: str,
+    respect_initial_attitude: bool,
+    objective: str = "fuel",
+    solver: str = SOLVERS[0],
+) -> SocpProgram:
+    """The cached program of one shape and solver: canonicalized on first use, re-used after.
+
+    One instance per solver, because CVXPY keeps a single solving chain per problem: switching
+    solvers on one instance would canonicalize it again on every switch.
+    """
+    return SocpProgram(n, hold, formulation, respect_initial_attitude, objective)
 
 
 def _solver_time(problem: cp.Problem, wall: float) -> float:
@@ -206,12 +244,20 @@ def _solver_time(problem: cp.Problem, wall: float) -> float:
 
 
 def solve(
-    program: SocpProgram,
+    shape: tuple[int, str, str, bool, str],
     data: ProgramData,
     scaling: Scaling | None = None,
     solvers: tuple[str, ...] = SOLVERS,
 ) -> ProgramSolution:
-    """Solve the program for one data set, falling back to the next solver on a numerical failure.
+    """Solve the program of a shape for one data set; on a numerical failure, the next solver.
+
+    Parameters
+    ----------
+    shape : (n, hold, formulation, respect_initial_attitude, objective)
+    data : ProgramData
+    scaling : Scaling, optional
+    solvers : tuple of str
+        Tried in order until one answers ``optimal`` or ``infeasible``.
 
     Returns
     -------
@@ -220,18 +266,20 @@ def solve(
         succeeded; ``solver`` names the one that answered.
     """
     scaling = scaling or Scaling()
-    program.set_data(data, scaling)
     attempts: list[tuple[str, str]] = []
     total = 0.0
-    status, solver = "solver_error", solvers[0]
+    status, solver, program = "solver_error", solvers[0], None
     for solver in solvers:
+        program = get_program(*shape, solver)
+        program.set_data(data, scaling)
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings():
-                warnings.simplefilter(
-                    "ignore"
-                )  # cvxpy warns on inaccurate solutions; we report them
-                program.problem.solve(solver=solver, warm_start=False)
+                # cvxpy warns on inaccurate solutions; the status says so and is reported
+                warnings.simplefilter("ignore")
+                program.problem.solve(
+                    solver=solver, warm_start=False, **SOLVER_OPTIONS.get(solver, {})
+                )
             status = str(program.problem.status)
         except cp.error.SolverError:
             status = "solver_error"
@@ -243,5 +291,5 @@ def solve(
         return ProgramSolution(status, None, None, math.nan, solver, total, attempts)
     a = np.asarray(program.a.value, dtype=float) * data.a_max
     sigma = np.maximum(np.asarray(program.sigma.value, dtype=float), 0.0) * data.a_max
-    objective = float(program.weights @ sigma) * data.dt
-    return ProgramSolution("optimal", a, sigma, objective, solver, total, attempts)
+    fuel = float(program.weights @ sigma) * data.dt
+    return ProgramSolution("optimal", a, sigma, fuel, solver, total, attempts)
