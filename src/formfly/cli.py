@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("plan", help="the fuel-optimal SOCP plan only")
     _scenario_args(p)
     _out_arg(p)
+    p = commands.add_parser("run", help="plan and closed-loop simulation (paper Fig. 3-10)")
+    _scenario_args(p)
+    _out_arg(p)
     return parser
 
 
@@ -113,6 +116,44 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from formfly.figures import run_figures
+    from formfly.output import write_json, write_table
+    from formfly.report import format_run, write_report_html
+    from formfly.simulation import TRAJECTORY_COLUMNS, InfeasiblePlan, simulate
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario)
+    # a bar on stderr once the run has taken two seconds (tqdm's delay)
+    with tqdm(
+        total=1,
+        desc=f"formfly run {scenario.name}",
+        unit="step",
+        delay=2.0,
+        file=sys.stderr,
+        leave=False,
+    ) as bar:
+
+        def progress(step: int, total: int) -> None:
+            bar.total = total
+            bar.update(step - bar.n)
+
+        try:
+            result = simulate(scenario, progress=progress)
+        except InfeasiblePlan as exc:
+            write_json(out / "summary.json", {"plan": exc.plan.summary})
+            print(f"formfly: infeasible: {exc.plan.message or exc.plan.status}", file=sys.stderr)
+            return EXIT_INFEASIBLE
+    write_json(out / "summary.json", result.summary)
+    write_table(out / "trajectory.csv", TRAJECTORY_COLUMNS, result.trajectory)
+    figures = run_figures(result, out)
+    write_report_html(out / "report.html", result.summary, figures)
+    _emit(result.summary, args.json, format_run(result.summary, out))
+    return EXIT_OK
+
+
 PLAN_CSV_HEADER = [
     "t_s",
     "x_m",
@@ -127,7 +168,7 @@ PLAN_CSV_HEADER = [
     "sigma_mps2",
 ]
 
-_COMMANDS = {"describe": _cmd_describe, "plan": _cmd_plan}
+_COMMANDS = {"describe": _cmd_describe, "plan": _cmd_plan, "run": _cmd_run}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

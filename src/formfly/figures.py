@@ -134,3 +134,221 @@ def plan_figures(plan: Plan, out: Path) -> list[Path]:
         plan_thrust_magnitude(plan, out / "plan_thrust_magnitude.png"),
         plan_include_angle(plan, out / "plan_include_angle.png"),
     ]
+
+
+# --- closed-loop run (Fig. 3–10) ---------------------------------------------------------------
+
+
+def _run_xyz(run, prefix: str) -> np.ndarray:
+    from formfly.simulation import TRAJECTORY_COLUMNS
+
+    names = {
+        "r": ["x_m", "y_m", "z_m"],
+        "v": ["vx_mps", "vy_mps", "vz_mps"],
+        "a": ["ax_mps2", "ay_mps2", "az_mps2"],
+        "qe": ["qe1", "qe2", "qe3", "qe4"],
+        "we": ["wex_radps", "wey_radps", "wez_radps"],
+    }[prefix]
+    return run.trajectory[:, [TRAJECTORY_COLUMNS.index(n) for n in names]]
+
+
+def run_trajectory_3d(run, path: Path, arrows: int = 40) -> Path:
+    """Fig. 3: the flown relative trajectory in RM with the applied thrust as arrows."""
+    fig = plt.figure(figsize=(7.0, 6.0))
+    ax = fig.add_subplot(projection="3d")
+    r, d, a = _run_xyz(run, "r"), run.desired, _run_xyz(run, "a")
+    ax.plot(d[:, 0], d[:, 1], d[:, 2], "--", color="0.5", lw=1.0, label="desired $r_d(t)$")
+    ax.plot(r[:, 0], r[:, 1], r[:, 2], color="C0", lw=1.6, label="flown")
+    ax.scatter(*r[0], color="C2", s=30, label="start")
+    ax.scatter(*d[-1, :3], color="C3", marker="x", s=40, label="target at $t_f$")
+    norms = np.linalg.norm(a, axis=1)
+    on = np.flatnonzero(norms > 1e-3 * max(norms.max(), 1e-30))
+    if on.size:
+        pick = on[:: max(1, on.size // arrows)]
+        scale = 0.08 * np.ptp(r, axis=0).max() / norms.max()
+        ax.quiver(
+            r[pick, 0],
+            r[pick, 1],
+            r[pick, 2],
+            a[pick, 0] * scale,
+            a[pick, 1] * scale,
+            a[pick, 2] * scale,
+            color="C1",
+            lw=0.8,
+            label="applied thrust",
+        )
+    ax.set_xlabel("x (radial), m")
+    ax.set_ylabel("y (along-track), m")
+    ax.set_zlabel("z (normal), m")
+    ax.set_title(f"Relative trajectory, closed loop ({run.summary['guidance_mode']})")
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def _tracking(run, path: Path, which: str) -> Path:
+    """Fig. 4 / 5: actual minus desired relative position or velocity, and the last 10 %."""
+    g = run.scenario.guidance
+    idx = slice(0, 3) if which == "r" else slice(3, 6)
+    err = run.trajectory[:, 1:7][:, idx] - run.desired[:, idx]
+    scale, unit = (1.0, "m") if which == "r" else (1e3, "mm/s")
+    box = (g.box_position_m if which == "r" else g.box_velocity_mps) * scale
+    t = run.t
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(10.0, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    tail = t >= 0.9 * t[-1]
+    for i, name in enumerate("xyz"):
+        ax.plot(t, err[:, i] * scale, label=f"$\\delta {name}$")
+        zoom.plot(t[tail], err[tail, i] * scale, label=f"$\\delta {name}$")
+    zoom.axhspan(-box, box, color="C2", alpha=0.12, label="terminal box")
+    zoom.set_ylim(-8 * box, 8 * box)
+    for a in (ax, zoom):
+        a.set_xlabel("t, s")
+        a.grid(alpha=0.3)
+    quantity = "position" if which == "r" else "velocity"
+    ax.set_ylabel(f"{quantity} error, {unit}")
+    ax.set_title(f"Relative {quantity} tracking error (actual - desired)")
+    zoom.set_title("last 10 % of the maneuver")
+    zoom.legend(fontsize=8, loc="upper left")
+    return _save(fig, path)
+
+
+def run_position_error(run, path: Path) -> Path:
+    """Fig. 4: relative position tracking error."""
+    return _tracking(run, path, "r")
+
+
+def run_velocity_error(run, path: Path) -> Path:
+    """Fig. 5: relative velocity tracking error."""
+    return _tracking(run, path, "v")
+
+
+def run_target_quaternion(run, path: Path) -> Path:
+    """Fig. 6: the target quaternion q̄_e (BF relative to RM)."""
+    qe = _run_xyz(run, "qe")
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    for i in range(4):
+        ax.plot(run.t, qe[:, i], label=f"$q_{{e{i + 1}}}$")
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("target quaternion")
+    ax.set_title("Target attitude $\\bar q_e$ (scalar last, relative to RM)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def run_target_rate(run, path: Path) -> Path:
+    """Fig. 7: the target's inertial angular velocity ω_e (target axes)."""
+    we = np.degrees(_run_xyz(run, "we"))
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    for i, name in enumerate("xyz"):
+        ax.plot(run.t, we[:, i], label=f"$\\omega_{{e{name}}}$")
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("target angular velocity, deg/s")
+    ax.set_title("Target angular velocity $\\omega_e$ (inertial, target axes)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def run_thrust_components(run, path: Path) -> Path:
+    """Fig. 8: the implemented thrust acceleration, RM components."""
+    a = _run_xyz(run, "a") * 1e3
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    for i, name in enumerate("xyz"):
+        ax.step(run.t, a[:, i], where="post", label=f"$a_{name}$")
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("thrust acceleration, mm/s$^2$")
+    ax.set_title("Implemented thrust acceleration (along the actual body -x axis)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def run_thrust_magnitude(run, path: Path) -> Path:
+    """Fig. 9: the implemented thrust magnitude against a_max."""
+    a_max = run.scenario.guidance.a_max_mps2
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    ax.step(run.t, np.linalg.norm(_run_xyz(run, "a"), axis=1) * 1e3, where="post", label="|a|")
+    ax.axhline(a_max * 1e3, color="C3", lw=1.0, label="$a_{max}$")
+    ax.set_ylim(0.0, a_max * 1.15e3)
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("thrust acceleration, mm/s$^2$")
+    ax.set_title("Implemented thrust magnitude")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper center")
+    return _save(fig, path)
+
+
+def run_include_angle(run, path: Path) -> Path:
+    """Fig. 10: the include angle between the implemented thrust at successive nodes."""
+    g = run.scenario.guidance
+    per_node = round(g.Ts_s / run.scenario.attitude.T_s)
+    a = _run_xyz(run, "a")[:-1:per_node]
+    theta = np.degrees(include_angles(a, 1e-3 * g.a_max_mps2))
+    t = run.t[:-1:per_node][1:]
+    limit = math.degrees(g.omega_max_rad_s * g.Ts_s)
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    ax.plot(t, theta, "o", ms=3, label="include angle (both burning)")
+    ax.axhline(limit, color="C3", lw=1.0, label=r"$\omega_{max} T_s$")
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("include angle, deg")
+    ax.set_title("Include angle of the implemented thrust")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def run_attitude_tracking(run, path: Path) -> Path:
+    """Pointing error while thrusting, tracking error and body rate against ω_max."""
+    from formfly.simulation import TRAJECTORY_COLUMNS as C
+
+    tr = run.trajectory
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=True)
+    ax.semilogy(
+        run.t,
+        np.maximum(tr[:, C.index("tracking_error_deg")], 1e-4),
+        lw=1.0,
+        label="body vs target",
+    )
+    mass = run.scenario.deputy.mass_kg
+    thrusting = tr[:, C.index("thrust_N")] > 1e-3 * run.scenario.guidance.a_max_mps2 * mass
+    ax.semilogy(
+        run.t[thrusting],
+        np.maximum(tr[thrusting, C.index("pointing_error_deg")], 1e-4),
+        ".",
+        ms=2,
+        label="thrust axis vs commanded (while thrusting)",
+    )
+    ax.set_ylabel("angle, deg")
+    ax.set_title("Attitude tracking and thrust pointing")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    bx.plot(run.t, tr[:, C.index("body_rate_deg_s")], lw=1.0, label="|omega| body")
+    bx.axhline(
+        math.degrees(run.scenario.guidance.omega_max_rad_s),
+        color="C3",
+        lw=1.0,
+        label=r"$\omega_{max}$",
+    )
+    bx.set_xlabel("t, s")
+    bx.set_ylabel("body rate, deg/s")
+    bx.grid(alpha=0.3)
+    bx.legend(fontsize=8)
+    return _save(fig, path)
+
+
+RUN_FIGURES = {
+    "fig03_trajectory_3d": run_trajectory_3d,
+    "fig04_position_error": run_position_error,
+    "fig05_velocity_error": run_velocity_error,
+    "fig06_target_quaternion": run_target_quaternion,
+    "fig07_target_angular_velocity": run_target_rate,
+    "fig08_thrust_components": run_thrust_components,
+    "fig09_thrust_magnitude": run_thrust_magnitude,
+    "fig10_include_angle": run_include_angle,
+    "attitude_tracking": run_attitude_tracking,
+}
+
+
+def run_figures(run, out: Path) -> list[Path]:
+    """The paper's Fig. 3–10 of a closed-loop run, and the attitude-tracking figure."""
+    return [draw(run, out / f"{name}.png") for name, draw in RUN_FIGURES.items()]

@@ -43,3 +43,66 @@ def format_plan(s: dict[str, Any], out: Path | None = None) -> str:
     if out is not None:
         lines.append(f"  files in          {out}")
     return "\n".join(lines)
+
+
+def format_run(s: dict[str, Any], out: Path | None = None) -> str:
+    """Run summary as a short table."""
+    p = s["plan"]
+    box = "all axes" if all(s["in_box"]) else f"NOT all axes {s['in_box']}"
+    lines = [
+        f"run: {s['guidance_mode']}  ({p['formulation']}, {p['control_hold']}, N = {p['N']}, "
+        f"Ts = {p['Ts_s']:g} s; {s['integrator']})",
+        f"  terminal error    r {_vec(s['terminal_position_error_m'], 100.0, '+.3f')} cm   "
+        f"v {_vec(s['terminal_velocity_error_mps'], 1e3, '+.4f')} mm/s",
+        f"  in box            {box}",
+        f"  delta-v           {s['delta_v_mps']:.6f} m/s applied, first plan "
+        f"{p['delta_v_mps']:.6f} m/s (x{s['delta_v_plan_ratio']:.4f})",
+        f"  body rate         max {s['max_body_rate_deg_s']:.3f} deg/s (omega_max "
+        f"{s['omega_max_deg_s']:g} deg/s, rate limit {'on' if s['rate_limit'] else 'off'})",
+        f"  pointing error    max {s['max_pointing_error_deg']:.3f} deg, mean "
+        f"{s['mean_pointing_error_deg']:.3f} deg while thrusting",
+        f"  re-plans          {s['replans']} ({s['replan_failures']} failed, fallbacks "
+        f"{s['replan_fallbacks'] or 'none'})",
+        f"  wall time         {s['wall_time_s']:.2f} s",
+    ]
+    lines += [f"  note: {n}" for n in s.get("notes", [])]
+    if out is not None:
+        lines.append(f"  files in          {out}")
+    return "\n".join(lines)
+
+
+def write_report_html(path: Path, summary: dict[str, Any], figures: list[Path]) -> Path:
+    """One self-contained page: the summary table and the figures (linked, same folder)."""
+    import html
+
+    def rows(d: dict[str, Any], prefix: str = "") -> list[str]:
+        out = []
+        for k, v in d.items():
+            if isinstance(v, dict) and k != "replan_fallbacks":
+                out += rows(v, f"{prefix}{k}.")
+            elif k not in ("history",):
+                out.append(
+                    f"<tr><th>{html.escape(prefix + k)}</th><td>{html.escape(str(v))}</td></tr>"
+                )
+        return out
+
+    verdict = "inside" if all(summary["in_box"]) else "outside"
+    body = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>formfly run</title>",
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}"
+        "table{border-collapse:collapse;font-size:13px}"
+        "th,td{border:1px solid #ccc;padding:2px 6px;text-align:left}"
+        "img{max-width:100%;margin:1em 0;border:1px solid #eee}</style></head><body>",
+        f"<h1>formfly run — {html.escape(summary['plan'].get('formulation', ''))}, "
+        f"{html.escape(summary['guidance_mode'])}</h1>",
+        f"<p>Terminal state <b>{verdict}</b> the box. Wu et al., Aerosp. Sci. Technol. 14 (2010), "
+        "Fig. 3–10 as reproduced by formfly.</p>",
+        "<table>",
+        *rows(summary),
+        "</table>",
+    ]
+    for fig in figures:
+        body.append(f"<h3>{html.escape(fig.stem)}</h3><img src='{html.escape(fig.name)}'>")
+    body.append("</body></html>")
+    path.write_text("\n".join(body), encoding="utf-8")
+    return path

@@ -158,7 +158,8 @@ def rv_to_elements(
     a = 1.0 / (2.0 / rn - v2 / mu)
     e_vec = ((v2 - mu / rn)[..., None] * r - np.sum(r * v, axis=-1)[..., None] * v) / mu
     e = np.linalg.norm(e_vec, axis=-1)
-    i = np.arccos(np.clip(h_hat[..., 2], -1.0, 1.0))
+    # atan2, not arccos(h_z / h): arccos loses the inclination of a near-equatorial orbit
+    i = np.arctan2(np.hypot(h[..., 0], h[..., 1]), h[..., 2])
     node = np.stack([-h[..., 1], h[..., 0], np.zeros_like(hn)], axis=-1)
     node_n = np.linalg.norm(node, axis=-1)
     equatorial = node_n < tol * hn

@@ -1,0 +1,266 @@
+"""Pointing, the sliding-mode tracker and the closed loop (SPEC §6–7)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formfly import Formation
+from formfly.attitude import PointingSchedule, SlidingModeController, align_minus_x
+from formfly.attitude.pointing import TargetState
+from formfly.cli import main
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis, xi_matrix
+from formfly.simulation import TRAJECTORY_COLUMNS, _rk4_coupled, simulate
+
+unit = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1)
+quat = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1)
+
+
+@given(quat, unit)
+def test_target_points_minus_x_along_command_by_the_smallest_rotation(q_prev, d):
+    q_prev = np.array(q_prev) / np.linalg.norm(q_prev)
+    d = np.array(d) / np.linalg.norm(d)
+    q = align_minus_x(q_prev, d)
+    assert np.allclose(body_minus_x_axis(q), d, atol=1e-9)
+    # the slew is the smallest rotation: its angle equals the angle between the two −x axes
+    slew = attitude_matrix(q) @ attitude_matrix(q_prev).T
+    angle = math.acos(np.clip((np.trace(slew) - 1) / 2, -1, 1))
+    between = math.acos(np.clip(body_minus_x_axis(q_prev) @ d, -1, 1))
+    assert angle == pytest.approx(between, abs=1e-6)
+
+
+@pytest.fixture(scope="module")
+def paper_schedule(paper, paper_formation):
+    from formfly.guidance import plan
+
+    p = plan(paper)
+    return PointingSchedule(
+        p.t,
+        p.a,
+        p.hold,
+        1e-3 * 0.002,
+        paper.deputy.q0,
+        0.0,
+        paper_formation.chief,
+        0.8 * paper.guidance.omega_max_rad_s,
+    )
+
+
+def test_target_rate_matches_finite_difference(paper_formation, paper_schedule):
+    """ω_e and ω̇_e are the derivatives of q̄_e(t), the RM frame's rotation included."""
+    chief = paper_formation.chief
+    z = np.array([0.0, 0.0, 1.0])
+    h = 1e-3
+    for t in np.linspace(0.7, 997.0, 53):
+        tgt = paper_schedule.at(t)
+        qp, qm = paper_schedule.at(t + h).q, paper_schedule.at(t - h).q
+        q_dot = (qp - qm) / (2 * h)
+        # q̄̇ = ½ Ξ(q̄)(ω_e − M ẑ ω_o)  ⇒  ω_e = 2 Ξᵀ q̄̇ + M ẑ ω_o
+        w_fd = 2 * xi_matrix(tgt.q).T @ q_dot + attitude_matrix(tgt.q) @ z * chief.radial(t)[1]
+        assert np.allclose(w_fd, tgt.omega, atol=1e-8), t
+        wd_fd = (paper_schedule.at(t + h).omega - paper_schedule.at(t - h).omega) / (2 * h)
+        assert np.allclose(wd_fd, tgt.omega_dot, atol=1e-7), t
+    assert paper_schedule.max_slew_rate() <= 0.8 * math.radians(0.8) * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("rate_limit", [False, True])
+def test_controller_brings_a_90_degree_error_to_a_tenth_of_a_degree(
+    paper, paper_formation, rate_limit
+):
+    """A target fixed in the turning RM frame, 90° away. With the paper's gains the body turns
+    at k|δq| ≈ 2.4°/s on the sliding surface, over ω_max; the rate limit keeps it under."""
+    chief = paper_formation.chief
+    J = paper.deputy.inertia_kgm2
+    omega_max = math.radians(0.8)
+    ctrl = SlidingModeController(
+        0.06, 0.02 * np.eye(3), np.full(3, 0.008), J, omega_max=omega_max if rate_limit else None
+    )
+    q0 = np.array([0.0, 0.0, 0.0, 1.0])
+    qe = np.r_[
+        np.array([1.0, 1.0, 0.0]) / math.sqrt(2) * math.sin(math.pi / 4), math.cos(math.pi / 4)
+    ]
+    z = np.array([0.0, 0.0, 1.0])
+    X = np.r_[np.zeros(6), q0, attitude_matrix(q0) @ z * chief.radial(0.0)[1]].tolist()
+    T = 0.5
+    w_peak = 0.0
+    for j in range(int(500 / T)):
+        t = j * T
+        _, w_o, wd_o = chief.radial(t)
+        M = attitude_matrix(qe)
+        target = TargetState(qe, M @ z * w_o, M @ z * wd_o, body_minus_x_axis(qe), np.zeros(3))
+        out = ctrl(np.array(X[6:10]), np.array(X[10:13]), target, w_o)
+        if j == 0:
+            assert math.degrees(out.error_angle) == pytest.approx(90.0, abs=1e-6)
+        X, peak = _rk4_coupled(
+            X, 0.0, out.torque.tolist(), t, T / 5, 5, chief, 200.0, J.tolist(),
+            np.linalg.inv(J).tolist(), paper_formation.mu,
+        )  # fmt: skip
+        w_peak = max(w_peak, peak)
+    assert math.degrees(out.error_angle) < 0.1
+    assert np.all(np.abs(out.s) <= 0.008)
+    if rate_limit:
+        assert w_peak <= omega_max
+    else:
+        assert w_peak > 2.0 * omega_max
+
+
+def test_torque_free_plant_conserves_momentum(paper, paper_formation):
+    """The closed loop's fixed-step RK4 plant, torque- and thrust-free, for 1000 s."""
+    chief = paper_formation.chief
+    J = paper.deputy.inertia_kgm2
+    X = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps, paper.deputy.q0, 0.02, -0.03, 0.05].tolist()
+
+    def momentum(t, X):
+        C = paper_formation.chief_state(t).rm_matrix
+        return C.T @ attitude_matrix(np.array(X[6:10])).T @ J @ np.array(X[10:13])
+
+    H0, E0 = momentum(0.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
+    for j in range(2000):
+        X, _ = _rk4_coupled(
+            X,
+            0.0,
+            [0.0, 0.0, 0.0],
+            j * 0.5,
+            0.1,
+            5,
+            chief,
+            200.0,
+            J.tolist(),
+            np.linalg.inv(J).tolist(),
+            paper_formation.mu,
+        )
+    H, E = momentum(1000.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
+    assert np.linalg.norm(H - H0) < 1e-9 * np.linalg.norm(H0)
+    assert abs(E - E0) < 1e-9 * E0
+
+
+def test_halving_the_step_moves_the_terminal_state_less_than_a_millimetre(paper):
+    coarse = simulate(paper, mode="open-loop", step_s=0.1)
+    fine = simulate(paper, mode="open-loop", step_s=0.05)
+    dr = coarse.trajectory[-1, 1:4] - fine.trajectory[-1, 1:4]
+    dv = coarse.trajectory[-1, 4:7] - fine.trajectory[-1, 4:7]
+    assert np.max(np.abs(dr)) < 1e-3
+    assert np.max(np.abs(dv)) < 1e-6
+    assert "0.1 s" in coarse.summary["integrator"]
+
+
+@pytest.fixture(scope="module")
+def mpc_run(paper):
+    return simulate(paper)
+
+
+def test_mpc_lands_in_the_box_with_the_planned_fuel(paper, mpc_run):
+    s = mpc_run.summary
+    assert s["guidance_mode"] == "mpc" and all(s["in_box"])
+    err = mpc_run.trajectory[-1, 1:7] - Formation.from_scenario(paper).desired_state6(1000.0)
+    assert np.all(np.abs(err[:3]) <= 0.05) and np.all(np.abs(err[3:]) <= 0.0004)
+    assert abs(s["delta_v_mps"] / s["plan"]["delta_v_mps"] - 1.0) < 0.03
+    # applied Δv equals the integral of the applied thrust in the trajectory
+    a = mpc_run.trajectory[:-1, TRAJECTORY_COLUMNS.index("ax_mps2") :][:, :3]
+    assert np.linalg.norm(a, axis=1).sum() * 0.5 == pytest.approx(s["delta_v_mps"], rel=1e-9)
+    assert s["replans"] == 199
+    assert s["max_body_rate_deg_s"] < 0.8 and not s["body_rate_exceeds_omega_max"]
+
+
+def test_open_loop_miss_is_reported(paper):
+    run = simulate(paper, mode="open-loop")
+    s = run.summary
+    miss = np.abs(np.array(s["terminal_position_error_m"]))
+    assert not all(s["in_box"]) and miss.max() > 1.0  # SPEC §7: tens of metres
+    assert "outside the terminal box" in " ".join(s["notes"])
+    # the reported peak rate is the trajectory's (sampled at every RK4 stage, so ≥ the rows')
+    rows_peak = run.column("body_rate_deg_s").max()
+    assert rows_peak <= s["max_body_rate_deg_s"] <= rows_peak * 1.05
+    assert s["body_rate_exceeds_omega_max"] == (s["max_body_rate_deg_s"] > 0.8)
+
+
+def test_mpc_with_rate_limit_and_torque_bound_lands(paper):
+    scn = paper.with_overrides({"attitude.rate_limit": True, "attitude.torque_max_Nm": 0.05})
+    run = simulate(scn)
+    s = run.summary
+    assert all(s["in_box"]) and s["max_body_rate_deg_s"] <= 0.8
+    assert s["max_torque_Nm"] <= 0.05 + 1e-12 and s["torque_limited_steps"] > 0
+
+
+def test_mpc_recovers_from_a_kick(paper):
+    run = simulate(paper, kick=(500.0, np.r_[1.0, -1.0, 1.0, 0.01, -0.01, 0.01]))
+    s = run.summary
+    assert all(s["in_box"]), s
+    j = int(500.0 / 0.5)
+    # the kick really happened: a 1 m jump between two rows
+    assert np.linalg.norm(run.trajectory[j, 1:4] - run.trajectory[j - 1, 1:4]) > 1.5
+
+
+def test_run_command_writes_contract_files(capsys, tmp_path):
+    """The shipped scenario, end to end through ``formfly run``."""
+    import csv
+
+    status = main(["run", "--out", str(tmp_path), "--json"])
+    out, _ = capsys.readouterr()
+    assert status == 0
+    s = json.loads(out)
+    for key in (
+        "terminal_position_error_m",
+        "terminal_velocity_error_mps",
+        "in_box",
+        "delta_v_mps",
+        "max_body_rate_deg_s",
+        "max_pointing_error_deg",
+        "mean_pointing_error_deg",
+        "guidance_mode",
+        "replans",
+        "replan_failures",
+        "wall_time_s",
+        "plan",
+    ):
+        assert key in s, key
+    assert all(s["in_box"]) and s["plan"]["status"] == "optimal"
+    header = next(csv.reader((tmp_path / "trajectory.csv").open()))
+    contract = [
+        "t_s",
+        "x_m",
+        "y_m",
+        "z_m",
+        "vx_mps",
+        "vy_mps",
+        "vz_mps",
+        "q1",
+        "q2",
+        "q3",
+        "q4",
+        "wx_radps",
+        "wy_radps",
+        "wz_radps",
+        "ax_mps2",
+        "ay_mps2",
+        "az_mps2",
+        "qe1",
+        "qe2",
+        "qe3",
+        "qe4",
+        "wex_radps",
+        "wey_radps",
+        "wez_radps",
+        "Tx_Nm",
+        "Ty_Nm",
+        "Tz_Nm",
+    ]
+    assert header[: len(contract)] == contract
+    for n in range(3, 11):
+        assert list(tmp_path.glob(f"fig{n:02d}_*.png")), n
+    html = (tmp_path / "report.html").read_text()
+    assert "fig03_trajectory_3d.png" in html and "inside" in html
+
+
+@settings(max_examples=10)
+@given(st.floats(0.0, 1.0))
+def test_schedule_is_continuous(paper_schedule, frac):
+    """No jumps in the target attitude between attitude steps (except none at all)."""
+    t = 1 + frac * 990
+    a, b = paper_schedule.at(t).q, paper_schedule.at(t + 0.5).q
+    assert 2 * math.asin(
+        min(1.0, np.linalg.norm(a[:3] * b[3] - b[:3] * a[3] - np.cross(a[:3], b[:3])))
+    ) < math.radians(0.8)
