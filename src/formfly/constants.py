@@ -6,3 +6,5 @@ MU_EARTH = 3.986e14
 R_EARTH = 6378.137e3
 #: Standard gravity, m/s², for propellant mass from I_sp.
 G0 = 9.81
+#: Earth's J2 zonal harmonic (EGM2008), for the Monte Carlo plant's perturbation.
+J2_EARTH = 1.08262668e-3

@@ -41,8 +41,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formfly.attitude import PointingSchedule, SlidingModeController
-from formfly.core.attitude import body_minus_x_axis
-from formfly.core.dynamics import _coupled_rhs_one
+from formfly.attitude.pointing import rotated
+from formfly.constants import J2_EARTH, R_EARTH
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis
+from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
+from formfly.core.orbit import rm_matrix
 from formfly.geometry import Formation
 from formfly.guidance.planner import Plan, Planner, PlanOptions
 from formfly.scenario import Scenario
@@ -55,6 +58,8 @@ MPC_BOX_FRACTION = 0.5
 MPC_THRUST_FRACTION = 0.9
 #: The target attitude turns relative to RM at most at this fraction of ω_max (SPEC §7).
 SLEW_RATE_FRACTION = 0.8
+#: Nodes below this fraction of a_max do not steer the target attitude.
+POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc).
 POINTING_GATE_DEG = 20.0
 
@@ -86,73 +91,53 @@ class RunResult:
         return self.trajectory[:, 0]
 
 
-def _rk4_coupled(
-    x: list,
-    u: float,
-    torque: list,
-    t: float,
-    h: float,
-    n: int,
-    chief,
-    mass: float,
-    J: list,
-    J_inv: list,
-    mu: float,
-) -> tuple[list, float]:
+@dataclass(frozen=True)
+class Disturbances:
+    """What reality adds to the paper's model in a closed-loop run (Monte Carlo dispersions).
+
+    All zero/nominal by default. Navigation errors are white, drawn per use: the relative state
+    at every re-plan, attitude and rate at every attitude step.
+    """
+
+    nav_position_sigma_m: float = 0.0  #: per axis, RM
+    nav_velocity_sigma_mps: float = 0.0  #: per axis, RM
+    nav_attitude_sigma_rad: float = 0.0  #: per axis, small rotation of the estimate
+    nav_rate_sigma_radps: float = 0.0  #: per axis, body
+    thrust_scale: float = 1.0  #: actual / commanded thrust magnitude
+    thrust_axis_body: tuple[float, float, float] = (-1.0, 0.0, 0.0)  #: actual thrust direction
+    j2: bool = False  #: differential J2 on chief and deputy in the plant (planner stays Keplerian)
+    seed: int = 0  #: of the navigation-noise stream
+
+
+# fmt: off
+def _rk4_coupled(x: list, u: float, torque: list, t: float, h: float, n: int, chief, mass: float,
+                 J: list, J_inv: list, mu: float, axis_b: list | None = None,
+                 a_extra: list | None = None) -> tuple[list, float]:
     """n RK4 steps of the coupled model with thrust u and torque held; returns the state and the
-    largest inertial body rate seen at the stage points (rad/s)."""
+    largest inertial body rate seen at the stage points (rad/s). ``axis_b`` and ``a_extra`` as
+    in :func:`formfly.core.dynamics._coupled_rhs_one`."""
     w_peak = 0.0
+    args = (mass, J, J_inv, mu, axis_b, a_extra)
     for _ in range(n):
         R0, w0, wd0 = chief.radial(t)
         R1, w1, wd1 = chief.radial(t + 0.5 * h)
         R2, w2, wd2 = chief.radial(t + h)
-        k1 = _coupled_rhs_one(x, u, torque, R0, w0, wd0, mass, J, J_inv, mu)
-        k2 = _coupled_rhs_one(
-            [a + 0.5 * h * b for a, b in zip(x, k1, strict=True)],
-            u,
-            torque,
-            R1,
-            w1,
-            wd1,
-            mass,
-            J,
-            J_inv,
-            mu,
-        )
-        k3 = _coupled_rhs_one(
-            [a + 0.5 * h * b for a, b in zip(x, k2, strict=True)],
-            u,
-            torque,
-            R1,
-            w1,
-            wd1,
-            mass,
-            J,
-            J_inv,
-            mu,
-        )
-        k4 = _coupled_rhs_one(
-            [a + h * b for a, b in zip(x, k3, strict=True)],
-            u,
-            torque,
-            R2,
-            w2,
-            wd2,
-            mass,
-            J,
-            J_inv,
-            mu,
-        )
-        x = [
-            a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e)
-            for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)
-        ]
+        k1 = _coupled_rhs_one(x, u, torque, R0, w0, wd0, *args)
+        k2 = _coupled_rhs_one([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)], u, torque,
+                              R1, w1, wd1, *args)
+        k3 = _coupled_rhs_one([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)], u, torque,
+                              R1, w1, wd1, *args)
+        k4 = _coupled_rhs_one([a + h * b for a, b in zip(x, k3, strict=True)], u, torque,
+                              R2, w2, wd2, *args)
+        x = [a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e)
+             for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)]
         t += h
         w_peak = max(w_peak, math.sqrt(x[10] ** 2 + x[11] ** 2 + x[12] ** 2))
     # keep the quaternion on the unit sphere (RK4 drifts by ~1e-12 per step)
     norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
     x[6:10] = [c / norm for c in x[6:10]]
     return x, w_peak
+# fmt: on
 
 
 def simulate(
@@ -161,6 +146,7 @@ def simulate(
     mode: str | None = None,
     step_s: float | None = None,
     kick: tuple[float, Array] | None = None,
+    disturbances: Disturbances | None = None,
     progress: Callable[[int, int], None] | None = None,
     formation: Formation | None = None,
 ) -> RunResult:
@@ -176,6 +162,8 @@ def simulate(
     kick : (t, dx), optional
         At time t (snapped to the next attitude step) add dx (6,: m, m/s) to the relative state —
         an unmodelled disturbance for robustness tests.
+    disturbances : Disturbances, optional
+        Navigation noise, thrust errors and J2 in the plant (Monte Carlo).
     progress : callable, optional
         Called as progress(step, n_steps) after every attitude step.
     formation : Formation, optional
@@ -209,7 +197,26 @@ def simulate(
         torque_max=att.torque_max_Nm,
     )
 
-    x0 = np.r_[dep.r0_m, dep.v0_mps]
+    dist = disturbances or Disturbances()
+    nav = np.random.default_rng(dist.seed)
+    sig_r, sig_v = dist.nav_position_sigma_m, dist.nav_velocity_sigma_mps
+    sig_q, sig_w = dist.nav_attitude_sigma_rad, dist.nav_rate_sigma_radps
+    axis_b = None if dist.thrust_axis_body == (-1.0, 0.0, 0.0) else list(dist.thrust_axis_body)
+    J2 = J2_EARTH if dist.j2 else 0.0
+
+    def estimate_state(x: Array) -> Array:
+        if sig_r == 0.0 and sig_v == 0.0:
+            return x
+        return x + np.r_[nav.normal(0.0, sig_r, 3), nav.normal(0.0, sig_v, 3)]
+
+    def estimate_attitude(q: Array, w: Array) -> tuple[Array, Array]:
+        if sig_q == 0.0 and sig_w == 0.0:
+            return q, w
+        dq = nav.normal(0.0, sig_q, 3)
+        q_est = rotated(q, dq / max(np.linalg.norm(dq), 1e-300), float(np.linalg.norm(dq)))
+        return q_est, w + nav.normal(0.0, sig_w, 3)
+
+    x0 = estimate_state(np.r_[dep.r0_m, dep.v0_mps])
     fallbacks_ladder: list[Planner] = []
     if mode == "mpc":
         # plan with margins the loop needs: a tighter aim, authority and turning rate in reserve;
@@ -237,13 +244,17 @@ def simulate(
         ]
     else:
         planner = Planner(scenario, formation=formation)
-    first = planner.plan(x0, body_minus_x_axis(dep.q0))
+    q_est0, _ = estimate_attitude(np.asarray(dep.q0), np.asarray(dep.w0_radps))
+    first = planner.plan(x0, body_minus_x_axis(q_est0))
     if first.a is None:
         raise InfeasiblePlan(first)
     active = first
     threshold = first.summary["include_angle_threshold_mps2"]
+    # the body turns for burns that matter: a trickle of thrust (a re-plan's small correction
+    # during a coast) must not turn it away from the next real burn
+    point_above = POINTING_THRESHOLD_FRACTION * g.a_max_mps2
     slew = SLEW_RATE_FRACTION * g.omega_max_rad_s
-    schedule = PointingSchedule(first.t, first.a, first.hold, threshold, dep.q0, 0.0, chief, slew)
+    schedule = PointingSchedule(first.t, first.a, first.hold, point_above, dep.q0, 0.0, chief, slew)
 
     X = dep.initial_state.tolist()
     rows = []
@@ -266,8 +277,8 @@ def simulate(
         node, at_node = divmod(j, per_node)
         if mode == "mpc" and at_node == 0 and 0 < node < g.N:
             replans += 1
-            q_now = np.array(X[6:10])
-            x_now, axis_now = np.array(X[:6]), body_minus_x_axis(q_now)
+            q_now, _ = estimate_attitude(np.array(X[6:10]), np.array(X[10:13]))
+            x_now, axis_now = estimate_state(np.array(X[:6])), body_minus_x_axis(q_now)
             new = planner.replan(x_now, axis_now, k_start=node)
             for rung, backup in enumerate(fallbacks_ladder, start=1):
                 if new.a is not None:
@@ -279,13 +290,21 @@ def simulate(
                 active = new
                 now = schedule.at(t)
                 schedule = PointingSchedule(
-                    new.t, new.a, new.hold, threshold, now.q, t, chief, slew, rate_start=now.rate_rm
+                    new.t,
+                    new.a,
+                    new.hold,
+                    point_above,
+                    now.q,
+                    t,
+                    chief,
+                    slew,
+                    rate_start=now.rate_rm,
                 )
             else:
                 failures += 1
         target = schedule.at(t)
-        q = np.array(X[6:10])
-        w = np.array(X[10:13])
+        q_true, w_true = np.array(X[6:10]), np.array(X[10:13])
+        q, w = estimate_attitude(q_true, w_true)  # what the attitude loop sees
         _, w_o, _ = chief.radial(t)
         ctrl = controller(q, w, target, w_o)
         rate_limited_steps += ctrl.rate_limited
@@ -303,28 +322,32 @@ def simulate(
             thrust_time += T
             pointing_sum += err * T
             pointing_max = max(pointing_max, err)
-        a_applied = axis * (u / mass)
-        rows.append(
-            [
-                t,
-                *X,
-                *a_applied,
-                *target.q,
-                *target.omega,
-                *ctrl.torque,
-                u,
-                *a_cmd,
-                err,
-                math.degrees(ctrl.error_angle),
-                math.degrees(float(np.linalg.norm(w))),
-            ]
+        u_true = u * dist.thrust_scale
+        thrust_dir = (
+            body_minus_x_axis(q_true)
+            if axis_b is None
+            else attitude_matrix(q_true).T @ np.asarray(axis_b)
         )
+        a_applied = thrust_dir * (u_true / mass)
+        rows.append([
+            t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u_true, *a_cmd, err,
+            math.degrees(ctrl.error_angle), math.degrees(float(np.linalg.norm(w_true))),
+        ])  # fmt: skip
         if j == n_steps:
             break
-        dv += u / mass * T
+        dv += u_true / mass * T
+        a_extra = None
+        if J2:
+            # differential J2 (deputy minus chief), held over the attitude step
+            rc, vc = chief.state(t)
+            C = rm_matrix(rc, vc)
+            rd = rc + C.T @ np.asarray(X[:3])
+            dj2 = j2_acceleration(rd, mu, J2, R_EARTH) - j2_acceleration(rc, mu, J2, R_EARTH)
+            a_extra = (C @ dj2).tolist()
         X, peak = _rk4_coupled(
-            X, u, ctrl.torque.tolist(), t, h, n_sub, chief, mass, J_l, J_inv_l, mu
-        )
+            X, u_true, ctrl.torque.tolist(), t, h, n_sub, chief, mass, J_l, J_inv_l, mu, axis_b,
+            a_extra,
+        )  # fmt: skip
         w_peak = max(w_peak, peak)
         if progress is not None:
             progress(j + 1, n_steps)

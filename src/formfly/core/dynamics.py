@@ -197,6 +197,22 @@ def euler_rhs(
     return (np.asarray(torque, dtype=float) - np.cross(w, h)) @ J_inv.T
 
 
+def j2_acceleration(r: ArrayLike, mu: float, j2: float, radius: float) -> Array:
+    """Acceleration of the Earth's J2 zonal harmonic at ECI position r, m/s².
+
+    a = −(3/2) J2 μ R²/|r|⁵ [x(1 − 5z²/|r|²), y(1 − 5z²/|r|²), z(3 − 5z²/|r|²)]
+    (Vallado 2013, Eq. 8-30). An extension beyond the paper's Keplerian model.
+    """
+    r = np.asarray(r, dtype=float)
+    rn2 = np.sum(r * r, axis=-1)
+    rn = np.sqrt(rn2)
+    f = -1.5 * j2 * mu * radius**2 / rn**5
+    z2 = r[..., 2] ** 2 / rn2
+    return f[..., None] * np.stack(
+        [r[..., 0] * (1 - 5 * z2), r[..., 1] * (1 - 5 * z2), r[..., 2] * (3 - 5 * z2)], axis=-1
+    )
+
+
 def thrust_acceleration_rm(q: ArrayLike, thrust: ArrayLike, mass: float) -> Array:
     """Thrust acceleration in RM of the body-fixed −x thruster, a = Mᵀ(q̄) [−u, 0, 0]ᵀ / m_d.
 
@@ -298,16 +314,33 @@ def _coupled_rhs_one(
     J: list,
     J_inv: list,
     mu: float,
+    axis_b: list | None = None,
+    a_extra: list | None = None,
 ) -> list:
-    """:func:`coupled_rhs` for one state on plain floats, M(q̄) written out (Eq. 10)."""
+    """:func:`coupled_rhs` for one state on plain floats, M(q̄) written out (Eq. 10).
+
+    ``axis_b`` (unit, body axes) replaces the nominal thruster axis [−1, 0, 0] (a misaligned
+    thruster); ``a_extra`` (RM, m/s²) adds a disturbance acceleration (e.g. differential J2).
+    """
     q1, q2, q3, q4 = X[6:10]
     wx, wy, wz = X[10:13]
     s = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
     # first row of M (the body x axis in RM) and third column (M [0, 0, 1]ᵀ)
     m00, m01, m02 = s + 2.0 * q1 * q1, 2.0 * (q1 * q2 + q4 * q3), 2.0 * (q1 * q3 - q4 * q2)
     m12, m22 = 2.0 * (q2 * q3 + q4 * q1), s + 2.0 * q3 * q3
-    k = -u / mass
-    translation = _relative_rhs_one(X[:6], [k * m00, k * m01, k * m02], R, w_o, wd_o, mu)
+    if axis_b is None:
+        k = -u / mass
+        a = [k * m00, k * m01, k * m02]
+    else:
+        # a = Mᵀ b u / m, the rows of M being the body axes in RM
+        m10, m11 = 2.0 * (q2 * q1 - q4 * q3), s + 2.0 * q2 * q2
+        m20, m21 = 2.0 * (q3 * q1 + q4 * q2), 2.0 * (q3 * q2 - q4 * q1)
+        b0, b1, b2 = (c * u / mass for c in axis_b)
+        a = [b0 * m00 + b1 * m10 + b2 * m20, b0 * m01 + b1 * m11 + b2 * m21,
+             b0 * m02 + b1 * m12 + b2 * m22]  # fmt: skip
+    if a_extra is not None:
+        a = [a[0] + a_extra[0], a[1] + a_extra[1], a[2] + a_extra[2]]
+    translation = _relative_rhs_one(X[:6], a, R, w_o, wd_o, mu)
     # ω̃ = ω − M(q̄) [0, 0, ω_o]ᵀ ; q̄̇ = ½ Ξ(q̄) ω̃
     a1, a2, a3 = wx - m02 * w_o, wy - m12 * w_o, wz - m22 * w_o
     qdot = [

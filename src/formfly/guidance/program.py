@@ -19,7 +19,7 @@ Formulation, scaling and solver choice are separate steps:
      point this is the include-angle limit itself, and the planner iterates to one;
    * ``none``: no direction-rate limit (the fuel lower bound);
    * optionally (``respect_initial_attitude``) cos((k+1) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
-     nodes (while the half-angle is at most 75°): node k lies in the cone the body can reach
+     nodes (while the half-angle is at most 89°): node k lies in the cone the body can reach
      from its initial −x axis d₀ by t_{k+1};
    * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
    * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
@@ -47,9 +47,9 @@ FORMULATIONS = ("wu2010", "none", "exact")
 #: ``fuel``: Σ σ (the paper's); ``miss``: the smallest terminal error (in boxes), when the box
 #: itself cannot be reached (the closed loop's last resort).
 OBJECTIVES = ("fuel", "miss")
-#: The initial-attitude cones stop at this half-angle: wider ones are nearly half-spaces, whose
-#: sec(half-angle) coefficients ruin the conditioning, and constrain little.
-INITIAL_CONE_MAX = math.radians(75.0)
+#: The initial-attitude cones stop at this half-angle: the set of directions within more than
+#: 90° of an axis is not convex.
+INITIAL_CONE_MAX = math.radians(89.0)
 #: Weight of the fuel (per node, in a_max Δt) against the miss (in boxes) in ``miss``.
 MISS_FUEL_WEIGHT = 1e-3
 #: Solvers tried in order; the first is the default, the next ones the fallback.
@@ -171,12 +171,14 @@ class SocpProgram:
                 cons.append(cp.SOC(along, across, axis=1))
                 self.frames.append((U, F, H))
         if respect_initial_attitude:
-            # |ã_k| ≤ sec((j+1)θ) d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start: rows D0 = sec((j+1)θ) d₀ᵀ,
-            # w = 0 while (j+1)θ ≤ 75°; D0 = 0, w = 1 (nothing new) elsewhere
-            self.D0 = cp.Parameter((n, 3), name="initial_axis_over_cos")
+            # cos((j+1)θ)|ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start, in the form
+            # |cos((j+1)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap:
+            # d₀ → 0, cos → 1, w = 1, i.e. just |ã_k| ≤ σ̃_k (wider cones are not convex)
+            self.D0 = cp.Parameter((n, 3), name="initial_axis")
+            self.C0 = cp.Parameter((n, 1), nonneg=True, name="initial_cone_cos")
             self.W0 = cp.Parameter(n, nonneg=True, name="initial_cone_off")
             lhs0 = cp.sum(cp.multiply(self.D0, a), axis=1) + cp.multiply(self.W0, sigma)
-            cons.append(cp.SOC(lhs0, a, axis=1))
+            cons.append(cp.SOC(lhs0, cp.multiply(self.C0, a), axis=1))
         self.u, self.a, self.sigma = u, a, sigma
         self.problem = cp.Problem(cp.Minimize(objective), cons)
         assert self.problem.is_dcp(dpp=True)
@@ -205,8 +207,8 @@ class SocpProgram:
         if self.respect_initial_attitude:
             half = (np.arange(self.n) - data.k_start + 1) * data.theta_max
             cone = live & (half <= INITIAL_CONE_MAX)
-            sec = np.where(cone, 1.0 / np.cos(np.where(cone, half, 0.0)), 0.0)
-            self.D0.value = sec[:, None] * np.asarray(data.d0, dtype=float)[None, :]
+            self.D0.value = np.where(cone[:, None], np.asarray(data.d0, dtype=float)[None, :], 0.0)
+            self.C0.value = np.where(cone, np.cos(np.minimum(half, INITIAL_CONE_MAX)), 1.0)[:, None]
             self.W0.value = (~cone).astype(float)
 
 
