@@ -64,7 +64,53 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("run", help="plan and closed-loop simulation (paper Fig. 3-10)")
     _scenario_args(p)
     _out_arg(p)
+    from formfly.studies import STUDIES
+
+    p = commands.add_parser("study", help="a parameter study of the paper (Fig. 11-16)")
+    p.add_argument("name", choices=list(STUDIES), help="which study")
+    _scenario_args(p)
+    _out_arg(p)
+    _executor_args(p)
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=VALUES",
+        help="replace a grid axis: KEY=[v1, v2, ...] or KEY=start:stop:count",
+    )
+    p = commands.add_parser("montecarlo", help="closed-loop runs under dispersions")
+    _scenario_args(p)
+    _out_arg(p)
+    _executor_args(p)
+    p.add_argument("--runs", type=_positive_int, required=True, help="number of draws")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def _executor_args(parser: argparse.ArgumentParser) -> None:
+    import os
+
+    parser.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: all cores)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="run on a Dask cluster at this address (tcp://host:8786)",
+    )
 
 
 def _out_arg(parser: argparse.ArgumentParser) -> None:
@@ -154,6 +200,71 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from formfly.output import write_json
+    from formfly.studies import build_study, study_figure
+
+    scenario = _load(args)
+    out = (
+        _out_dir(args, scenario)
+        if args.out
+        else _out_dir_named(f"study-{args.name}-{scenario.name}")
+    )
+    campaign = build_study(args.name, scenario, out, args.grid)
+    rows = campaign.run(args.workers, args.scheduler, desc=f"study {args.name}")
+    figure = study_figure(
+        args.name, rows, scenario, out / f"study_{args.name.replace('-', '_')}.png"
+    )
+    summary = {
+        "study": args.name,
+        "points": len(rows),
+        "resumed": campaign.resumed,
+        "infeasible": sum(r.get("status") == "infeasible" for r in rows),
+        "other_status": sum(r.get("status") not in ("optimal", "infeasible") for r in rows),
+        "figure": figure.name,
+        "results": "results.csv",
+    }
+    write_json(out / "summary.json", summary)
+    if args.json:
+        print(dumps(rows))
+    else:
+        print(
+            f"study {args.name}: {len(rows)} points ({summary['infeasible']} infeasible), "
+            f"files in {out}"
+        )
+    return EXIT_OK
+
+
+def _cmd_montecarlo(args: argparse.Namespace) -> int:
+    from formfly.figures import montecarlo_figures
+    from formfly.montecarlo import build_montecarlo, summarize
+    from formfly.output import write_json
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario) if args.out else _out_dir_named(f"montecarlo-{scenario.name}")
+    campaign = build_montecarlo(scenario, out, args.runs, args.seed)
+    rows = campaign.run(args.workers, args.scheduler, desc="montecarlo")
+    summary = summarize(rows, scenario, args.seed)
+    summary["resumed"] = campaign.resumed
+    write_json(out / "summary.json", summary)
+    montecarlo_figures(rows, scenario, out)
+    if args.json:
+        print(dumps(summary))
+    else:
+        parts = [
+            f"{m}: hit rate {v['hit_rate']:.0%}, delta-v mean {v['delta_v_mps_mean'] or 0:.4f} m/s"
+            for m, v in summary["by_mode"].items()
+        ]
+        print(f"montecarlo: {args.runs} runs; " + "; ".join(parts) + f"; files in {out}")
+    return EXIT_OK
+
+
+def _out_dir_named(name: str):
+    from formfly.output import prepare_out
+
+    return prepare_out(f"out/{name}")
+
+
 PLAN_CSV_HEADER = [
     "t_s",
     "x_m",
@@ -168,7 +279,13 @@ PLAN_CSV_HEADER = [
     "sigma_mps2",
 ]
 
-_COMMANDS = {"describe": _cmd_describe, "plan": _cmd_plan, "run": _cmd_run}
+_COMMANDS = {
+    "describe": _cmd_describe,
+    "plan": _cmd_plan,
+    "run": _cmd_run,
+    "study": _cmd_study,
+    "montecarlo": _cmd_montecarlo,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

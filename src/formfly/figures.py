@@ -352,3 +352,141 @@ RUN_FIGURES = {
 def run_figures(run, out: Path) -> list[Path]:
     """The paper's Fig. 3–10 of a closed-loop run, and the attitude-tracking figure."""
     return [draw(run, out / f"{name}.png") for name, draw in RUN_FIGURES.items()]
+
+
+# --- studies (Fig. 11–16) and Monte Carlo ------------------------------------------------------
+
+
+def _feasible(rows, key="delta_v_mps"):
+    ok = [r for r in rows if r.get("status") == "optimal" and r.get(key) is not None]
+    bad = [r for r in rows if r.get("status") != "optimal"]
+    return ok, bad
+
+
+def study_plot(study, rows, scenario, path: Path) -> Path:
+    """One figure per study; infeasible points as red crosses at the bottom of the axes."""
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    ok, bad = _feasible(rows)
+    name = study.name
+    dv = lambda rs: [r["delta_v_mps"] for r in rs]  # noqa: E731
+
+    def mark_bad(xs):
+        if xs:
+            y0 = ax.get_ylim()[0]
+            ax.plot(
+                xs, [y0] * len(xs), "x", color="C3", ms=8, mew=2, label="infeasible", clip_on=False
+            )
+
+    if name == "amax":
+        x = [r["guidance.a_max_mps2"] * 1e3 for r in ok]
+        ax.plot(x, dv(ok), "o-", label="delta-v (actual)")
+        ax.plot(x, [r["objective_mps"] for r in ok], "s--", ms=4, label="objective")
+        mark_bad([r["guidance.a_max_mps2"] * 1e3 for r in bad])
+        ax.set_xlabel("thrust acceleration bound a_max, mm/s$^2$")
+    elif name in ("steps", "maneuver-time"):
+        for i, ts in enumerate(sorted({r["guidance.Ts_s"] for r in rows})):
+            sel = sorted([r for r in ok if r["guidance.Ts_s"] == ts], key=lambda r: r["N"])
+            xkey = (lambda r: r["N"]) if name == "steps" else (lambda r: r["N"] * r["Ts_s"])
+            ax.plot([xkey(r) for r in sel], dv(sel), "o-", color=f"C{i}", label=f"Ts = {ts:g} s")
+        xkey = (lambda r: r["guidance.N"]) if name == "steps" else (lambda r: r["maneuver_time_s"])
+        mark_bad([xkey(r) for r in bad])
+        ax.set_xlabel("number of steps N" if name == "steps" else "maneuver time N Ts, s")
+    elif name == "include-angle":
+        x = [r["guidance.N"] for r in ok]
+        ax.plot(x, [r["include_angle_max_deg"] for r in ok], "o-", label="max include angle")
+        lim = math.degrees(scenario.guidance.omega_max_rad_s * scenario.guidance.Ts_s)
+        ax.axhline(lim, color="C3", lw=1.0, label=r"limit $\omega_{max} T_s$")
+        ax.set_ylabel("include angle, deg")
+        share = ax.twinx()
+        share.plot(
+            x,
+            [100 * (r.get("include_angle_share_over") or 0.0) for r in ok],
+            "s--",
+            color="C1",
+            ms=4,
+            label="share over the limit",
+        )
+        share.set_ylabel("pairs over the limit, %")
+        share.set_ylim(bottom=0)
+        share.legend(loc="upper right", fontsize=8)
+        mark_bad([r["guidance.N"] for r in bad])
+        ax.set_xlabel(f"number of steps N (Ts = {scenario.guidance.Ts_s:g} s)")
+    elif name == "shooting-angle":
+        ax.plot([r["shooting_angle_deg"] for r in ok], dv(ok), "o-", label="delta-v")
+        mark_bad([r["shooting_angle_deg"] for r in bad])
+        ax.set_xlabel("shooting angle, deg")
+        ax.set_xlim(0, 360)
+    if name != "include-angle":
+        ax.set_ylabel("delta-v, m/s")
+    ax.set_title(f"{study.title} — {len(bad)} of {len(rows)} infeasible")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def montecarlo_figures(rows, scenario, out: Path) -> list[Path]:
+    """Histograms of Δv and terminal errors per mode, and terminal-error scatter with the box."""
+    g = scenario.guidance
+    modes = sorted({r["guidance_mode"] for r in rows})
+    paths = []
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.6))
+    for i, mode in enumerate(modes):
+        sel = [r for r in rows if r["guidance_mode"] == mode]
+        pos = [
+            max(abs(r[f"terminal_position_error_m_{k}"]) for k in range(3)) / g.box_position_m
+            for r in sel
+        ]
+        vel = [
+            max(abs(r[f"terminal_velocity_error_mps_{k}"]) for k in range(3)) / g.box_velocity_mps
+            for r in sel
+        ]
+        kw = {"alpha": 0.6, "color": f"C{i}", "label": mode}
+        axes[0].hist([r["delta_v_mps"] for r in sel], bins=20, **kw)
+        axes[1].hist(np.log10(np.maximum(pos, 1e-3)), bins=20, **kw)
+        axes[2].hist(np.log10(np.maximum(vel, 1e-3)), bins=20, **kw)
+    axes[0].set_xlabel("applied delta-v, m/s")
+    axes[1].set_xlabel("log10 |terminal position error|_inf / box")
+    axes[2].set_xlabel("log10 |terminal velocity error|_inf / box")
+    for a in axes[1:]:
+        a.axvline(0.0, color="k", lw=1.0)
+    for a in axes:
+        a.set_ylabel("runs")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f"Monte Carlo, {len(rows) // max(len(modes), 1)} runs")
+    paths.append(_save(fig, out / "montecarlo_histograms.png"))
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.4))
+    for i, mode in enumerate(modes):
+        sel = [r for r in rows if r["guidance_mode"] == mode]
+        for a, (key, scale) in zip(
+            axes,
+            (("terminal_position_error_m", 100.0), ("terminal_velocity_error_mps", 1e3)),
+            strict=True,
+        ):
+            a.scatter(
+                [r[f"{key}_0"] * scale for r in sel],
+                [r[f"{key}_1"] * scale for r in sel],
+                s=12,
+                color=f"C{i}",
+                alpha=0.7,
+                label=mode,
+            )
+    for a, box, unit in zip(
+        axes, (g.box_position_m * 100, g.box_velocity_mps * 1e3), ("cm", "mm/s"), strict=True
+    ):
+        a.add_patch(
+            plt.Rectangle(
+                (-box, -box), 2 * box, 2 * box, fill=False, color="k", lw=1.2, label="box"
+            )
+        )
+        a.set_xlabel(f"x error, {unit}")
+        a.set_ylabel(f"y error, {unit}")
+        a.set_xscale("symlog", linthresh=box)
+        a.set_yscale("symlog", linthresh=box)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    axes[0].set_title("terminal position error (radial, along-track)")
+    axes[1].set_title("terminal velocity error")
+    paths.append(_save(fig, out / "montecarlo_terminal_scatter.png"))
+    return paths

@@ -194,6 +194,27 @@ class _Attitude(BaseModel):
         return eps.tolist()
 
 
+NonNegative = Annotated[float, Field(ge=0.0)]
+
+
+class _MonteCarlo(BaseModel):
+    """Dispersions of a Monte Carlo campaign (1σ; docs/montecarlo.md says what each does)."""
+
+    model_config = _STRICT
+    nav_position_sigma_m: NonNegative = 0.01
+    nav_velocity_sigma_mps: NonNegative = 2e-5
+    nav_attitude_sigma_deg: NonNegative = 0.01
+    nav_rate_sigma_deg_s: NonNegative = 0.001
+    thrust_magnitude_sigma: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
+    thrust_misalignment_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
+    initial_attitude_sigma_deg: Annotated[float, Field(ge=0.0, le=30.0)] = 2.0
+    initial_rate_sigma_deg_s: NonNegative = 0.01
+    j2: bool = True
+    modes: Annotated[list[Literal["mpc", "open-loop"]], Field(min_length=1)] = Field(
+        default_factory=lambda: ["mpc", "open-loop"]
+    )
+
+
 class _Simulation(BaseModel):
     model_config = _STRICT
     step_s: Positive | None = None
@@ -208,6 +229,7 @@ class _ScenarioFile(BaseModel):
     guidance: _Guidance = Field(default_factory=_Guidance)
     attitude: _Attitude = Field(default_factory=_Attitude)
     simulation: _Simulation = Field(default_factory=_Simulation)
+    montecarlo: _MonteCarlo = Field(default_factory=_MonteCarlo)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,6 +341,8 @@ class Scenario:
     raw: dict = field(repr=False, compare=False)
     #: Where it came from: a file path or ``"<builtin>/NAME"``.
     source: str = field(default="<dict>", compare=False)
+    #: Monte Carlo dispersions, in file units (the ``montecarlo.*`` keys).
+    montecarlo: dict = field(default_factory=dict, compare=False)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A new scenario with ``{"section.key": value}`` overrides applied (file units)."""
@@ -478,6 +502,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             torque_max_Nm=att.torque_max_Nm,
         ),
         simulation=SimulationSpec(step_s=model.simulation.step_s),
+        montecarlo=model.montecarlo.model_dump(),
         raw=copy.deepcopy(raw),
         source=source,
     )

@@ -260,6 +260,8 @@ def simulate(
     rows = []
     replans = failures = 0
     ladder_used: dict[int, int] = {}
+    ladder = [planner, *fallbacks_ladder]
+    rung_now = 0
     replan_log: list[tuple[int, str, int]] = []
     rate_limited_steps = torque_limited_steps = 0
     w_peak = 0.0
@@ -279,12 +281,14 @@ def simulate(
             replans += 1
             q_now, _ = estimate_attitude(np.array(X[6:10]), np.array(X[10:13]))
             x_now, axis_now = estimate_state(np.array(X[:6])), body_minus_x_axis(q_now)
-            new = planner.replan(x_now, axis_now, k_start=node)
-            for rung, backup in enumerate(fallbacks_ladder, start=1):
+            # the ladder is sticky: once a margin has been given up it is not retried
+            for rung in range(rung_now, len(ladder)):
+                new = ladder[rung].replan(x_now, axis_now, k_start=node)
                 if new.a is not None:
+                    rung_now = rung
+                    if rung:
+                        ladder_used[rung] = ladder_used.get(rung, 0) + 1
                     break
-                new = backup.replan(x_now, axis_now, k_start=node)
-                ladder_used[rung] = ladder_used.get(rung, 0) + (new.a is not None)
             replan_log.append((node, new.status, new.summary.get("iterations")))
             if new.a is not None:
                 active = new
@@ -372,7 +376,7 @@ def simulate(
         "replans": replans,
         "replan_failures": failures,
         # re-plans answered by each rung of the fallback ladder: 1 full thrust (aim 50 % of
-        # the box), 2 full thrust and box, 3 closest approach
+        # the box), 2 full thrust and box, 3 closest approach; once down, the loop stays down
         "replan_fallbacks": {str(k): v for k, v in sorted(ladder_used.items())},
         "replan_failed_nodes": [n for n, st, _ in replan_log if st != "optimal"],
         "rate_limit": att.rate_limit,

@@ -34,6 +34,9 @@ from formfly.geometry import KeplerOrbit
 
 Array = NDArray[np.float64]
 
+#: Shortest slew from rest, s (several attitude-control periods).
+MIN_SLEW_S = 10.0
+
 
 def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
     """Target attitude with −x_b along ``direction``: the smallest rotation from ``q_prev``.
@@ -193,7 +196,10 @@ class PointingSchedule:
             axis, angle = _slew(body_minus_x_axis(q), d)
             if self._slew_rate_max is not None and angle > 0.0:
                 # a smoothstep peaks at 1.5× its mean rate, a constant-rate turn at 1×
-                t_key = max(t_key, t0 + (1.0 if continues else 1.5) * angle / self._slew_rate_max)
+                fastest = t0 + (1.0 if continues else 1.5) * angle / self._slew_rate_max
+                # a slew from rest or across a coast is flown early (but never in less than
+                # MIN_SLEW_S, which the held-torque loop could not follow)
+                t_key = max(t_key, fastest) if continues else max(fastest, t0 + MIN_SLEW_S)
             if t_key - t0 > 1e-9:
                 m0 = 0.0
                 if (
