@@ -161,7 +161,9 @@ def test_mpc_lands_in_the_box_with_the_planned_fuel(paper, mpc_run):
     # applied Δv equals the integral of the applied thrust in the trajectory
     a = mpc_run.trajectory[:-1, TRAJECTORY_COLUMNS.index("ax_mps2") :][:, :3]
     assert np.linalg.norm(a, axis=1).sum() * 0.5 == pytest.approx(s["delta_v_mps"], rel=1e-9)
-    assert s["replans"] == 199
+    from formfly.simulation import MPC_FINAL_NODES
+
+    assert s["replans"] == 199 - MPC_FINAL_NODES  # every Ts but the final approach
     assert s["max_body_rate_deg_s"] < 0.8 and not s["body_rate_exceeds_omega_max"]
 
 

@@ -36,39 +36,59 @@ def _stairs_t(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     return plan.t, plan.a
 
 
-def plan_trajectory_3d(plan: Plan, path: Path, arrows: int = 40) -> Path:
-    """Fig. 3: the planned relative trajectory in RM with thrust arrows, and the desired orbit."""
+def _trajectory_3d(
+    r, desired, a, title: str, flown_label: str, thrust_label: str, path: Path, arrows: int = 40
+) -> Path:
+    """A relative trajectory in RM with the desired orbit and thrust arrows (Fig. 3)."""
     fig = plt.figure(figsize=(7.0, 6.0))
     ax = fig.add_subplot(projection="3d")
-    x, d = plan.x, plan.desired
-    ax.plot(d[:, 0], d[:, 1], d[:, 2], "--", color="0.5", lw=1.0, label="desired $r_d(t)$")
-    ax.plot(x[:, 0], x[:, 1], x[:, 2], color="C0", lw=1.6, label="plan")
-    ax.scatter(*x[0, :3], color="C2", s=30, label="start")
-    ax.scatter(*d[-1, :3], color="C3", marker="x", s=40, label="target at $t_f$")
-    a = plan.a[: len(plan.t) - 1]
+    ax.plot(
+        desired[:, 0],
+        desired[:, 1],
+        desired[:, 2],
+        "--",
+        color="0.5",
+        lw=1.0,
+        label="desired $r_d(t)$",
+    )
+    ax.plot(r[:, 0], r[:, 1], r[:, 2], color="C0", lw=1.6, label=flown_label)
+    ax.scatter(*r[0, :3], color="C2", s=30, label="start")
+    ax.scatter(*desired[-1, :3], color="C3", marker="x", s=40, label="target at $t_f$")
     norms = np.linalg.norm(a, axis=1)
     on = np.flatnonzero(norms > 1e-3 * max(norms.max(), 1e-30))
     if on.size:
         pick = on[:: max(1, on.size // arrows)]
-        span = np.ptp(x[:, :3], axis=0).max()
-        scale = 0.08 * span / norms.max()
+        scale = 0.08 * np.ptp(r[:, :3], axis=0).max() / norms.max()
         ax.quiver(
-            x[pick, 0],
-            x[pick, 1],
-            x[pick, 2],
+            r[pick, 0],
+            r[pick, 1],
+            r[pick, 2],
             a[pick, 0] * scale,
             a[pick, 1] * scale,
             a[pick, 2] * scale,
             color="C1",
             lw=0.8,
-            label="thrust direction",
+            label=thrust_label,
         )
     ax.set_xlabel("x (radial), m")
     ax.set_ylabel("y (along-track), m")
     ax.set_zlabel("z (normal), m")
-    ax.set_title("Planned relative trajectory (RM frame)")
+    ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
     return _save(fig, path)
+
+
+def plan_trajectory_3d(plan: Plan, path: Path) -> Path:
+    """Fig. 3 (planned): the planned relative trajectory in RM with thrust arrows."""
+    return _trajectory_3d(
+        plan.x,
+        plan.desired,
+        plan.a[: len(plan.t) - 1],
+        "Planned relative trajectory (RM frame)",
+        "plan",
+        "thrust direction",
+        path,
+    )
 
 
 def plan_thrust_components(plan: Plan, path: Path) -> Path:
@@ -152,37 +172,17 @@ def _run_xyz(run, prefix: str) -> np.ndarray:
     return run.trajectory[:, [TRAJECTORY_COLUMNS.index(n) for n in names]]
 
 
-def run_trajectory_3d(run, path: Path, arrows: int = 40) -> Path:
+def run_trajectory_3d(run, path: Path) -> Path:
     """Fig. 3: the flown relative trajectory in RM with the applied thrust as arrows."""
-    fig = plt.figure(figsize=(7.0, 6.0))
-    ax = fig.add_subplot(projection="3d")
-    r, d, a = _run_xyz(run, "r"), run.desired, _run_xyz(run, "a")
-    ax.plot(d[:, 0], d[:, 1], d[:, 2], "--", color="0.5", lw=1.0, label="desired $r_d(t)$")
-    ax.plot(r[:, 0], r[:, 1], r[:, 2], color="C0", lw=1.6, label="flown")
-    ax.scatter(*r[0], color="C2", s=30, label="start")
-    ax.scatter(*d[-1, :3], color="C3", marker="x", s=40, label="target at $t_f$")
-    norms = np.linalg.norm(a, axis=1)
-    on = np.flatnonzero(norms > 1e-3 * max(norms.max(), 1e-30))
-    if on.size:
-        pick = on[:: max(1, on.size // arrows)]
-        scale = 0.08 * np.ptp(r, axis=0).max() / norms.max()
-        ax.quiver(
-            r[pick, 0],
-            r[pick, 1],
-            r[pick, 2],
-            a[pick, 0] * scale,
-            a[pick, 1] * scale,
-            a[pick, 2] * scale,
-            color="C1",
-            lw=0.8,
-            label="applied thrust",
-        )
-    ax.set_xlabel("x (radial), m")
-    ax.set_ylabel("y (along-track), m")
-    ax.set_zlabel("z (normal), m")
-    ax.set_title(f"Relative trajectory, closed loop ({run.summary['guidance_mode']})")
-    ax.legend(loc="upper left", fontsize=8)
-    return _save(fig, path)
+    return _trajectory_3d(
+        _run_xyz(run, "r"),
+        run.desired,
+        _run_xyz(run, "a"),
+        f"Relative trajectory, closed loop ({run.summary['guidance_mode']})",
+        "flown",
+        "applied thrust",
+        path,
+    )
 
 
 def _tracking(run, path: Path, which: str) -> Path:
@@ -428,6 +428,9 @@ def montecarlo_figures(rows, scenario, out: Path) -> list[Path]:
     """Histograms of Δv and terminal errors per mode, and terminal-error scatter with the box."""
     g = scenario.guidance
     modes = sorted({r["guidance_mode"] for r in rows})
+    rows = [
+        r for r in rows if r.get("status") == "done"
+    ]  # a run whose first plan failed has no flight
     paths = []
     fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.6))
     for i, mode in enumerate(modes):

@@ -56,6 +56,9 @@ Array = NDArray[np.float64]
 MPC_BOX_FRACTION = 0.5
 #: ... and plan with this fraction of a_max, keeping authority in reserve for the loop.
 MPC_THRUST_FRACTION = 0.9
+#: Final approach: no re-plans in the last nodes. A re-plan there can only chase navigation
+#: noise (a 1 cm position error corrected in one 5 s step is 2 mm/s, five boxes of velocity).
+MPC_FINAL_NODES = 4
 #: The target attitude turns relative to RM at most at this fraction of ω_max (SPEC §7).
 SLEW_RATE_FRACTION = 0.8
 #: Nodes below this fraction of a_max do not steer the target attitude.
@@ -277,7 +280,7 @@ def simulate(
         if kick_step is not None and j == kick_step:
             X[:6] = (np.asarray(X[:6]) + np.asarray(kick[1], dtype=float)).tolist()
         node, at_node = divmod(j, per_node)
-        if mode == "mpc" and at_node == 0 and 0 < node < g.N:
+        if mode == "mpc" and at_node == 0 and 0 < node < g.N - MPC_FINAL_NODES:
             replans += 1
             q_now, _ = estimate_attitude(np.array(X[6:10]), np.array(X[10:13]))
             x_now, axis_now = estimate_state(np.array(X[:6])), body_minus_x_axis(q_now)
