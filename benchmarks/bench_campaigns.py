@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from formfly import load_scenario
+from formfly.guidance.program import get_program
 from formfly.montecarlo import build_montecarlo
 from formfly.studies import STUDIES, build_study
 
@@ -28,11 +29,12 @@ def main() -> None:
     parser.add_argument("--mc-runs", type=int, default=10)
     args = parser.parse_args()
     scn = load_scenario("wu2010")
-    print("campaign benchmark (this machine; fresh worker processes every time)")
+    print("campaign benchmark (this machine; programs compiled anew for every measurement)")
     for workers in (1, 2):
         total = 0.0
         with tempfile.TemporaryDirectory() as tmp:
             for name in STUDIES:
+                get_program.cache_clear()  # every measurement compiles its programs anew
                 camp = build_study(name, scn, Path(tmp) / name)
                 rows, dt = timed(lambda camp=camp, w=workers: camp.run(w, progress=False))
                 total += dt
@@ -44,6 +46,7 @@ def main() -> None:
 
     times = {}
     for workers in (1, 2):
+        get_program.cache_clear()
         with tempfile.TemporaryDirectory() as tmp:
             camp = build_montecarlo(scn, Path(tmp) / "mc", args.mc_runs, seed=3)
             rows, dt = timed(lambda camp=camp, w=workers: camp.run(w, progress=False))

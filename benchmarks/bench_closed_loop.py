@@ -19,8 +19,10 @@ from formfly import load_scenario
 from formfly.core.dynamics import coupled_rhs
 
 
-def reference_step(x, u, torque, t, h, n, chief, mass, J, J_inv, mu):
-    """One attitude step by solve_ivp (RK45, rtol 1e-10) on the array right-hand side."""
+def reference_step(x, u, torque, t, h, n, chief, mass, J, J_inv, mu, axis_b=None, a_extra=None):
+    """One attitude step by solve_ivp (RK45, rtol 1e-10) on the array right-hand side (the
+    nominal plant: no misalignment, no disturbance acceleration)."""
+    assert axis_b is None and a_extra is None
     J, J_inv = np.array(J), np.array(J_inv)
 
     def rhs(tt, X):
