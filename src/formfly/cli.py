@@ -119,10 +119,11 @@ def _out_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _out_dir(args: argparse.Namespace, scenario: Scenario):
+def _out_dir(args: argparse.Namespace, scenario: Scenario, label: str | None = None):
+    """``--out``, or ``out/<command>-<name>`` (``label`` in place of the command)."""
     from formfly.output import prepare_out
 
-    return prepare_out(args.out or f"out/{args.command}-{scenario.name}")
+    return prepare_out(args.out or f"out/{label or args.command}-{scenario.name}")
 
 
 def _load(args: argparse.Namespace) -> Scenario:
@@ -205,11 +206,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from formfly.studies import build_study, study_figure
 
     scenario = _load(args)
-    out = (
-        _out_dir(args, scenario)
-        if args.out
-        else _out_dir_named(f"study-{args.name}-{scenario.name}")
-    )
+    out = _out_dir(args, scenario, f"study-{args.name}")
     campaign = build_study(args.name, scenario, out, args.grid)
     rows = campaign.run(args.workers, args.scheduler, desc=f"study {args.name}")
     figure = study_figure(
@@ -241,7 +238,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from formfly.output import write_json
 
     scenario = _load(args)
-    out = _out_dir(args, scenario) if args.out else _out_dir_named(f"montecarlo-{scenario.name}")
+    out = _out_dir(args, scenario)
     campaign = build_montecarlo(scenario, out, args.runs, args.seed)
     rows = campaign.run(args.workers, args.scheduler, desc="montecarlo")
     summary = summarize(rows, scenario, args.seed)
@@ -257,12 +254,6 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         ]
         print(f"montecarlo: {args.runs} runs; " + "; ".join(parts) + f"; files in {out}")
     return EXIT_OK
-
-
-def _out_dir_named(name: str):
-    from formfly.output import prepare_out
-
-    return prepare_out(f"out/{name}")
 
 
 PLAN_CSV_HEADER = [

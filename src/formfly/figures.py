@@ -29,6 +29,24 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _components(
+    t, y, labels: list[str], ylabel: str, title: str, path: Path, step: bool = False
+) -> Path:
+    """Time histories of a few components on one axis (Fig. 6–8)."""
+    fig, ax = plt.subplots(figsize=(7.0, 3.8))
+    for i, label in enumerate(labels):
+        if step:
+            ax.step(t, y[:, i], where="post", label=label)
+        else:
+            ax.plot(t, y[:, i], label=label)
+    ax.set_xlabel("t, s")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
 def _stairs_t(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     """Times and node values of the thrust as the hold applies it (for step or line plots)."""
     if plan.hold == "zoh":
@@ -94,17 +112,15 @@ def plan_trajectory_3d(plan: Plan, path: Path) -> Path:
 def plan_thrust_components(plan: Plan, path: Path) -> Path:
     """Fig. 8 (planned): the three RM components of the thrust acceleration."""
     t, a = _stairs_t(plan)
-    fig, ax = plt.subplots(figsize=(7.0, 3.8))
-    style = {"where": "post"} if plan.hold == "zoh" else {}
-    draw = ax.step if plan.hold == "zoh" else ax.plot
-    for i, name in enumerate("xyz"):
-        draw(t, a[:, i] * 1e3, label=f"$a_{name}$", **style)
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("thrust acceleration, mm/s$^2$")
-    ax.set_title(f"Planned thrust components ({plan.hold})")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _components(
+        t,
+        a * 1e3,
+        ["$a_x$", "$a_y$", "$a_z$"],
+        "thrust acceleration, mm/s$^2$",
+        f"Planned thrust components ({plan.hold})",
+        path,
+        plan.hold == "zoh",
+    )
 
 
 def plan_thrust_magnitude(plan: Plan, path: Path) -> Path:
@@ -223,44 +239,39 @@ def run_velocity_error(run, path: Path) -> Path:
 
 def run_target_quaternion(run, path: Path) -> Path:
     """Fig. 6: the target quaternion q̄_e (BF relative to RM)."""
-    qe = _run_xyz(run, "qe")
-    fig, ax = plt.subplots(figsize=(7.0, 3.8))
-    for i in range(4):
-        ax.plot(run.t, qe[:, i], label=f"$q_{{e{i + 1}}}$")
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("target quaternion")
-    ax.set_title("Target attitude $\\bar q_e$ (scalar last, relative to RM)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _components(
+        run.t,
+        _run_xyz(run, "qe"),
+        [f"$q_{{e{i}}}$" for i in range(1, 5)],
+        "target quaternion",
+        "Target attitude $\\bar q_e$ (scalar last, relative to RM)",
+        path,
+    )
 
 
 def run_target_rate(run, path: Path) -> Path:
     """Fig. 7: the target's inertial angular velocity ω_e (target axes)."""
-    we = np.degrees(_run_xyz(run, "we"))
-    fig, ax = plt.subplots(figsize=(7.0, 3.8))
-    for i, name in enumerate("xyz"):
-        ax.plot(run.t, we[:, i], label=f"$\\omega_{{e{name}}}$")
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("target angular velocity, deg/s")
-    ax.set_title("Target angular velocity $\\omega_e$ (inertial, target axes)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _components(
+        run.t,
+        np.degrees(_run_xyz(run, "we")),
+        [f"$\\omega_{{e{n}}}$" for n in "xyz"],
+        "target angular velocity, deg/s",
+        "Target angular velocity $\\omega_e$ (inertial, target axes)",
+        path,
+    )
 
 
 def run_thrust_components(run, path: Path) -> Path:
     """Fig. 8: the implemented thrust acceleration, RM components."""
-    a = _run_xyz(run, "a") * 1e3
-    fig, ax = plt.subplots(figsize=(7.0, 3.8))
-    for i, name in enumerate("xyz"):
-        ax.step(run.t, a[:, i], where="post", label=f"$a_{name}$")
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("thrust acceleration, mm/s$^2$")
-    ax.set_title("Implemented thrust acceleration (along the actual body -x axis)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    return _components(
+        run.t,
+        _run_xyz(run, "a") * 1e3,
+        ["$a_x$", "$a_y$", "$a_z$"],
+        "thrust acceleration, mm/s$^2$",
+        "Implemented thrust acceleration (along the actual body -x axis)",
+        path,
+        step=True,
+    )
 
 
 def run_thrust_magnitude(run, path: Path) -> Path:

@@ -11,7 +11,9 @@ Time profile (the lessons of SPEC §7):
   middle of its interval (``zoh``) or at its node (``foh``) and the body turns smoothly between;
 * a burn that starts after a coast is pointed *before* it starts (a keyframe at its start), and
   a burn that ends holds its direction to the end of its interval;
-* during a coast the body turns towards the *next* burn, the slew spread over the coast;
+* during a coast the body turns towards the *next* burn at once, at the slew-rate bound (just
+  under ω_max; never in less than ``MIN_SLEW_S``), and waits there: a re-plan that moves the
+  burn finds the body ready, not in mid-slew;
 * between the keys of two burning nodes the target turns at constant rate (at most ω_max Ts per
   Ts, so never faster than the plan allows); a turn from rest — the first, or across a coast —
   follows a cubic smoothstep, so ω_e starts and ends at the frame's rate; ω_e and ω̇_e are the
