@@ -316,12 +316,7 @@ class Planner:
         x0 = (
             np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] if x0 is None else np.asarray(x0, dtype=float)
         )
-        d0 = (
-            body_minus_x_axis(scn.deputy.q0)
-            if initial_axis is None
-            else np.asarray(initial_axis, float)
-        )
-        d0 = d0 / np.linalg.norm(d0)
+        d0 = self._initial_axis(initial_axis)
         grid, hold = self.grid, self.hold
         a_ref = np.zeros((self.n, 3)) if reference is None else np.array(reference, dtype=float)
         a_ref[:k_start] = 0.0
@@ -351,18 +346,7 @@ class Planner:
             gap = x_flown[-1] - tmap.terminal_state(solution.a)
             consistent = self._consistent(x_flown[-1], gap)
             violations = self._violations(solution.a) if self.formulation != "none" else 0
-            history.append(
-                {
-                    "iteration": iteration,
-                    "formulation": form,
-                    "solver": solution.solver,
-                    "objective_mps": solution.objective,
-                    "gap_position_m": float(np.max(np.abs(gap[:3]))),
-                    "gap_velocity_mps": float(np.max(np.abs(gap[3:]))),
-                    "include_angle_violations": violations,
-                    "consistent": consistent,
-                }
-            )
+            history.append(_history_row(iteration, form, solution, gap, violations, consistent))
             rank = (not consistent, violations, solution.objective)
             if best is None or rank < best[0]:
                 best = (rank, solution, disc, tmap, x_flown, consistent)
@@ -398,14 +382,8 @@ class Planner:
             ref = None if self._last is None else self._last[0]
             return self.plan(x0, initial_axis, k_start, reference=ref)
         start = time.perf_counter()
-        scn = self.scenario
         x0 = np.asarray(x0, dtype=float)
-        d0 = (
-            body_minus_x_axis(scn.deputy.q0)
-            if initial_axis is None
-            else np.asarray(initial_axis, float)
-        )
-        d0 = d0 / np.linalg.norm(d0)
+        d0 = self._initial_axis(initial_axis)
         a_last, k_last = self._last
         disc, tmap = self._last_tmap
         if k_start != k_last:
@@ -429,19 +407,8 @@ class Planner:
         consistent = self._consistent(x_flown[-1], gap)
         if not consistent:
             return self.plan(x0, initial_axis, k_start, reference=solution.a)
-        history = [
-            {
-                "iteration": 1,
-                "formulation": self.formulation,
-                "solver": solution.solver,
-                "objective_mps": solution.objective,
-                "gap_position_m": float(np.max(np.abs(gap[:3]))),
-                "gap_velocity_mps": float(np.max(np.abs(gap[3:]))),
-                "include_angle_violations": self._violations(solution.a),
-                "consistent": True,
-                "reused_linearization": True,
-            }
-        ]
+        row = _history_row(1, self.formulation, solution, gap, self._violations(solution.a), True)
+        history = [{**row, "reused_linearization": True}]
         return self._finish(
             start,
             solution.solve_time_s,
@@ -457,6 +424,15 @@ class Planner:
         )
 
     # -- helpers ---------------------------------------------------------------------------------
+    def _initial_axis(self, initial_axis: ArrayLike | None) -> Array:
+        """Unit body −x axis at the start node: the given one, or that of the scenario's q̄₀."""
+        d0 = (
+            body_minus_x_axis(self.scenario.deputy.q0)
+            if initial_axis is None
+            else np.asarray(initial_axis, float)
+        )
+        return d0 / np.linalg.norm(d0)
+
     def _consistent(self, x_flown_N: Array, gap: Array) -> bool:
         in_box = self.options.objective == "miss" or np.all(
             np.abs(x_flown_N - self.desired[-1]) <= self.box
@@ -609,6 +585,27 @@ class Planner:
                     f"(t_f = {n_min * g.Ts_s:g} s)"
                 )
         return text
+
+
+def _history_row(
+    iteration: int,
+    form: str,
+    solution: ProgramSolution,
+    gap: Array,
+    violations: int,
+    consistent: bool,
+) -> dict[str, Any]:
+    """What one solve of the successive linearization measured (the summary's ``history``)."""
+    return {
+        "iteration": iteration,
+        "formulation": form,
+        "solver": solution.solver,
+        "objective_mps": solution.objective,
+        "gap_position_m": float(np.max(np.abs(gap[:3]))),
+        "gap_velocity_mps": float(np.max(np.abs(gap[3:]))),
+        "include_angle_violations": violations,
+        "consistent": consistent,
+    }
 
 
 def shortest_feasible_horizon(planner: Planner, x0: Array, d0: Array) -> int | None:
