@@ -1,41 +1,79 @@
-"""Orbit geometry of a formation: the chief's Kepler orbit, its RM frame, the desired trajectory.
+"""The dynamics model of a formation: chief orbit, RM frame motion, relative dynamics, desired
+trajectory — one object for the planner, the plant, the navigation filter and the references.
 
-The object layer over :mod:`formfly.core.orbit` (SPEC §3–4). A :class:`Formation` is built from
-a scenario and answers, at any times t (s since the scenario epoch):
+The object layer over :mod:`formfly.core.orbit` and :mod:`formfly.core.dynamics` (SPEC §3–4,
+§4.1). A :class:`Formation` is built from a scenario and answers, at any times t (s since the
+scenario epoch):
 
-* the chief's ECI state, RM frame, radius R, Ṙ, orbit rate ω_o and ω̇_o;
+* the chief's ECI state and the motion of its RM frame (:meth:`Formation.frame`): radius R,
+  the frame's rates ω = [ω_x, 0, ω_o] and their derivatives, the Earth's pole in RM;
+* the relative dynamics ẋ = f(t, x, a) and their Jacobian (:meth:`Formation.rhs`,
+  :meth:`Formation.jacobian`), and the same numbers tabulated for fixed-step integrators
+  (:meth:`Formation.frame_table`);
 * the desired relative trajectory r_d(t), v_d(t): the natural motion of a spacecraft on the
-  deputy's *target* orbit, differenced against the chief and expressed in RM (SPEC §4). Because
-  both are exact Kepler solutions it satisfies the relative dynamics (Wu et al. 2010, Eq. 1)
-  with a = 0 to round-off.
+  deputy's *target* orbit, differenced against the chief and expressed in RM (SPEC §4).
+
+Two force models, chosen by ``dynamics.j2``:
+
+* **two-body** (the paper's, the default): chief and target are :class:`KeplerOrbit` (closed
+  form); ω_x = 0 and Eq. 1–4 hold as the paper writes them;
+* **μ + J2** (SPEC §4.1): chief and target are :class:`J2Orbit` (integrated numerically from
+  their osculating elements at t = 0); the RM frame is the chief's actual one, turning about x
+  too, and the relative dynamics carry the differential J2 field.
+
+Either way the desired trajectory satisfies the relative dynamics with a = 0 to the integration
+tolerance, because target and chief move under the same field the relative dynamics use.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
 
-from formfly.constants import MU_EARTH, R_EARTH
+from formfly.constants import J2_EARTH, MU_EARTH, R_EARTH
 from formfly.core import orbit as core
+from formfly.core.dynamics import j2_acceleration, j2_gradient, relative_jacobian, relative_rhs
 from formfly.scenario import OrbitElements, Scenario
 
 Array = NDArray[np.float64]
 
 
 class ChiefState(NamedTuple):
-    """The chief at one or many times (leading dimensions follow t)."""
+    """The chief and its RM frame at one or many times (leading dimensions follow t)."""
 
     r_eci: Array  #: (..., 3) m
     v_eci: Array  #: (..., 3) m/s
     rm_matrix: Array  #: (..., 3, 3) C_RM←ECI
     R: Array  #: m
     R_dot: Array  #: m/s
-    omega_o: Array  #: rad/s
+    omega_o: Array  #: rate of RM about its z axis, |h|/R², rad/s
     omega_o_dot: Array  #: rad/s²
+    omega_x: Array  #: rate of RM about its x axis, R (a·ẑ)/|h| (0 for a Keplerian chief), rad/s
+    omega_x_dot: Array  #: rad/s²
+    pole_rm: Array  #: (..., 3) the Earth's pole (ECI ẑ) in RM components
+    a_eci: Array  #: (..., 3) the chief's acceleration, m/s²
+
+
+def gravity(r: ArrayLike, mu: float, j2: float = 0.0, radius: float = R_EARTH) -> Array:
+    """Point-mass gravity plus (if j2 ≠ 0) the J2 zonal term at ECI position r, m/s²."""
+    r = np.asarray(r, dtype=float)
+    rn = np.linalg.norm(r, axis=-1, keepdims=True)
+    g = -mu * r / rn**3
+    return g + j2_acceleration(r, mu, j2, radius) if j2 else g
+
+
+def gravity_gradient(r: ArrayLike, mu: float, j2: float = 0.0, radius: float = R_EARTH) -> Array:
+    """∂g/∂r of :func:`gravity`, (..., 3, 3), 1/s²: μ(3 r̂r̂ᵀ − I)/r³ (+ the J2 gradient)."""
+    r = np.asarray(r, dtype=float)
+    rn = np.linalg.norm(r, axis=-1)
+    u = r / rn[..., None]
+    grad = (mu / rn**3)[..., None, None] * (3.0 * u[..., :, None] * u[..., None, :] - np.eye(3))
+    return grad + j2_gradient(r, mu, j2, radius) if j2 else grad
 
 
 @dataclass(frozen=True)
@@ -80,6 +118,9 @@ class KeplerOrbit:
             self.mu, el.a_m, el.e, el.i_rad, el.raan_rad, el.argp_rad, el.mean_anomaly_rad, t
         )
 
+    j2: float = 0.0  #: always zero: the two-body field
+    radius: float = R_EARTH
+
     def radial(self, t: float) -> tuple[float, float, float]:
         """(R, ω_o, ω̇_o) at one time, on plain floats: the integrators' hot path.
 
@@ -103,45 +144,252 @@ class KeplerOrbit:
 
 
 @dataclass(frozen=True)
-class Formation:
-    """A chief and the deputy's target orbit: everything geometric a plan needs.
+class J2Orbit:
+    """An orbit under μ + J2, from its *osculating* classical elements at t = 0 (SPEC §4.1).
+
+    Integrated by SciPy's DOP853 (rtol 1e-12, atol 1e-6 m) with dense output, forwards from
+    t = 0 and extended on demand; evaluating it at many times costs one interpolation. Times
+    before 0 are not supported.
 
     Parameters
     ----------
-    chief : KeplerOrbit
-    target : KeplerOrbit
-        The deputy's desired natural orbit.
+    elements : OrbitElements
+    mu, j2, radius : float
+        m³/s², the zonal coefficient, its reference radius (m).
     """
 
-    chief: KeplerOrbit
-    target: KeplerOrbit
+    elements: OrbitElements
+    mu: float = MU_EARTH
+    j2: float = J2_EARTH
+    radius: float = R_EARTH
+    _solution: dict = field(default_factory=dict, compare=False, repr=False)
+
+    #: Every extension integrates at least this far ahead, s.
+    CHUNK_S = 3000.0
+
+    @property
+    def mean_motion(self) -> float:
+        """Osculating n = √(μ/a³) at t = 0, rad/s."""
+        return math.sqrt(self.mu / self.elements.a_m**3)
+
+    @property
+    def period_s(self) -> float:
+        """Osculating period 2π/n at t = 0, s."""
+        return 2.0 * math.pi / self.mean_motion
+
+    @property
+    def perigee_altitude_m(self) -> float:
+        return self.elements.perigee_radius_m - R_EARTH
+
+    @property
+    def apogee_altitude_m(self) -> float:
+        return self.elements.apogee_radius_m - R_EARTH
+
+    def _dense(self, t_max: float):
+        sol = self._solution.get("sol")
+        if sol is not None and self._solution["t_max"] >= t_max:
+            return sol
+        el = self.elements
+        y0 = np.concatenate(
+            core.elements_to_rv(
+                self.mu, el.a_m, el.e, el.i_rad, el.raan_rad, el.argp_rad,
+                core.mean_to_true(el.mean_anomaly_rad, el.e),
+            )
+        )  # fmt: skip
+        span = max(t_max, self._solution.get("t_max", 0.0) * 2.0, self.CHUNK_S)
+        mu, j2, radius = self.mu, self.j2, self.radius
+
+        def rhs(_t: float, y: Array) -> Array:
+            return np.concatenate([y[3:], gravity(y[:3], mu, j2, radius)])
+
+        out = solve_ivp(
+            rhs, (0.0, span), y0, method="DOP853", rtol=1e-12, atol=1e-6, dense_output=True
+        )
+        if not out.success:
+            raise RuntimeError(f"J2 orbit integration failed: {out.message}")
+        self._solution.update(sol=out.sol, t_max=span)
+        return out.sol
+
+    def state(self, t: ArrayLike) -> tuple[Array, Array]:
+        """ECI position and velocity at times t ≥ 0 (s), m and m/s."""
+        t = np.asarray(t, dtype=float)
+        if np.any(t < 0.0):
+            raise ValueError("a J2 orbit is propagated forwards from t = 0 only")
+        y = np.asarray(self._dense(float(np.max(t, initial=0.0)) + 1.0)(t.ravel()), dtype=float)
+        y = y.T.reshape(*t.shape, 6)
+        return y[..., :3], y[..., 3:]
+
+
+Orbit = KeplerOrbit | J2Orbit
+
+
+class FrameTable(NamedTuple):
+    """The RM frame's motion tabulated at fixed times, as plain lists for fixed-step integrators.
+
+    ``rows[i]`` holds, at ``t[i]``, the arguments ``(R, ω_o, ω̇_o, mu, ω_x, ω̇_x, c2, pole)`` of
+    :func:`formfly.core.dynamics._relative_rhs_one` after the state and the acceleration.
+    """
+
+    t: Array
+    R: Array
+    omega_o: Array
+    omega_o_dot: Array
+    omega_x: Array
+    omega_x_dot: Array
+    pole: Array  #: (n, 3)
+    rows: list
+
+
+@dataclass(frozen=True)
+class Formation:
+    """The dynamics model of a formation: a chief, the deputy's target orbit and their field.
+
+    Parameters
+    ----------
+    chief : KeplerOrbit or J2Orbit
+    target : KeplerOrbit or J2Orbit
+        The deputy's desired natural orbit, under the same field as the chief.
+    """
+
+    chief: Orbit
+    target: Orbit
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, mu: float = MU_EARTH) -> Formation:
-        """The formation of a validated scenario."""
+    def from_scenario(
+        cls, scenario: Scenario, mu: float = MU_EARTH, j2: float | None = None
+    ) -> Formation:
+        """The formation of a validated scenario: two-body, or μ + J2 if ``dynamics.j2``.
+
+        ``j2`` overrides the scenario's choice with a coefficient (0: two-body).
+        """
+        if j2 is None:
+            j2 = J2_EARTH if scenario.dynamics.j2 else 0.0
+        if j2:
+            return cls(J2Orbit(scenario.chief, mu, j2), J2Orbit(scenario.target, mu, j2))
         return cls(KeplerOrbit(scenario.chief, mu), KeplerOrbit(scenario.target, mu))
 
     @property
     def mu(self) -> float:
         return self.chief.mu
 
+    @property
+    def j2(self) -> float:
+        """The field's J2 (0: the paper's two-body model)."""
+        return self.chief.j2
+
+    @property
+    def radius(self) -> float:
+        return self.chief.radius
+
+    def _field(self) -> tuple[float, float, float]:
+        return self.mu, self.j2, self.radius
+
     def chief_state(self, t: ArrayLike) -> ChiefState:
-        """The chief's ECI state, RM frame and orbit rate at times t (SPEC §3)."""
+        """The chief's ECI state, RM frame and the frame's motion at times t (SPEC §3, §4.1)."""
         r, v = self.chief.state(t)
-        omega, omega_dot = core.orbit_rate(r, v)
-        radius = np.linalg.norm(r, axis=-1)
+        a = gravity(r, *self._field())
+        jerk = np.einsum("...ij,...j->...i", gravity_gradient(r, *self._field()), v)
+        radius, radius_dot, w, wd, wx, wdx = core.rm_frame_motion(r, v, a, jerk)
+        C = core.rm_matrix(r, v)
         return ChiefState(
             r_eci=r,
             v_eci=v,
-            rm_matrix=core.rm_matrix(r, v),
+            rm_matrix=C,
             R=radius,
-            R_dot=np.sum(r * v, axis=-1) / radius,
-            omega_o=omega,
-            omega_o_dot=omega_dot,
+            R_dot=radius_dot,
+            omega_o=w,
+            omega_o_dot=wd,
+            omega_x=wx,
+            omega_x_dot=wdx,
+            pole_rm=C[..., :, 2],
+            a_eci=a,
         )
 
+    def frame_kwargs(self, cs: ChiefState) -> dict[str, Any]:
+        """The perturbed-frame keywords of :mod:`formfly.core.dynamics` (empty for two-body)."""
+        if not self.j2:
+            return {}
+        return {
+            "omega_x": cs.omega_x,
+            "omega_x_dot": cs.omega_x_dot,
+            "j2": self.j2,
+            "radius": self.radius,
+            "pole": cs.pole_rm,
+        }
+
+    def rhs(self, t: ArrayLike, x: ArrayLike, a: ArrayLike) -> Array:
+        """ẋ of the relative dynamics at times t (Eq. 1–4, or with J2), RM, (..., 6).
+
+        Parameters
+        ----------
+        t : array_like
+            s; broadcasts with the leading dimensions of x.
+        x : (..., 6) array_like
+            [r; v], m and m/s.
+        a : (..., 3) array_like
+            Non-gravitational acceleration (thrust) in RM, m/s².
+        """
+        R, w, wd, kwargs = self.frame_at(t)
+        return relative_rhs(x, a, R, w, wd, self.mu, **kwargs)
+
+    def frame_at(self, t: ArrayLike) -> tuple[Any, Any, Any, dict[str, Any]]:
+        """(R, ω_o, ω̇_o, perturbed-frame keywords) at t: the chief arguments of
+        :mod:`formfly.core.dynamics` (plain floats on the two-body fast path)."""
+        if not self.j2 and np.ndim(t) == 0:
+            R, w, wd = self.chief.radial(float(t))
+            return R, w, wd, {}
+        cs = self.chief_state(t)
+        return cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)
+
+    def jacobian(self, t: ArrayLike, x: ArrayLike) -> Array:
+        """∂ẋ/∂x of :meth:`rhs`, (..., 6, 6)."""
+        R, w, wd, kwargs = self.frame_at(t)
+        return relative_jacobian(np.asarray(x, dtype=float)[..., :3], R, w, wd, self.mu, **kwargs)
+
+    def frame_rate(self, t: float) -> tuple[Array, Array]:
+        """The RM frame's inertial rate [ω_x, 0, ω_o] and its derivative, RM components."""
+        if not self.j2:
+            _, w, wd = self.chief.radial(t)
+            return np.array([0.0, 0.0, w]), np.array([0.0, 0.0, wd])
+        cs = self.chief_state(float(t))
+        return (
+            np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),
+            np.array([float(cs.omega_x_dot), 0.0, float(cs.omega_o_dot)]),
+        )
+
+    def frame_table(self, t: ArrayLike) -> FrameTable:
+        """:class:`FrameTable` at times t: the frame's motion for fixed-step integrators."""
+        t = np.asarray(t, dtype=float)
+        if not self.j2:
+            el = self.chief.elements
+            R, _, w, wd = core.radial_state(self.mu, el.a_m, el.e, el.mean_anomaly_rad, t)
+            zero = np.zeros_like(R)
+            rows = [
+                (r_, w_, wd_, self.mu)
+                for r_, w_, wd_ in zip(R.tolist(), w.tolist(), wd.tolist(), strict=True)
+            ]
+            pole = np.zeros((len(t), 3))
+            pole[:, 2] = 1.0
+            return FrameTable(t, R, w, wd, zero, zero, pole, rows)
+        cs = self.chief_state(t)
+        c2 = 1.5 * self.j2 * self.mu * self.radius**2
+        rows = [
+            (R_, w_, wd_, self.mu, wx_, wdx_, c2, tuple(k_))
+            for R_, w_, wd_, wx_, wdx_, k_ in zip(
+                cs.R.tolist(), cs.omega_o.tolist(), cs.omega_o_dot.tolist(),
+                cs.omega_x.tolist(), cs.omega_x_dot.tolist(), cs.pole_rm.tolist(), strict=True,
+            )
+        ]  # fmt: skip
+        return FrameTable(
+            t, cs.R, cs.omega_o, cs.omega_o_dot, cs.omega_x, cs.omega_x_dot, cs.pole_rm, rows
+        )
+
+    def _chief_acceleration(self, rc: Array) -> Array | None:
+        return gravity(rc, *self._field()) if self.j2 else None
+
     def desired_state(self, t: ArrayLike) -> tuple[Array, Array]:
-        """Desired relative trajectory r_d(t), v_d(t) in RM by Kepler differencing (SPEC §4).
+        """Desired relative trajectory r_d(t), v_d(t) in RM: the target's natural motion
+        differenced against the chief's under the same field (SPEC §4, §4.1).
 
         Returns
         -------
@@ -150,7 +398,7 @@ class Formation:
         """
         rc, vc = self.chief.state(t)
         rt, vt = self.target.state(t)
-        return core.eci_to_rm(rc, vc, rt, vt)
+        return core.eci_to_rm(rc, vc, rt, vt, self._chief_acceleration(rc))
 
     def desired_state6(self, t: ArrayLike) -> Array:
         """[r_d; v_d] as one (..., 6) array."""
@@ -159,9 +407,9 @@ class Formation:
     def rm_to_eci(self, t: ArrayLike, r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
         """A deputy's ECI state from its RM relative state at times t."""
         rc, vc = self.chief.state(t)
-        return core.rm_to_eci(rc, vc, r, v)
+        return core.rm_to_eci(rc, vc, r, v, self._chief_acceleration(rc))
 
     def eci_to_rm(self, t: ArrayLike, r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
         """A deputy's RM relative state from its ECI state at times t."""
         rc, vc = self.chief.state(t)
-        return core.eci_to_rm(rc, vc, r, v)
+        return core.eci_to_rm(rc, vc, r, v, self._chief_acceleration(rc))

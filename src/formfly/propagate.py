@@ -1,10 +1,9 @@
 """Numerical propagation of the relative and coupled dynamics of a formation.
 
-The object layer over :mod:`formfly.core.dynamics`: right-hand sides bound to a
-:class:`~formfly.geometry.Formation` (the chief's R, ω_o, ω̇_o evaluated from its Kepler orbit at
-each time) and integrated with SciPy's DOP853 (Hairer's 8th-order Dormand–Prince pair) at tight
-tolerances. These are the reference integrations against which plans are checked; the
-closed-loop simulation uses its own fixed-step multi-rate integrator.
+The right-hand sides of the formation's dynamics model (:class:`~formfly.geometry.Formation`:
+two-body, or μ + J2), integrated with SciPy's DOP853 (Hairer's 8th-order Dormand–Prince pair)
+at tight tolerances. These are the reference integrations against which plans are checked; the
+closed-loop simulation steps the same model with its own fixed-step multi-rate integrator.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from formfly.core.dynamics import coupled_rhs, relative_rhs
+from formfly.core.dynamics import coupled_rhs
 from formfly.geometry import Formation
 
 Array = NDArray[np.float64]
@@ -73,14 +72,11 @@ def propagate_relative(
     -------
     (n, 6) ndarray
     """
-    chief = formation.chief
-    mu = formation.mu
     zero = np.zeros(3)
 
     def rhs(t: float, x: Array) -> Array:
-        R, w, wd = chief.radial(t)
         a = zero if acceleration is None else acceleration(t, x)
-        return relative_rhs(x, a, R, w, wd, mu)
+        return formation.rhs(t, x, a)
 
     return _integrate(rhs, x0, t_eval, rtol, atol)
 
@@ -118,16 +114,15 @@ def propagate_coupled(
     -------
     (n, 13) ndarray
     """
-    chief = formation.chief
     mu = formation.mu
     J = np.asarray(inertia, dtype=float)
     J_inv = np.linalg.inv(J)
     zero = np.zeros(3)
 
     def rhs(t: float, X: Array) -> Array:
-        R, w, wd = chief.radial(t)
+        R, w, wd, kwargs = formation.frame_at(t)
         u = 0.0 if thrust is None else thrust(t, X)
         T = zero if torque is None else torque(t, X)
-        return coupled_rhs(X, u, T, R, w, wd, mass, J, mu, J_inv)
+        return coupled_rhs(X, u, T, R, w, wd, mass, J, mu, J_inv, **kwargs)
 
     return _integrate(rhs, x0, t_eval, rtol, atol)

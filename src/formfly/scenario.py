@@ -220,6 +220,23 @@ class _Simulation(BaseModel):
     step_s: Positive | None = None
 
 
+class _Dynamics(BaseModel):
+    model_config = _STRICT
+    j2: bool = False
+    drag: bool = False
+    chief_ballistic_m2_kg: Positive = 0.01
+    deputy_ballistic_m2_kg: Positive = 0.01
+
+
+class _Navigation(BaseModel):
+    model_config = _STRICT
+    sensor: Literal["truth", "relative-gps"] = "truth"
+    rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
+    position_sigma_m: Positive = 0.02
+    velocity_sigma_mps: Positive = 0.0005
+    process_noise_mps2: NonNegative = 2e-7
+
+
 class _ScenarioFile(BaseModel):
     model_config = _STRICT
     name: Annotated[str, Field(min_length=1)] = "scenario"
@@ -229,6 +246,8 @@ class _ScenarioFile(BaseModel):
     guidance: _Guidance = Field(default_factory=_Guidance)
     attitude: _Attitude = Field(default_factory=_Attitude)
     simulation: _Simulation = Field(default_factory=_Simulation)
+    dynamics: _Dynamics = Field(default_factory=_Dynamics)
+    navigation: _Navigation = Field(default_factory=_Navigation)
     montecarlo: _MonteCarlo = Field(default_factory=_MonteCarlo)
 
 
@@ -324,6 +343,34 @@ class SimulationSpec:
 
 
 @dataclass(frozen=True)
+class DynamicsSpec:
+    """The force model (``[dynamics]``): J2 in the model *and* the plant; drag in the plant only.
+
+    Ballistic coefficients B = C_D A / m, m²/kg, for the differential drag of the plant.
+    """
+
+    j2: bool = False
+    drag: bool = False
+    chief_ballistic_m2_kg: float = 0.01
+    deputy_ballistic_m2_kg: float = 0.01
+
+
+@dataclass(frozen=True)
+class NavigationSpec:
+    """Relative navigation (``[navigation]``): ``truth`` or ``relative-gps`` fixes and a filter.
+
+    σ per axis, 1σ; fixes at ``rate_hz``; the filter's white-acceleration process noise
+    ``process_noise_mps2`` (1σ over one second, m/s²) covers what its model leaves out.
+    """
+
+    sensor: str = "truth"
+    rate_hz: float = 1.0
+    position_sigma_m: float = 0.02
+    velocity_sigma_mps: float = 0.0005
+    process_noise_mps2: float = 2e-7
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario in SI units.
 
@@ -343,6 +390,8 @@ class Scenario:
     source: str = field(default="<dict>", compare=False)
     #: Monte Carlo dispersions, in file units (the ``montecarlo.*`` keys).
     montecarlo: dict = field(default_factory=dict, compare=False)
+    dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
+    navigation: NavigationSpec = field(default_factory=NavigationSpec)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A new scenario with ``{"section.key": value}`` overrides applied (file units)."""
@@ -366,6 +415,8 @@ class Scenario:
             "guidance": plain(self.guidance),
             "attitude": plain(self.attitude),
             "simulation": plain(self.simulation),
+            "dynamics": plain(self.dynamics),
+            "navigation": plain(self.navigation),
         }
 
 
@@ -503,6 +554,8 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
         ),
         simulation=SimulationSpec(step_s=model.simulation.step_s),
         montecarlo=model.montecarlo.model_dump(),
+        dynamics=DynamicsSpec(**model.dynamics.model_dump()),
+        navigation=NavigationSpec(**model.navigation.model_dump()),
         raw=copy.deepcopy(raw),
         source=source,
     )

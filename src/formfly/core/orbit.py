@@ -269,18 +269,81 @@ def orbit_rate(r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
     return omega, -2.0 * r_dot * omega / rn
 
 
+def rm_frame_motion(
+    r: ArrayLike, v: ArrayLike, a: ArrayLike, jerk: ArrayLike
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """Motion of the chief's RM frame for any chief acceleration (SPEC §4.1).
+
+    The frame x̂ = r/R, ẑ = h/|h| turns at ω = [ω_x, 0, ω_z] (RM components) with
+    ω_z = |h|/R² and ω_x = R (a · ẑ)/|h|: a Keplerian chief (a ∥ r) has ω_x = 0 and
+    ω̇_z = −2 Ṙ ω_z / R; a chief perturbed by J2 has neither. Derivatives from ḣ = r × a:
+    d|h|/dt = ẑ · ḣ, ω̇_z = (ẑ · ḣ)/R² − 2 ω_z Ṙ/R, and
+    ω̇_x = [Ṙ (a·ẑ) + R (ȧ·ẑ + a·ż̇)]/|h| − ω_x d|h|/dt / |h|, ż̇ = (ḣ − ẑ (ẑ·ḣ))/|h|.
+
+    Parameters
+    ----------
+    r, v : (..., 3) array_like
+        Chief ECI position (m) and velocity (m/s).
+    a, jerk : (..., 3) array_like
+        Chief ECI acceleration (m/s²) and its time derivative (m/s³).
+
+    Returns
+    -------
+    R, R_dot, omega_z, omega_z_dot, omega_x, omega_x_dot : ndarray
+        m, m/s, rad/s, rad/s², rad/s, rad/s².
+    """
+    r, v, a, jerk = (np.asarray(u, dtype=float) for u in (r, v, a, jerk))
+    radius = np.linalg.norm(r, axis=-1)
+    radius_dot = np.sum(r * v, axis=-1) / radius
+    h = np.cross(r, v)
+    hn = np.linalg.norm(h, axis=-1)
+    z = h / hn[..., None]
+    h_dot = np.cross(r, a)
+    hn_dot = np.sum(z * h_dot, axis=-1)
+    z_dot = (h_dot - z * hn_dot[..., None]) / hn[..., None]
+    w_z = hn / radius**2
+    w_z_dot = hn_dot / radius**2 - 2.0 * w_z * radius_dot / radius
+    a_n = np.sum(a * z, axis=-1)
+    w_x = radius * a_n / hn
+    w_x_dot = (
+        radius_dot * a_n
+        + radius * (np.sum(jerk * z, axis=-1) + np.sum(a * z_dot, axis=-1))
+        - w_x * hn_dot
+    ) / hn
+    return radius, radius_dot, w_z, w_z_dot, w_x, w_x_dot
+
+
+def _frame_rate(r_chief: Array, v_chief: Array, a_chief: ArrayLike | None) -> Array:
+    """ω of the RM frame in RM components, [ω_x, 0, ω_z]; ω_x = 0 without a_chief (Kepler)."""
+    omega, _ = orbit_rate(r_chief, v_chief)
+    w_x = np.zeros_like(omega)
+    if a_chief is not None:
+        h = np.cross(r_chief, v_chief)
+        hn = np.linalg.norm(h, axis=-1)
+        a_n = np.sum(np.asarray(a_chief, dtype=float) * h, axis=-1) / hn
+        w_x = np.linalg.norm(r_chief, axis=-1) * a_n / hn
+    return np.stack([w_x, np.zeros_like(omega), omega], axis=-1)
+
+
 def eci_to_rm(
-    r_chief: ArrayLike, v_chief: ArrayLike, r: ArrayLike, v: ArrayLike
+    r_chief: ArrayLike,
+    v_chief: ArrayLike,
+    r: ArrayLike,
+    v: ArrayLike,
+    a_chief: ArrayLike | None = None,
 ) -> tuple[Array, Array]:
     """Relative state of a deputy in the chief's RM frame (SPEC §4, desired trajectory).
 
-    ρ = C (r − r_c), ρ̇ = C (v − v_c) − ω_o^RM × ρ, ω_o^RM = [0, 0, ω_o]: the velocity is the
-    derivative seen in the rotating frame.
+    ρ = C (r − r_c), ρ̇ = C (v − v_c) − ω^RM × ρ, ω^RM = [ω_x, 0, ω_o]: the velocity is the
+    derivative seen in the rotating frame. ω_x = R (a_c · ẑ)/|h| is zero for a Keplerian chief
+    (no ``a_chief``); pass the chief's acceleration for a perturbed one (SPEC §4.1).
 
     Parameters
     ----------
     r_chief, v_chief, r, v : (..., 3) array_like
         ECI states of the chief and the deputy.
+    a_chief : (..., 3) array_like, optional
+        The chief's ECI acceleration, m/s².
 
     Returns
     -------
@@ -289,9 +352,8 @@ def eci_to_rm(
     """
     r_chief, v_chief = np.asarray(r_chief, dtype=float), np.asarray(v_chief, dtype=float)
     c = rm_matrix(r_chief, v_chief)
-    omega, _ = orbit_rate(r_chief, v_chief)
     rho = np.einsum("...ij,...j->...i", c, np.asarray(r, dtype=float) - r_chief)
-    w = np.stack([np.zeros_like(omega), np.zeros_like(omega), omega], axis=-1)
+    w = _frame_rate(r_chief, v_chief, a_chief)
     rho_dot = np.einsum("...ij,...j->...i", c, np.asarray(v, dtype=float) - v_chief) - np.cross(
         w, rho
     )
@@ -299,14 +361,17 @@ def eci_to_rm(
 
 
 def rm_to_eci(
-    r_chief: ArrayLike, v_chief: ArrayLike, rho: ArrayLike, rho_dot: ArrayLike
+    r_chief: ArrayLike,
+    v_chief: ArrayLike,
+    rho: ArrayLike,
+    rho_dot: ArrayLike,
+    a_chief: ArrayLike | None = None,
 ) -> tuple[Array, Array]:
     """Deputy ECI state from its RM relative state; the inverse of :func:`eci_to_rm`."""
     r_chief, v_chief = np.asarray(r_chief, dtype=float), np.asarray(v_chief, dtype=float)
     rho = np.asarray(rho, dtype=float)
     c = rm_matrix(r_chief, v_chief)
-    omega, _ = orbit_rate(r_chief, v_chief)
-    w = np.stack([np.zeros_like(omega), np.zeros_like(omega), omega], axis=-1)
+    w = _frame_rate(r_chief, v_chief, a_chief)
     r = r_chief + np.einsum("...ji,...j->...i", c, rho)
     v = v_chief + np.einsum(
         "...ji,...j->...i", c, np.asarray(rho_dot, dtype=float) + np.cross(w, rho)

@@ -14,6 +14,10 @@ and discretizes it *exactly* for the stated hold of a between nodes t_k = k Δt:
 * ``foh``: a(t) = (1 − λ) a_k + λ a_{k+1}, λ = (t − t_k)/Δt;
   δx_{k+1} = Φ_k δx_k + Γ⁻_k δa_k + Γ⁺_k δa_{k+1}, with the weights (1 − λ), λ inside Γ∓.
 
+The dynamics are those of the formation's model (:class:`~formfly.geometry.Formation`): the
+paper's two-body Eq. 1–4, or with ``dynamics.j2`` the J2 field and the J2 chief's frame motion,
+tabulated once per grid (:class:`Grid`).
+
 Φ_k and Γ_k come from the variational equations Φ̇ = AΦ, Γ̇ = AΓ + Bλ(t), integrated together with
 x̄ by classical RK4 for *all* intervals at once (one batched evaluation per stage) — the
 successive-convexification practice of Malyuta et al., "Convex optimization for trajectory
@@ -39,8 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formfly.core.dynamics import _relative_rhs_one, relative_jacobian, relative_rhs
-from formfly.core.orbit import radial_state
-from formfly.geometry import Formation
+from formfly.geometry import Formation, FrameTable
 
 Array = NDArray[np.float64]
 
@@ -49,10 +52,11 @@ HOLDS = ("zoh", "foh")
 
 @dataclass(frozen=True)
 class Grid:
-    """A node grid t_k = t₀ + k Δt, k = 0 … N, with the chief's geometry at every RK4 stage.
+    """A node grid t_k = t₀ + k Δt, k = 0 … N, with the RM frame's motion at every RK4 stage.
 
-    The chief's R, ω_o, ω̇_o do not depend on the plan, so they are tabulated once per grid at
-    the half-steps t₀ + i h/2 (h = Δt / substeps) and read by index in every iteration.
+    The frame's motion (R, ω, ω̇, and for J2 the pole) does not depend on the plan, so the
+    dynamics model tabulates it once per grid at the half-steps t₀ + i h/2 (h = Δt / substeps)
+    and every iteration reads it by index.
     """
 
     t0: float
@@ -60,20 +64,32 @@ class Grid:
     N: int
     substeps: int
     mu: float
-    R: Array  #: (2 N substeps + 1,) chief radius at the half-steps, m
-    omega_o: Array  #: same times, rad/s
-    omega_o_dot: Array  #: same times, rad/s²
+    frame: FrameTable  #: at the (2 N substeps + 1) half-steps
+    frame_kwargs: dict  #: the perturbed-frame keywords of the vectorized dynamics (J2)
 
     @classmethod
     def build(
         cls, formation: Formation, Ts: float, N: int, t0: float = 0.0, substeps: int = 2
     ) -> Grid:
-        """Tabulate the chief along N intervals of Ts from t0."""
-        el = formation.chief.elements
+        """Tabulate the frame along N intervals of Ts from t0."""
         h = Ts / substeps
         t_half = t0 + 0.5 * h * np.arange(2 * N * substeps + 1)
-        R, _, w, wd = radial_state(formation.mu, el.a_m, el.e, el.mean_anomaly_rad, t_half)
-        return cls(t0, Ts, N, substeps, formation.mu, R, w, wd)
+        table = formation.frame_table(t_half)
+        kwargs = {}
+        if formation.j2:
+            kwargs = {"j2": formation.j2, "radius": formation.radius}
+        return cls(t0, Ts, N, substeps, formation.mu, table, kwargs)
+
+    def _kwargs(self, idx: Array) -> dict:
+        if not self.frame_kwargs:
+            return {}
+        f = self.frame
+        return {
+            **self.frame_kwargs,
+            "omega_x": f.omega_x[idx],
+            "omega_x_dot": f.omega_x_dot[idx],
+            "pole": f.pole[idx],
+        }
 
     @property
     def t(self) -> Array:
@@ -112,8 +128,7 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
     """
     m = grid.substeps
     h = grid.Ts / m
-    mu = grid.mu
-    R, W, WD = grid.R.tolist(), grid.omega_o.tolist(), grid.omega_o_dot.tolist()
+    F = grid.frame.rows
     a = np.asarray(a_nodes, dtype=float).tolist()
     x = [float(v) for v in x0]
     out = [[math.nan] * 6] * k_start + [x]
@@ -127,13 +142,13 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
             u0 = [a_k[c] + lam0 * (a_next[c] - a_k[c]) for c in range(3)]
             u1 = [a_k[c] + lam1 * (a_next[c] - a_k[c]) for c in range(3)]
             u2 = [a_k[c] + lam2 * (a_next[c] - a_k[c]) for c in range(3)]
-            k1 = _relative_rhs_one(x, u0, R[i], W[i], WD[i], mu)
+            k1 = _relative_rhs_one(x, u0, *F[i])
             x2 = [x[c] + 0.5 * h * k1[c] for c in range(6)]
-            k2 = _relative_rhs_one(x2, u1, R[i + 1], W[i + 1], WD[i + 1], mu)
+            k2 = _relative_rhs_one(x2, u1, *F[i + 1])
             x3 = [x[c] + 0.5 * h * k2[c] for c in range(6)]
-            k3 = _relative_rhs_one(x3, u1, R[i + 1], W[i + 1], WD[i + 1], mu)
+            k3 = _relative_rhs_one(x3, u1, *F[i + 1])
             x4 = [x[c] + h * k3[c] for c in range(6)]
-            k4 = _relative_rhs_one(x4, u2, R[i + 2], W[i + 2], WD[i + 2], mu)
+            k4 = _relative_rhs_one(x4, u2, *F[i + 2])
             x = [x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c]) for c in range(6)]
         out.append(x)
     return np.array(out)
@@ -188,12 +203,15 @@ def discretize(
     Gp = np.zeros((n_live, 6, 3))
     base = 2 * m * live
 
+    fr = grid.frame
+
     def f(x, Phi, Gm, Gp, idx, lam):
-        R, w, wd = grid.R[idx], grid.omega_o[idx], grid.omega_o_dot[idx]
+        R, w, wd = fr.R[idx], fr.omega_o[idx], fr.omega_o_dot[idx]
+        kw = grid._kwargs(idx)
         u = a_k + lam * (a_next - a_k)
-        A = relative_jacobian(x[:, :3], R, w, wd, mu)
+        A = relative_jacobian(x[:, :3], R, w, wd, mu, **kw)
         return (
-            relative_rhs(x, u, R, w, wd, mu),
+            relative_rhs(x, u, R, w, wd, mu, **kw),
             A @ Phi,
             A @ Gm + (1.0 - lam) * B,
             A @ Gp + lam * B,
