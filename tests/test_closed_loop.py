@@ -13,7 +13,7 @@ from formfly.attitude import PointingSchedule, SlidingModeController, align_minu
 from formfly.attitude.pointing import TargetState
 from formfly.cli import main
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, xi_matrix
-from formfly.simulation import TRAJECTORY_COLUMNS, _rk4_coupled, simulate
+from formfly.simulation import TRAJECTORY_COLUMNS, rk4_coupled, simulate
 
 unit = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1)
 quat = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1)
@@ -94,9 +94,10 @@ def test_controller_brings_a_90_degree_error_to_a_tenth_of_a_degree(
         out = ctrl(np.array(X[6:10]), np.array(X[10:13]), target, w_o)
         if j == 0:
             assert math.degrees(out.error_angle) == pytest.approx(90.0, abs=1e-6)
-        X, peak = _rk4_coupled(
-            X, 0.0, out.torque.tolist(), t, T / 5, 5, chief, 200.0, J.tolist(),
-            np.linalg.inv(J).tolist(), paper_formation.mu,
+        rows = paper_formation.frame_table(t + T / 10 * np.arange(11)).rows
+        X, peak = rk4_coupled(
+            X, 0.0, out.torque.tolist(), rows, T / 5, 5, 200.0, J.tolist(),
+            np.linalg.inv(J).tolist(),
         )  # fmt: skip
         w_peak = max(w_peak, peak)
     assert math.degrees(out.error_angle) < 0.1
@@ -109,7 +110,6 @@ def test_controller_brings_a_90_degree_error_to_a_tenth_of_a_degree(
 
 def test_torque_free_plant_conserves_momentum(paper, paper_formation):
     """The closed loop's fixed-step RK4 plant, torque- and thrust-free, for 1000 s."""
-    chief = paper_formation.chief
     J = paper.deputy.inertia_kgm2
     X = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps, paper.deputy.q0, 0.02, -0.03, 0.05].tolist()
 
@@ -119,18 +119,9 @@ def test_torque_free_plant_conserves_momentum(paper, paper_formation):
 
     H0, E0 = momentum(0.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
     for j in range(2000):
-        X, _ = _rk4_coupled(
-            X,
-            0.0,
-            [0.0, 0.0, 0.0],
-            j * 0.5,
-            0.1,
-            5,
-            chief,
-            200.0,
-            J.tolist(),
-            np.linalg.inv(J).tolist(),
-            paper_formation.mu,
+        rows = paper_formation.frame_table(j * 0.5 + 0.05 * np.arange(11)).rows
+        X, _ = rk4_coupled(
+            X, 0.0, [0.0, 0.0, 0.0], rows, 0.1, 5, 200.0, J.tolist(), np.linalg.inv(J).tolist()
         )
     H, E = momentum(1000.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
     assert np.linalg.norm(H - H0) < 1e-9 * np.linalg.norm(H0)
@@ -163,7 +154,11 @@ def test_mpc_lands_in_the_box_with_the_planned_fuel(paper, mpc_run):
     assert np.linalg.norm(a, axis=1).sum() * 0.5 == pytest.approx(s["delta_v_mps"], rel=1e-9)
     from formfly.simulation import MPC_FINAL_NODES
 
-    assert s["replans"] == 199 - MPC_FINAL_NODES  # every Ts but the final approach
+    # the plan is checked at every node but the final approach, re-planned when it drifts
+    assert s["replan_checks"] == 199 - MPC_FINAL_NODES
+    assert 0 < s["replans"] < s["replan_checks"]
+    assert s["replan_failures"] == 0 and s["replan_box_given_up"] == 0
+    assert s["landed"] and s["notes"][0].startswith("landed")
     assert s["max_body_rate_deg_s"] < 0.8 and not s["body_rate_exceeds_omega_max"]
 
 
@@ -172,7 +167,7 @@ def test_open_loop_miss_is_reported(paper):
     s = run.summary
     miss = np.abs(np.array(s["terminal_position_error_m"]))
     assert not all(s["in_box"]) and miss.max() > 1.0  # SPEC §7: tens of metres
-    assert "outside the terminal box" in " ".join(s["notes"])
+    assert not s["landed"] and s["notes"][0].startswith("MISSED the terminal box")
     # the reported peak rate is the trajectory's (sampled at every RK4 stage, so ≥ the rows')
     rows_peak = run.column("body_rate_deg_s").max()
     assert rows_peak <= s["max_body_rate_deg_s"] <= rows_peak * 1.05

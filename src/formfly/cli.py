@@ -1,7 +1,8 @@
 """The ``formfly`` command line (CONTRACT.md, "Commands").
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
-traceback); 3 no feasible plan.
+traceback); 3 no feasible plan; ``study robustness``: 4 a feasible point was flown and ended
+outside the terminal box, 5 a point's first plan got no answer from any solver.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from formfly.scenario import Scenario, ScenarioError, load_scenario
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
+EXIT_MISSED = 4  #: the run was flown but ended outside the terminal box (CONTRACT)
+EXIT_NUMERICAL = 5  #: a numerical failure that no solver resolved (CONTRACT)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,10 +67,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("run", help="plan and closed-loop simulation (paper Fig. 3-10)")
     _scenario_args(p)
     _out_arg(p)
-    from formfly.studies import STUDIES
+    from formfly.studies import STUDY_NAMES
 
-    p = commands.add_parser("study", help="a parameter study of the paper (Fig. 11-16)")
-    p.add_argument("name", choices=list(STUDIES), help="which study")
+    p = commands.add_parser(
+        "study",
+        help="a parameter study of the paper (Fig. 11-16), or robustness: closed-loop runs "
+        "over a family of scenarios",
+    )
+    p.add_argument("name", choices=STUDY_NAMES, help="which study")
     _scenario_args(p)
     _out_arg(p)
     _executor_args(p)
@@ -76,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUES",
-        help="replace a grid axis: KEY=[v1, v2, ...] or KEY=start:stop:count",
+        help="replace a grid axis: KEY=[v1, v2, ...] or KEY=start:stop:count "
+        "(robustness: KEY=[] drops that part of the family)",
     )
     p = commands.add_parser("montecarlo", help="closed-loop runs under dispersions")
     _scenario_args(p)
@@ -203,7 +211,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from formfly.output import write_json
-    from formfly.studies import build_study, study_figure
+    from formfly.studies import (
+        CLOSED_LOOP,
+        build_study,
+        format_robustness,
+        robustness_summary,
+        study_figure,
+    )
 
     scenario = _load(args)
     out = _out_dir(args, scenario, f"study-{args.name}")
@@ -221,14 +235,24 @@ def _cmd_study(args: argparse.Namespace) -> int:
         "figure": figure.name,
         "results": "results.csv",
     }
+    closed_loop = args.name in CLOSED_LOOP
+    if closed_loop:
+        summary.update(robustness_summary(rows, scenario))
+        summary["other_status"] = summary["failed"]
     write_json(out / "summary.json", summary)
     if args.json:
         print(dumps(rows))
+    elif closed_loop:
+        print(format_robustness(summary, out))
     else:
         print(
             f"study {args.name}: {len(rows)} points ({summary['infeasible']} infeasible), "
             f"files in {out}"
         )
+    if closed_loop and summary["missed"]:
+        return EXIT_MISSED
+    if closed_loop and summary["failed"]:
+        return EXIT_NUMERICAL
     return EXIT_OK
 
 

@@ -6,6 +6,7 @@ backend and returns the path written. Units in every axis label.
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -432,6 +433,82 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
     ax.set_title(f"{study.title} — {len(bad)} of {len(rows)} infeasible")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def _short_label(row) -> str:
+    """A family point's tick label: N = 300, a_max = 5 mm/s², q0 #3, φ = 30°."""
+    if row.get("attitude_seed") is not None:
+        return f"q0 #{row['attitude_seed']}"
+    if row.get("shooting_angle_deg") is not None:
+        return f"φ = {row['shooting_angle_deg']:g}°"
+    if row.get("guidance.a_max_mps2") is not None:
+        return f"a_max = {row['guidance.a_max_mps2'] * 1e3:g} mm/s²"
+    if row.get("guidance.N") is not None:
+        return f"N = {row['guidance.N']}"
+    return str(row.get("varies"))
+
+
+def robustness_plot(rows, scenario, path: Path) -> Path:
+    """Closed-loop family: terminal |position| and |velocity| errors (∞-norm) per point against
+    the box, one colour and marker per varied key, hollow where the point missed; points not
+    flown as red crosses."""
+    from matplotlib.lines import Line2D
+
+    g = scenario.guidance
+    fig, axes = plt.subplots(2, 1, figsize=(10.5, 6.6), sharex=True)
+    groups = list(dict.fromkeys(str(r.get("varies")) for r in rows))
+    style = {
+        group: ("osD^vP*"[i % 7], f"C{[0, 1, 2, 4, 5, 6, 8, 9][i % 8]}")  # C3 (red): not flown
+        for i, group in enumerate(groups)
+    }
+    panels = (
+        ("terminal_position_error_inf_m", 100.0, g.box_position_m, "cm", "position"),
+        ("terminal_velocity_error_inf_mps", 1e3, g.box_velocity_mps, "mm/s", "velocity"),
+    )
+    is_flown = lambda r: r.get("status") in ("landed", "missed")  # noqa: E731
+    bad = [r["point"] for r in rows if not is_flown(r)]
+    for ax, (key, scale, box, unit, what) in zip(axes, panels, strict=True):
+        for r in rows:
+            if is_flown(r) and r.get(key) is not None:
+                marker, color = style[str(r.get("varies"))]
+                ax.plot(
+                    r["point"],
+                    max(r[key] * scale, 1e-6),
+                    marker,
+                    color=color,
+                    mfc=color if r.get("landed") else "none",
+                    mew=1.4,
+                    ms=6,
+                )
+        ax.axhline(box * scale, color="k", lw=1.2)
+        ax.set_yscale("log")
+        if bad:
+            y0 = ax.get_ylim()[0]
+            ax.plot(bad, [y0] * len(bad), "x", color="C3", ms=8, mew=2, clip_on=False)
+        for r0, r1 in itertools.pairwise(rows):
+            if r0.get("varies") != r1.get("varies"):
+                ax.axvline(0.5 * (r0["point"] + r1["point"]), color="0.6", lw=0.8, ls=":")
+        ax.set_ylabel(f"|{what} error|$_\\infty$, {unit}")
+        ax.grid(alpha=0.3, which="both")
+    handles = [
+        Line2D([], [], ls="", marker=m, color=c, label=group) for group, (m, c) in style.items()
+    ]
+    handles += [
+        Line2D([], [], ls="", marker="o", color="0.4", mfc="none", label="hollow: missed"),
+        Line2D([], [], color="k", lw=1.2, label="terminal box"),
+        Line2D([], [], ls="", marker="x", color="C3", mew=2, label="not flown"),
+    ]
+    axes[0].legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[1].set_xticks([r["point"] for r in rows])
+    axes[1].set_xticklabels([_short_label(r) for r in rows], rotation=90, fontsize=7)
+    axes[1].set_xlabel("point (what varies from the scenario)")
+    flown = [r for r in rows if is_flown(r)]
+    landed = sum(bool(r.get("landed")) for r in flown)
+    axes[0].set_title(
+        f"Closed-loop robustness — {landed} of {len(flown)} flown points landed, "
+        f"{len(bad)} not flown"
+    )
     return _save(fig, path)
 
 

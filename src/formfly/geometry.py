@@ -121,6 +121,11 @@ class KeplerOrbit:
     j2: float = 0.0  #: always zero: the two-body field
     radius: float = R_EARTH
 
+    def frame_rate(self, t: float) -> tuple[Array, Array]:
+        """The RM frame's inertial rate [0, 0, ω_o] and its derivative, RM components."""
+        _, w, wd = self.radial(t)
+        return np.array([0.0, 0.0, w]), np.array([0.0, 0.0, wd])
+
     def radial(self, t: float) -> tuple[float, float, float]:
         """(R, ω_o, ω̇_o) at one time, on plain floats: the integrators' hot path.
 

@@ -2,28 +2,39 @@
 
 Each run draws its dispersions from a generator seeded by (campaign seed, run index) — the same
 for every guidance mode of that run, so modes are compared on identical draws — and flies the
-scenario with :func:`formfly.simulation.simulate`:
+scenario with :func:`formfly.simulation.simulate`. The defaults are a LEO formation as flown:
+J2 in the model and the plant, differential drag in the plant only, relative-GPS navigation
+through the filter, thrust and attitude errors.
 
-=================================  =========  ==================================================
-key (``montecarlo.*``)             default    what it does
-=================================  =========  ==================================================
-``nav_position_sigma_m``           0.01       relative-position estimate error per axis (RM),
-                                              drawn at every re-plan
-``nav_velocity_sigma_mps``         2e-5       relative-velocity estimate error per axis
-``nav_attitude_sigma_deg``         0.01       attitude estimate error (small rotation) per axis,
-                                              every attitude step
-``nav_rate_sigma_deg_s``           0.001      body-rate estimate error per axis
-``thrust_magnitude_sigma``         0.01       thrust scale 1 + σ·N(0, 1), per run
-``thrust_misalignment_sigma_deg``  0.1        thruster axis tilted off body −x by N(0, σ) about
-                                              each transverse axis, per run
-``initial_attitude_sigma_deg``     2.0        true initial attitude off q̄₀ by N(0, σ) per axis
-``initial_rate_sigma_deg_s``       0.01       true initial rate ω₀ + N(0, σ) per axis
-``j2``                             true       differential J2 on chief and deputy in the plant;
-                                              the planner keeps its Keplerian model
-``modes``                          both       guidance modes flown on each draw
-=================================  =========  ==================================================
+=================================  ============  ===============================================
+key (``montecarlo.*``)             default       what it does
+=================================  ============  ===============================================
+``sensor``                         relative-gps  the navigation sensor flown, unless the scenario
+                                                 sets ``navigation.sensor`` itself
+``j2``                             true          J2 in the guidance model *and* the plant
+                                                 (sets ``dynamics.j2``)
+``drag``                           true          differential drag in the plant only (sets
+                                                 ``dynamics.drag``)
+``ballistic_sigma_fraction``       0.2           each spacecraft's ballistic coefficient
+                                                 B (1 + σ·N(0, 1)), per run (floor 0.05 B)
+``thrust_magnitude_sigma``         0.01          thrust scale 1 + σ·N(0, 1), per run
+``thrust_misalignment_sigma_deg``  0.1           thruster axis tilted off body −x by N(0, σ)
+                                                 about each transverse axis, per run
+``initial_attitude_sigma_deg``     2.0           true initial attitude off q̄₀ by N(0, σ) per axis
+``initial_rate_sigma_deg_s``       0.01          true initial rate ω₀ + N(0, σ) per axis
+``nav_attitude_sigma_deg``         0.01          attitude-knowledge error (small rotation) per
+                                                 axis, every attitude step
+``nav_rate_sigma_deg_s``           0.001         body-rate knowledge error per axis
+``nav_position_sigma_m``           0             extra white error on the relative position
+                                                 guidance sees at each node (on top of the
+                                                 navigation part's estimate)
+``nav_velocity_sigma_mps``         0             the same on the relative velocity
+``modes``                          both          guidance modes flown on each draw
+=================================  ============  ===============================================
 
-Differential drag is not modelled.
+Each run also records the navigation filter's terminal estimation error, so that a miss can be
+told apart as navigation (the estimate was off) or control (the estimate was right, the deputy
+was not).
 """
 
 from __future__ import annotations
@@ -47,7 +58,10 @@ ROW_KEYS = [
     "delta_v_mps", "delta_v_plan_ratio", "max_body_rate_deg_s", "max_pointing_error_deg",
     "mean_pointing_error_deg", "replans", "replan_failures", "status", "wall_time_s",
     "thrust_scale", "thrust_misalignment_deg", "initial_attitude_error_deg",
-    "initial_rate_error_deg_s",
+    "initial_rate_error_deg_s", "landed", "replan_box_given_up", "navigation_sensor",
+    *[f"navigation_terminal_position_error_m_{i}" for i in range(3)],
+    *[f"navigation_terminal_velocity_error_mps_{i}" for i in range(3)],
+    "ballistic_ratio_deputy", "ballistic_ratio_chief",
 ]  # fmt: skip
 
 
@@ -71,10 +85,18 @@ def draw(scenario: Scenario, seed: int) -> tuple[dict[str, Any], Any, dict[str, 
     q0 = rotated(scenario.deputy.q0, dq / angle, angle) if angle > 0 else scenario.deputy.q0
     dw = np.radians(mc["initial_rate_sigma_deg_s"]) * rng.standard_normal(3)
     nav_seed = int(rng.integers(2**62))
+    ballistic = np.maximum(1.0 + mc["ballistic_sigma_fraction"] * rng.standard_normal(2), 0.05)
+    dyn = scenario.dynamics
     overrides = {
         "deputy.q0": [float(v) for v in q0],
         "deputy.w0_radps": [float(v) for v in scenario.deputy.w0_radps + dw],
+        "dynamics.j2": bool(mc["j2"]),
+        "dynamics.drag": bool(mc["drag"]),
+        "dynamics.deputy_ballistic_m2_kg": float(dyn.deputy_ballistic_m2_kg * ballistic[0]),
+        "dynamics.chief_ballistic_m2_kg": float(dyn.chief_ballistic_m2_kg * ballistic[1]),
     }
+    if "sensor" not in scenario.raw.get("navigation", {}):
+        overrides["navigation.sensor"] = mc["sensor"]
     disturbances = Disturbances(
         nav_position_sigma_m=mc["nav_position_sigma_m"],
         nav_velocity_sigma_mps=mc["nav_velocity_sigma_mps"],
@@ -82,7 +104,6 @@ def draw(scenario: Scenario, seed: int) -> tuple[dict[str, Any], Any, dict[str, 
         nav_rate_sigma_radps=math.radians(mc["nav_rate_sigma_deg_s"]),
         thrust_scale=float(scale),
         thrust_axis_body=tuple(float(v) for v in axis_b),
-        j2=bool(mc["j2"]),
         seed=nav_seed,
     )
     drawn = {
@@ -90,6 +111,8 @@ def draw(scenario: Scenario, seed: int) -> tuple[dict[str, Any], Any, dict[str, 
         "thrust_misalignment_deg": math.degrees(math.acos(-axis_b[0])),
         "initial_attitude_error_deg": math.degrees(angle),
         "initial_rate_error_deg_s": math.degrees(float(np.linalg.norm(dw))),
+        "ballistic_ratio_deputy": float(ballistic[0]),
+        "ballistic_ratio_chief": float(ballistic[1]),
     }
     return overrides, disturbances, drawn
 
@@ -133,6 +156,26 @@ def build_montecarlo(scenario: Scenario, out: Path, runs: int, seed: int) -> Cam
     return Campaign(out, identity, points, header, evaluate_run, {"scenario": scenario.raw})
 
 
+def miss_split(rows: list[dict[str, Any]], guidance: Any) -> dict[str, int]:
+    """Misses told apart: ``navigation`` when the loop's own estimate ended inside the box
+    (x̂ − x_d within it: the loop believed it had landed), ``control`` otherwise."""
+    box = [guidance.box_position_m] * 3 + [guidance.box_velocity_mps] * 3
+    nav = control = 0
+    for r in rows:
+        if r.get("in_box_all"):
+            continue
+        err = [r[f"terminal_position_error_m_{i}"] for i in range(3)] + [
+            r[f"terminal_velocity_error_mps_{i}"] for i in range(3)
+        ]
+        est = [r.get(f"navigation_terminal_position_error_m_{i}", 0.0) for i in range(3)] + [
+            r.get(f"navigation_terminal_velocity_error_mps_{i}", 0.0) for i in range(3)
+        ]
+        believed = [abs(e + n) <= b for e, n, b in zip(err, est, box, strict=True)]
+        nav += all(believed)
+        control += not all(believed)
+    return {"misses_navigation": nav, "misses_control": control}
+
+
 def summarize(rows: list[dict[str, Any]], scenario: Scenario, seed: int) -> dict[str, Any]:
     """CONTRACT's Monte Carlo summary for the first mode, and ``by_mode`` for all of them."""
     g = scenario.guidance
@@ -160,6 +203,7 @@ def summarize(rows: list[dict[str, Any]], scenario: Scenario, seed: int) -> dict
             if sel
             else None,
             "infeasible_first_plans": len(sel) - len(flown),
+            **miss_split(flown, g),
         }
 
     modes = scenario.montecarlo["modes"]

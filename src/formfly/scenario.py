@@ -201,8 +201,8 @@ class _MonteCarlo(BaseModel):
     """Dispersions of a Monte Carlo campaign (1σ; docs/montecarlo.md says what each does)."""
 
     model_config = _STRICT
-    nav_position_sigma_m: NonNegative = 0.01
-    nav_velocity_sigma_mps: NonNegative = 2e-5
+    nav_position_sigma_m: NonNegative = 0.0
+    nav_velocity_sigma_mps: NonNegative = 0.0
     nav_attitude_sigma_deg: NonNegative = 0.01
     nav_rate_sigma_deg_s: NonNegative = 0.001
     thrust_magnitude_sigma: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
@@ -210,6 +210,9 @@ class _MonteCarlo(BaseModel):
     initial_attitude_sigma_deg: Annotated[float, Field(ge=0.0, le=30.0)] = 2.0
     initial_rate_sigma_deg_s: NonNegative = 0.01
     j2: bool = True
+    drag: bool = True
+    ballistic_sigma_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.2
+    sensor: Literal["truth", "relative-gps"] = "relative-gps"
     modes: Annotated[list[Literal["mpc", "open-loop"]], Field(min_length=1)] = Field(
         default_factory=lambda: ["mpc", "open-loop"]
     )
@@ -234,7 +237,9 @@ class _Navigation(BaseModel):
     rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
     position_sigma_m: Positive = 0.02
     velocity_sigma_mps: Positive = 0.0005
-    process_noise_mps2: NonNegative = 2e-7
+    process_noise_m2ps3: NonNegative = 3e-11
+    thrust_sigma_fraction: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
+    thrust_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
 
 
 class _ScenarioFile(BaseModel):
@@ -359,15 +364,19 @@ class DynamicsSpec:
 class NavigationSpec:
     """Relative navigation (``[navigation]``): ``truth`` or ``relative-gps`` fixes and a filter.
 
-    σ per axis, 1σ; fixes at ``rate_hz``; the filter's white-acceleration process noise
-    ``process_noise_mps2`` (1σ over one second, m/s²) covers what its model leaves out.
+    σ per axis, 1σ; fixes at ``rate_hz``. The filter's model of what it does not know: a white
+    acceleration of spectral density ``process_noise_m2ps3`` (m²/s³ per axis) for the forces
+    its model leaves out, and the thrust's execution error, ``thrust_sigma_fraction`` of its
+    magnitude and ``thrust_sigma_deg`` of its direction (1σ).
     """
 
     sensor: str = "truth"
     rate_hz: float = 1.0
     position_sigma_m: float = 0.02
     velocity_sigma_mps: float = 0.0005
-    process_noise_mps2: float = 2e-7
+    process_noise_m2ps3: float = 3e-11
+    thrust_sigma_fraction: float = 0.01
+    thrust_sigma_deg: float = 0.1
 
 
 @dataclass(frozen=True)

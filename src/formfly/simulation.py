@@ -1,29 +1,49 @@
-"""The multi-rate closed loop of SPEC §7 (Wu et al. 2010, Fig. 2): plan, point, track, push.
+"""The multi-rate closed loop of SPEC §7 (Wu et al. 2010, Fig. 2), as a schedule of parts.
 
-Rates
------
-* orbit control every Ts: the plan (``open-loop``: the initial plan throughout; ``mpc``: a
-  re-plan from the current state over the remaining horizon at every node);
-* attitude control every T: the target attitude from the plan's thrust directions
-  (:class:`~formfly.attitude.PointingSchedule`), the sliding-mode torque, held for T;
-* the plant: the coupled 13-state model (Eq. 9–11) with the thrust along the *actual* body −x
-  axis, integrated by classical RK4 at a fixed step h (default T / 5 = 0.1 s; the tests show
-  that halving it moves the terminal state by far less than a millimetre).
+Parts, each with its rate, inputs and outputs, testable alone:
 
-The MPC design (``guidance.mode = "mpc"``), and why:
+==================  ===========  ==========================================================
+part                rate         does
+==================  ===========  ==========================================================
+:class:`Plant`      step h       the true 13-state motion (Eq. 9–11) in the formation's
+                    (T / 5)      model (two-body or μ + J2), plus what the model leaves
+                                 out: differential drag, thrust-magnitude and -axis errors;
+                                 the integrator is passed in (:func:`rk4_coupled`)
+navigation          T, fixes at  :class:`TruthNavigation` (the paper's perfect knowledge)
+                    rate_hz      or :class:`FilteredNavigation` (relative-GPS fixes through
+                                 the EKF of :mod:`formfly.navigation`, driven by the same
+                                 model and the commanded thrust)
+guidance            Ts           :class:`OpenLoopGuidance` (the paper's: one plan) or
+                                 :class:`MpcGuidance` (event-triggered re-plans)
+pointing            T            :class:`Pointing`: the target attitude from the active
+                                 plan (:class:`~formfly.attitude.PointingSchedule`)
+attitude control    T            the sliding-mode tracker (Eq. 47–50), torque held for T
+==================  ===========  ==========================================================
 
-* **re-plan every Ts** from the current state (perfect navigation), the first thrust constrained
-  to within ω_max Ts of the *current* body −x axis (``respect_initial_attitude`` at every
-  re-plan), so every commanded direction is reachable; a failed re-plan keeps the last feasible
-  plan (counted in ``replan_failures``);
-* **a tighter aim** (:data:`MPC_BOX_FRACTION` of the box): execution errors (pointing lag, the
-  thrust's turn across a node) have room before they leave the box;
-* **attitude feedforward**: the target's ω_e and ω̇_e enter the controller, so the body does not
-  lag a turning target by 2ω/k (SPEC §7);
-* **magnitude shaped by the pointing error**: the thrust is the projection of the commanded
-  acceleration on the actual −x axis, u = m max(0, a_cmdᵀ(−x_b)), and zero beyond
-  :data:`POINTING_GATE_DEG`: a misdirected thruster does not spend fuel in the wrong direction,
-  and the next re-plan makes up what is missing.
+:func:`simulate` steps them: at every attitude step the navigation part observes the plant,
+at every node the guidance part may re-plan from the estimate, the pointing part gives the
+target, the controller the torque, and the plant moves on under that torque and the thrust
+along its *actual* body −x axis.
+
+The MPC, and why (measured on the robustness family of ``formfly study robustness``):
+
+* **re-plan when it matters** (event trigger): at every node the active plan's remaining
+  thrust is pushed from the estimated state through the model; the loop re-plans only when the
+  predicted terminal error leaves :data:`REPLAN_BAND` of the box. Re-planning every Ts moved
+  the fuel-optimal (degenerate) final burns between near-equal solutions faster than the body
+  could follow;
+* **plans the body can fly**: every re-plan starts within reach of the *current* body −x axis
+  (cones that grow at the rate a slew from rest achieves, their axes moving towards where the
+  plan wants to point once wider than 89°), with turns between nodes at most
+  :data:`PLAN_RATE_FRACTION` ω_max Ts; a re-plan in the middle of a burn continues the turn
+  already under way (:class:`~formfly.attitude.PointingSchedule` ``continue_turn``) instead of
+  restarting it from rest, which had made the body turn at two thirds of the planned rate;
+* **margins, given up one by one**: the re-plans aim at :data:`MPC_BOX_FRACTION` of the box
+  with :data:`MPC_THRUST_FRACTION` of a_max; when that is infeasible the ladder gives up the
+  thrust margin, then the aim, then the slew margins; its last rung, the closest approach,
+  gives the box up and is counted as such (``replan_box_given_up``);
+* **thrust projected** on the actual axis, u = m max(0, a_cmdᵀ(−x_b)), none beyond
+  :data:`POINTING_GATE_DEG`: a misdirected thruster spends no fuel the wrong way.
 
 ``open-loop`` is the paper's loop: the initial plan, thrust magnitude |a_cmd| along the actual
 axis.
@@ -43,11 +63,13 @@ from numpy.typing import NDArray
 from formfly.attitude import PointingSchedule, SlidingModeController
 from formfly.attitude.pointing import rotated
 from formfly.constants import J2_EARTH, R_EARTH
+from formfly.core.atmosphere import drag_acceleration
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
-from formfly.core.orbit import rm_matrix
 from formfly.geometry import Formation
+from formfly.guidance.discretize import push
 from formfly.guidance.planner import Plan, Planner, PlanOptions
+from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -56,11 +78,15 @@ Array = NDArray[np.float64]
 MPC_BOX_FRACTION = 0.5
 #: ... and plan with this fraction of a_max, keeping authority in reserve for the loop.
 MPC_THRUST_FRACTION = 0.9
-#: Final approach: no re-plans in the last nodes. A re-plan there can only chase navigation
-#: noise (a 1 cm position error corrected in one 5 s step is 2 mm/s, five boxes of velocity).
+#: Re-plans turn the thrust between nodes by at most this fraction of ω_max Ts ...
+PLAN_RATE_FRACTION = 0.8
+#: ... while the target attitude may turn, inertially, at up to this fraction of ω_max: the
+#: body has room to catch up with a plan it lags.
+POINTING_RATE_FRACTION = 0.95
+#: Re-plan when the active plan's predicted terminal error leaves this fraction of the box.
+REPLAN_BAND = 0.7
+#: Final approach: no re-plans in the last nodes (a re-plan there has no room to act).
 MPC_FINAL_NODES = 4
-#: The target attitude turns relative to RM at most at this fraction of ω_max (SPEC §7).
-SLEW_RATE_FRACTION = 0.8
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc).
@@ -73,6 +99,7 @@ TRAJECTORY_COLUMNS = [
     "Tx_Nm", "Ty_Nm", "Tz_Nm",
     "thrust_N", "cmd_ax_mps2", "cmd_ay_mps2", "cmd_az_mps2", "pointing_error_deg",
     "tracking_error_deg", "body_rate_deg_s",
+    "est_x_m", "est_y_m", "est_z_m", "est_vx_mps", "est_vy_mps", "est_vz_mps",
 ]  # fmt: skip
 
 
@@ -93,13 +120,26 @@ class RunResult:
     def t(self) -> Array:
         return self.trajectory[:, 0]
 
+    @property
+    def landed(self) -> bool:
+        return bool(self.summary["landed"])
+
 
 @dataclass(frozen=True)
 class Disturbances:
-    """What reality adds to the paper's model in a closed-loop run (Monte Carlo dispersions).
+    """What reality adds to the scenario's model in a closed-loop run (Monte Carlo dispersions).
 
-    All zero/nominal by default. Navigation errors are white, drawn per use: the relative state
-    at every re-plan, attitude and rate at every attitude step.
+    All zero/nominal by default. The relative-navigation sensor and the force model are the
+    scenario's (``[navigation]``, ``[dynamics]``); these are the errors on top:
+
+    * ``nav_position_sigma_m``, ``nav_velocity_sigma_mps``: white noise added to the relative
+      state guidance sees at each node (on top of the navigation part's estimate);
+    * ``nav_attitude_sigma_rad``, ``nav_rate_sigma_radps``: attitude-knowledge errors, drawn at
+      every attitude step;
+    * ``thrust_scale``, ``thrust_axis_body``: the thruster's actual magnitude factor and axis;
+    * ``j2``: differential J2 in the plant *only*, while the model stays two-body (the
+      unmodelled-J2 experiment; with ``dynamics.j2`` the model has it);
+    * ``seed``: of the sensor and noise streams.
     """
 
     nav_position_sigma_m: float = 0.0  #: per axis, RM
@@ -108,41 +148,430 @@ class Disturbances:
     nav_rate_sigma_radps: float = 0.0  #: per axis, body
     thrust_scale: float = 1.0  #: actual / commanded thrust magnitude
     thrust_axis_body: tuple[float, float, float] = (-1.0, 0.0, 0.0)  #: actual thrust direction
-    j2: bool = False  #: differential J2 on chief and deputy in the plant (planner stays Keplerian)
+    j2: bool = False  #: differential J2 in the plant only (the model stays two-body)
     seed: int = 0  #: of the navigation-noise stream
 
 
+# -- plant ----------------------------------------------------------------------------------------
 # fmt: off
-def _rk4_coupled(x: list, u: float, torque: list, t: float, h: float, n: int, chief, mass: float,
-                 J: list, J_inv: list, mu: float, axis_b: list | None = None,
-                 a_extra: list | None = None) -> tuple[list, float]:
-    """n RK4 steps of the coupled model with thrust u and torque held; returns the state and the
-    largest inertial body rate seen at the stage points (rad/s). ``axis_b`` and ``a_extra`` as
-    in :func:`formfly.core.dynamics._coupled_rhs_one`."""
+def rk4_coupled(x: list, u: float, torque: list, rows: list, h: float, n: int, mass: float,
+                J: list, J_inv: list, axis_b: list | None = None,
+                a_extra: list | None = None) -> tuple[list, float]:
+    """n classical RK4 steps of h of the coupled model with thrust u and torque held.
+
+    ``rows`` holds the frame's motion at the 2n + 1 half-steps (:class:`FrameTable` rows);
+    ``axis_b`` and ``a_extra`` as in :func:`formfly.core.dynamics._coupled_rhs_one`. Returns the
+    state and the largest inertial body rate at the step points (rad/s); the quaternion is
+    renormalized at the end (RK4 drifts by ~1e-12 per step).
+    """
     w_peak = 0.0
-    args = (mass, J, J_inv, mu, axis_b, a_extra)
-    for _ in range(n):
-        R0, w0, wd0 = chief.radial(t)
-        R1, w1, wd1 = chief.radial(t + 0.5 * h)
-        R2, w2, wd2 = chief.radial(t + h)
-        k1 = _coupled_rhs_one(x, u, torque, R0, w0, wd0, *args)
-        k2 = _coupled_rhs_one([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)], u, torque,
-                              R1, w1, wd1, *args)
-        k3 = _coupled_rhs_one([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)], u, torque,
-                              R1, w1, wd1, *args)
-        k4 = _coupled_rhs_one([a + h * b for a, b in zip(x, k3, strict=True)], u, torque,
-                              R2, w2, wd2, *args)
+    f = _coupled_rhs_one
+    for i in range(n):
+        R0, w0, wd0, mu, *e0 = rows[2 * i]
+        R1, w1, wd1, _, *e1 = rows[2 * i + 1]
+        R2, w2, wd2, _, *e2 = rows[2 * i + 2]
+        k1 = f(x, u, torque, R0, w0, wd0, mass, J, J_inv, mu, axis_b, a_extra, *e0)
+        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)], u, torque, R1, w1, wd1,
+               mass, J, J_inv, mu, axis_b, a_extra, *e1)
+        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)], u, torque, R1, w1, wd1,
+               mass, J, J_inv, mu, axis_b, a_extra, *e1)
+        k4 = f([a + h * b for a, b in zip(x, k3, strict=True)], u, torque, R2, w2, wd2,
+               mass, J, J_inv, mu, axis_b, a_extra, *e2)
         x = [a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e)
              for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)]
-        t += h
         w_peak = max(w_peak, math.sqrt(x[10] ** 2 + x[11] ** 2 + x[12] ** 2))
-    # keep the quaternion on the unit sphere (RK4 drifts by ~1e-12 per step)
     norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
     x[6:10] = [c / norm for c in x[6:10]]
     return x, w_peak
 # fmt: on
 
 
+Integrator = Callable[..., tuple[list, float]]
+
+
+class Plant:
+    """The true motion of the deputy: 13 states under the true forces, thrust and torque.
+
+    Rate: one call of :meth:`step` per attitude step T, integrated in ``n_sub`` fixed steps by
+    the ``integrator`` (default :func:`rk4_coupled`; any function of its signature can be passed
+    in, e.g. a compiled one). The force model is the formation's (two-body or μ + J2, tabulated
+    at every half-step of the run once), plus, held over each attitude step:
+
+    * differential drag (``dynamics.drag``): a_D,deputy − a_D,chief rotated into RM, exponential
+      atmosphere (:func:`formfly.core.atmosphere.drag_acceleration`), ballistic coefficients
+      from ``[dynamics]``; never in the guidance model;
+    * differential J2 in the plant only (``Disturbances.j2``, the unmodelled-J2 experiment);
+    * the thruster's actual magnitude factor and axis (``Disturbances``).
+
+    Inputs of :meth:`step`: the state X (13,), thrust magnitude u (N, ≥ 0), torque (BF, N m).
+    Limitation: constant mass (the paper's).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        formation: Formation,
+        disturbances: Disturbances,
+        n_steps: int,
+        T: float,
+        n_sub: int,
+        integrator: Integrator | None = None,
+    ) -> None:
+        dep = scenario.deputy
+        self.formation = formation
+        self.mass = dep.mass_kg
+        self.J, self.J_inv = dep.inertia_kgm2.tolist(), np.linalg.inv(dep.inertia_kgm2).tolist()
+        self.T, self.n_sub = T, n_sub
+        self.h = T / n_sub
+        self.integrator = integrator or rk4_coupled
+        self.scale = disturbances.thrust_scale
+        axis = tuple(disturbances.thrust_axis_body)
+        self.axis_b = None if axis == (-1.0, 0.0, 0.0) else list(axis)
+        half = 0.5 * self.h * np.arange(2 * n_steps * n_sub + 1)
+        self.rows = formation.frame_table(half).rows
+        self._per_step = 2 * n_sub
+        dyn = scenario.dynamics
+        self.drag = dyn.drag
+        self.B = (dyn.deputy_ballistic_m2_kg, dyn.chief_ballistic_m2_kg)
+        self.plant_j2 = disturbances.j2 and not formation.j2
+        self._chief = None
+        if self.drag or self.plant_j2:
+            t = T * np.arange(n_steps + 1)
+            self._chief = formation.chief_state(t)
+
+    def thrust_direction(self, q: Array) -> Array:
+        """The actual thrust direction in RM for attitude q̄ (the misaligned axis if any)."""
+        if self.axis_b is None:
+            return body_minus_x_axis(q)
+        return attitude_matrix(q).T @ np.asarray(self.axis_b)
+
+    def extra_acceleration(self, j: int, X: list) -> list | None:
+        """Differential drag (and plant-only J2) in RM at attitude step j, m/s²."""
+        if self._chief is None:
+            return None
+        cs = self._chief
+        C, rc, vc = cs.rm_matrix[j], cs.r_eci[j], cs.v_eci[j]
+        r, v = np.asarray(X[:3]), np.asarray(X[3:6])
+        w = np.array([float(cs.omega_x[j]), 0.0, float(cs.omega_o[j])])
+        rd = rc + C.T @ r
+        a = np.zeros(3)
+        if self.drag:
+            vd = vc + C.T @ (v + np.cross(w, r))
+            a += drag_acceleration(rd, vd, self.B[0]) - drag_acceleration(rc, vc, self.B[1])
+        if self.plant_j2:
+            mu = self.formation.mu
+            a += j2_acceleration(rd, mu, J2_EARTH, R_EARTH) - j2_acceleration(
+                rc, mu, J2_EARTH, R_EARTH
+            )
+        return (C @ a).tolist()
+
+    def step(self, j: int, X: list, u: float, torque: Array) -> tuple[list, float]:
+        """Advance the state over attitude step j (t = jT to (j + 1)T); returns X and peak |ω|."""
+        i = j * self._per_step
+        rows = self.rows[i : i + self._per_step + 1]
+        return self.integrator(
+            X, u * self.scale, torque.tolist(), rows, self.h, self.n_sub, self.mass, self.J,
+            self.J_inv, self.axis_b, self.extra_acceleration(j, X),
+        )  # fmt: skip
+
+
+# -- navigation -----------------------------------------------------------------------------------
+class TruthNavigation:
+    """Perfect relative navigation (the paper's assumption), with optional white errors.
+
+    Rate: every attitude step. ``observe(t, X)`` gives the estimate of the relative state (6,)
+    and ``attitude(X)`` that of q̄, ω (with ``Disturbances`` noise if any); ``propagate`` is
+    a no-op. ``error`` is the estimate minus the truth at the last observation.
+    """
+
+    sensor = "truth"
+
+    def __init__(self, disturbances: Disturbances) -> None:
+        d = disturbances
+        self.rng = np.random.default_rng(d.seed)
+        self.sig = (d.nav_position_sigma_m, d.nav_velocity_sigma_mps)
+        self.sig_att = (d.nav_attitude_sigma_rad, d.nav_rate_sigma_radps)
+        self.x = np.zeros(6)
+        self.error = np.zeros(6)
+
+    def observe(self, t: float, X: list) -> Array:
+        self.x = np.array(X[:6])
+        self.error = np.zeros(6)
+        return self.x
+
+    def guidance_state(self) -> Array:
+        """The estimate handed to guidance at a node (plus the white errors, if any)."""
+        sig_r, sig_v = self.sig
+        if sig_r == 0.0 and sig_v == 0.0:
+            return self.x
+        return self.x + np.r_[self.rng.normal(0.0, sig_r, 3), self.rng.normal(0.0, sig_v, 3)]
+
+    def attitude(self, X: list) -> tuple[Array, Array]:
+        q, w = np.array(X[6:10]), np.array(X[10:13])
+        sig_q, sig_w = self.sig_att
+        if sig_q == 0.0 and sig_w == 0.0:
+            return q, w
+        dq = self.rng.normal(0.0, sig_q, 3)
+        q_est = rotated(q, dq / max(np.linalg.norm(dq), 1e-300), float(np.linalg.norm(dq)))
+        return q_est, w + self.rng.normal(0.0, sig_w, 3)
+
+    def propagate(self, t: float, dt: float, a_cmd: Array) -> None:
+        """Advance the estimate over [t, t + dt] with the commanded acceleration (no-op)."""
+
+
+class FilteredNavigation(TruthNavigation):
+    """Relative-GPS fixes through the EKF of :mod:`formfly.navigation` (SPEC §10).
+
+    Rates: fixes at ``navigation.rate_hz`` (the sensor, :class:`~formfly.navigation.RelativeGPS`),
+    a prediction every attitude step with the *commanded* thrust acceleration along the
+    *estimated* axis, in the formation's model (the guidance model: J2 if ``dynamics.j2``,
+    never drag). The filter starts from the first fix (x̂₀ = z₀, P₀ = R).
+    """
+
+    sensor = "relative-gps"
+
+    def __init__(self, scenario: Scenario, formation: Formation, disturbances: Disturbances):
+        super().__init__(disturbances)
+        nav = scenario.navigation
+        self.gps = RelativeGPS(nav.position_sigma_m, nav.velocity_sigma_mps, nav.rate_hz)
+        self.formation = formation
+        self.q = nav.process_noise_m2ps3
+        self.thrust_sigma = (nav.thrust_sigma_fraction, math.radians(nav.thrust_sigma_deg))
+        self.filter: RelativeNavigationFilter | None = None
+        self.next_fix = 0.0
+        self.fixes = 0
+        self.nees_sum = 0.0
+
+    def observe(self, t: float, X: list) -> Array:
+        x_true = np.array(X[:6])
+        if t >= self.next_fix - 1e-9:
+            z = self.gps.measure(x_true, self.rng)
+            if self.filter is None:
+                self.filter = RelativeNavigationFilter.from_fix(
+                    self.formation, z, self.gps.R, t0=t, q_accel=self.q,
+                    thrust_sigma_fraction=self.thrust_sigma[0],
+                    thrust_pointing_sigma_rad=self.thrust_sigma[1], max_step=1.0,
+                )  # fmt: skip
+            else:
+                self.filter.update(z, self.gps.R)
+            self.fixes += 1
+            self.nees_sum += self.filter.nees(x_true)
+            self.next_fix += self.gps.period_s
+        self.x = self.filter.x.copy()
+        self.error = self.x - x_true
+        return self.x
+
+    def propagate(self, t: float, dt: float, a_cmd: Array) -> None:
+        self.filter.predict(t, dt, a_cmd)
+
+    @property
+    def sigma(self) -> Array:
+        return self.filter.sigma
+
+
+def make_navigation(
+    scenario: Scenario, formation: Formation, disturbances: Disturbances
+) -> TruthNavigation:
+    """The navigation part the scenario asks for (``navigation.sensor``)."""
+    if scenario.navigation.sensor == "relative-gps":
+        return FilteredNavigation(scenario, formation, disturbances)
+    return TruthNavigation(disturbances)
+
+
+# -- guidance -------------------------------------------------------------------------------------
+class InfeasiblePlan(Exception):
+    """The initial plan of a run is infeasible; carries the plan (and its message)."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        super().__init__(plan.message or plan.status)
+
+
+class OpenLoopGuidance:
+    """The paper's loop: one plan at t = 0, flown to the end (rate: once)."""
+
+    mode = "open-loop"
+
+    def __init__(self, scenario: Scenario, formation: Formation) -> None:
+        self.planner = Planner(scenario, formation=formation)
+        self.active: Plan | None = None
+        self.counts: dict[str, Any] = {"replans": 0, "replan_failures": 0}
+
+    def first_plan(self, x0: Array, axis: Array) -> Plan:
+        plan = self.planner.plan(x0, axis)
+        if plan.a is None:
+            raise InfeasiblePlan(plan)
+        self.active = plan
+        return plan
+
+    def update(self, node: int, x: Array, axis: Array) -> Plan | None:
+        return None
+
+    def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
+        """u = m |a_cmd|, along whatever axis the body has (the paper's loop)."""
+        return mass * float(np.linalg.norm(a_cmd))
+
+
+class MpcGuidance:
+    """Event-triggered MPC over the remaining horizon (rate: a check at every node).
+
+    The ladder of planners, most margin first (all respect the current body axis):
+
+    0. aim at :data:`MPC_BOX_FRACTION` of the box, :data:`MPC_THRUST_FRACTION` of a_max,
+       :data:`PLAN_RATE_FRACTION` of ω_max between nodes, cones at the rate of a slew from rest;
+    1. the same with the whole a_max;
+    2. the whole box as well;
+    3. the whole ω_max as well, between nodes and in the cones: the physical limits;
+    4. the closest approach (minimum terminal error in boxes): the box given up.
+
+    The first plan takes the first rung that answers among 0–3; if none does, the run is
+    refused (:class:`InfeasiblePlan`, with the diagnosis of rung 3). Later re-plans start from
+    the rung last used (a margin given up is not retried).
+    """
+
+    mode = "mpc"
+
+    def __init__(self, scenario: Scenario, formation: Formation, frame_rate_max: float) -> None:
+        g = scenario.guidance
+        w_max = g.omega_max_rad_s
+        slew = max(POINTING_RATE_FRACTION * w_max - frame_rate_max, 0.25 * w_max)
+        self.slew_rate = slew  #: the target's peak rate relative to RM, rad/s
+        # the reachable cones grow at the plan's turn rate, below the pointing's: the body has
+        # room for the ramps of a slew from rest and to catch up with a turn it lags
+        cones = w_max * PLAN_RATE_FRACTION
+        slow = {"guidance.omega_max_deg_s": math.degrees(w_max * PLAN_RATE_FRACTION)}
+        margins = scenario.with_overrides(
+            {**slow, "guidance.a_max_mps2": g.a_max_mps2 * MPC_THRUST_FRACTION}
+        )
+        full_thrust = scenario.with_overrides(slow)
+
+        def planner(scn: Scenario, cone_rate: float | None, **opts: Any) -> Planner:
+            quiet = {"suggest_horizon": False, "diagnose": False}
+            return Planner(
+                scn,
+                options=PlanOptions(**{**quiet, **opts}, cone_rate_radps=cone_rate),
+                respect_initial_attitude=True,
+                hold="zoh",
+                formation=formation,
+            )
+
+        aim = {"box_fraction": MPC_BOX_FRACTION, "solvers": ("CLARABEL",)}
+        self.ladder = [
+            planner(margins, cones, **aim),
+            planner(full_thrust, cones, **aim),
+            planner(full_thrust, cones),
+            planner(scenario, cones, diagnose=True, suggest_horizon=True),
+            planner(scenario, cones, objective="miss"),
+        ]
+        self.rung = 0
+        self.box = self.ladder[0].box
+        self.desired_N = self.ladder[0].desired[-1]
+        self.N = g.N
+        self.active: Plan | None = None
+        self.gate = math.cos(math.radians(POINTING_GATE_DEG))
+        self.counts: dict[str, Any] = {
+            "replans": 0,
+            "replan_checks": 0,
+            "replan_failures": 0,
+            "replan_box_given_up": 0,
+            "replan_fallbacks": {},
+            "replan_failed_nodes": [],
+        }
+
+    def first_plan(self, x0: Array, axis: Array) -> Plan:
+        for rung in range(len(self.ladder) - 1):
+            plan = self.ladder[rung].plan(x0, axis)
+            if plan.a is not None:
+                self.rung, self.active = rung, plan
+                self._count_rung(rung)
+                return plan
+        raise InfeasiblePlan(plan)
+
+    def _count_rung(self, rung: int) -> None:
+        if rung:
+            fb = self.counts["replan_fallbacks"]
+            fb[str(rung)] = fb.get(str(rung), 0) + 1
+
+    def predicted_miss(self, node: int, x: Array) -> Array:
+        """The active plan's remaining thrust pushed from x at ``node``: terminal error (6,)."""
+        grid = self.ladder[self.rung].grid
+        return push(grid, x, self.active.a, self.active.hold, node)[-1] - self.desired_N
+
+    def update(self, node: int, x: Array, axis: Array) -> Plan | None:
+        """At a node: keep the active plan, or re-plan from x (estimate) and the body axis."""
+        if not 0 < node < self.N - MPC_FINAL_NODES:
+            return None
+        self.counts["replan_checks"] += 1
+        miss = self.predicted_miss(node, x)
+        if np.all(np.abs(miss) <= REPLAN_BAND * self.box):
+            return None
+        self.counts["replans"] += 1
+        new = None
+        for rung in range(self.rung, len(self.ladder)):
+            new = self.ladder[rung].replan(x, axis, k_start=node)
+            if new.a is not None:
+                self.rung = rung
+                self._count_rung(rung)
+                break
+        if new is None or new.a is None:
+            self.counts["replan_failures"] += 1
+            self.counts["replan_failed_nodes"].append(node)
+            return None
+        if self.rung == len(self.ladder) - 1:
+            # the closest approach: the box is given up on this re-plan (a failure, counted)
+            self.counts["replan_box_given_up"] += 1
+            self.counts["replan_failures"] += 1
+            self.counts["replan_failed_nodes"].append(node)
+        self.active = new
+        return new
+
+    def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
+        """u = m max(0, a_cmd · axis), zero beyond the pointing gate."""
+        a_norm = float(np.linalg.norm(a_cmd))
+        along = float(axis @ a_cmd)
+        if a_norm == 0.0 or along < self.gate * a_norm:
+            return 0.0
+        return mass * along
+
+
+# -- pointing -------------------------------------------------------------------------------------
+class Pointing:
+    """The target attitude from the active plan (rate: every attitude step).
+
+    Rebuilt on every new plan from the target the body is tracking now (continuity), continuing
+    a turn under way if the body is in a burn; nodes under :data:`POINTING_THRESHOLD_FRACTION`
+    of a_max do not steer it (a re-plan's trickle must not turn the body from the real burn).
+    """
+
+    def __init__(
+        self, plan: Plan, q0: Array, formation: Formation, a_max: float, slew_rate: float
+    ) -> None:
+        self.formation = formation
+        self.point_above = POINTING_THRESHOLD_FRACTION * a_max
+        self.slew = slew_rate
+        self.plan = plan
+        self.schedule = PointingSchedule(
+            plan.t, plan.a, plan.hold, self.point_above, q0, 0.0, formation, slew_rate
+        )
+
+    def burning(self, t: float, dt: float) -> bool:
+        """Whether the active plan was burning over the last attitude step."""
+        return float(np.linalg.norm(self.plan.thrust_at(t - 0.5 * dt))) > self.point_above
+
+    def retarget(self, plan: Plan, t: float, dt: float) -> None:
+        now = self.schedule.at(t)
+        burning = self.burning(t, dt)
+        self.schedule = PointingSchedule(
+            plan.t, plan.a, plan.hold, self.point_above, now.q, t, self.formation, self.slew,
+            rate_start=now.rate_rm, continue_turn=burning,
+        )  # fmt: skip
+        self.plan = plan
+
+    def at(self, t: float):
+        return self.schedule.at(t)
+
+
+# -- the loop -------------------------------------------------------------------------------------
 def simulate(
     scenario: Scenario,
     *,
@@ -152,8 +581,9 @@ def simulate(
     disturbances: Disturbances | None = None,
     progress: Callable[[int, int], None] | None = None,
     formation: Formation | None = None,
+    integrator: Integrator | None = None,
 ) -> RunResult:
-    """Fly the scenario in closed loop (SPEC §7).
+    """Fly the scenario in closed loop (SPEC §7): the parts of this module, stepped in turn.
 
     Parameters
     ----------
@@ -161,19 +591,28 @@ def simulate(
     mode : {"mpc", "open-loop"}, optional
         Overrides ``guidance.mode``.
     step_s : float, optional
-        RK4 step, s (must divide T); default ``simulation.step_s`` or T / 5.
+        Plant step, s (must divide T); default ``simulation.step_s`` or T / 5.
     kick : (t, dx), optional
         At time t (snapped to the next attitude step) add dx (6,: m, m/s) to the relative state —
         an unmodelled disturbance for robustness tests.
     disturbances : Disturbances, optional
-        Navigation noise, thrust errors and J2 in the plant (Monte Carlo).
+        Thrust errors, attitude-knowledge noise, plant-only J2 (Monte Carlo).
     progress : callable, optional
         Called as progress(step, n_steps) after every attitude step.
     formation : Formation, optional
+        The dynamics model (default: the scenario's, two-body or μ + J2).
+    integrator : callable, optional
+        The plant's integrator, with the signature of :func:`rk4_coupled` (its default).
 
     Returns
     -------
     RunResult
+        ``summary["landed"]`` says whether all six axes ended inside the box.
+
+    Raises
+    ------
+    InfeasiblePlan
+        No plan from the initial state, within the physical limits, reaches the box.
     """
     wall0 = time.perf_counter()
     g, att, dep = scenario.guidance, scenario.attitude, scenario.deputy
@@ -181,233 +620,162 @@ def simulate(
     if mode not in ("mpc", "open-loop"):
         raise ValueError(f"mode must be 'mpc' or 'open-loop', not {mode!r}")
     formation = formation or Formation.from_scenario(scenario)
-    chief = formation.chief
+    dist = disturbances or Disturbances()
     T = att.T_s
     h = step_s or scenario.simulation.step_s or T / 5.0
     n_sub = max(1, round(T / h))
-    h = T / n_sub
     per_node = round(g.Ts_s / T)
     n_steps = g.N * per_node
-    mass, mu = dep.mass_kg, formation.mu
-    J = dep.inertia_kgm2
-    J_l, J_inv_l = J.tolist(), np.linalg.inv(J).tolist()
-    controller = SlidingModeController(
-        att.k,
-        att.G,
-        att.epsilon,
-        J,
-        omega_max=g.omega_max_rad_s if att.rate_limit else None,
-        torque_max=att.torque_max_Nm,
+
+    plant = Plant(scenario, formation, dist, n_steps, T, n_sub, integrator)
+    nav = make_navigation(scenario, formation, dist)
+    frame_rate_max = float(
+        np.max(np.abs(formation.chief_state(g.t_f_s * np.linspace(0, 1, 9)).omega_o))
     )
-
-    dist = disturbances or Disturbances()
-    nav = np.random.default_rng(dist.seed)
-    sig_r, sig_v = dist.nav_position_sigma_m, dist.nav_velocity_sigma_mps
-    sig_q, sig_w = dist.nav_attitude_sigma_rad, dist.nav_rate_sigma_radps
-    axis_b = None if dist.thrust_axis_body == (-1.0, 0.0, 0.0) else list(dist.thrust_axis_body)
-    J2 = J2_EARTH if dist.j2 else 0.0
-
-    def estimate_state(x: Array) -> Array:
-        if sig_r == 0.0 and sig_v == 0.0:
-            return x
-        return x + np.r_[nav.normal(0.0, sig_r, 3), nav.normal(0.0, sig_v, 3)]
-
-    def estimate_attitude(q: Array, w: Array) -> tuple[Array, Array]:
-        if sig_q == 0.0 and sig_w == 0.0:
-            return q, w
-        dq = nav.normal(0.0, sig_q, 3)
-        q_est = rotated(q, dq / max(np.linalg.norm(dq), 1e-300), float(np.linalg.norm(dq)))
-        return q_est, w + nav.normal(0.0, sig_w, 3)
-
-    x0 = estimate_state(np.r_[dep.r0_m, dep.v0_mps])
-    fallbacks_ladder: list[Planner] = []
-    if mode == "mpc":
-        # plan with margins the loop needs: a tighter aim, authority and turning rate in reserve;
-        # when they make a re-plan infeasible, give them up one by one
-        slow = {"guidance.omega_max_deg_s": math.degrees(g.omega_max_rad_s) * SLEW_RATE_FRACTION}
-        margins = scenario.with_overrides(
-            {**slow, "guidance.a_max_mps2": g.a_max_mps2 * MPC_THRUST_FRACTION}
-        )
-        full = scenario.with_overrides(slow)
-        quiet = {"suggest_horizon": False, "diagnose": False}
-
-        def mpc_planner(scn: Scenario, **opts: Any) -> Planner:
-            return Planner(
-                scn,
-                options=PlanOptions(**quiet, **opts),
-                respect_initial_attitude=True,
-                formation=formation,
-            )
-
-        planner = mpc_planner(margins, box_fraction=MPC_BOX_FRACTION, solvers=("CLARABEL",))
-        fallbacks_ladder = [
-            mpc_planner(full, box_fraction=MPC_BOX_FRACTION, solvers=("CLARABEL",)),
-            mpc_planner(full),
-            mpc_planner(full, objective="miss"),
-        ]
-    else:
-        planner = Planner(scenario, formation=formation)
-    q_est0, _ = estimate_attitude(np.asarray(dep.q0), np.asarray(dep.w0_radps))
-    first = planner.plan(x0, body_minus_x_axis(q_est0))
-    if first.a is None:
-        raise InfeasiblePlan(first)
-    active = first
-    threshold = first.summary["include_angle_threshold_mps2"]
-    # the body turns for burns that matter: a trickle of thrust (a re-plan's small correction
-    # during a coast) must not turn it away from the next real burn
-    point_above = POINTING_THRESHOLD_FRACTION * g.a_max_mps2
-    slew = SLEW_RATE_FRACTION * g.omega_max_rad_s
-    schedule = PointingSchedule(first.t, first.a, first.hold, point_above, dep.q0, 0.0, chief, slew)
+    guidance = (
+        MpcGuidance(scenario, formation, frame_rate_max)
+        if mode == "mpc"
+        else OpenLoopGuidance(scenario, formation)
+    )
+    slew = guidance.slew_rate if mode == "mpc" else PLAN_RATE_FRACTION * g.omega_max_rad_s
+    controller = SlidingModeController(
+        att.k, att.G, att.epsilon, dep.inertia_kgm2,
+        omega_max=g.omega_max_rad_s if att.rate_limit else None, torque_max=att.torque_max_Nm,
+    )  # fmt: skip
 
     X = dep.initial_state.tolist()
-    rows = []
-    replans = failures = 0
-    ladder_used: dict[int, int] = {}
-    ladder = [planner, *fallbacks_ladder]
-    rung_now = 0
-    replan_log: list[tuple[int, str, int]] = []
-    rate_limited_steps = torque_limited_steps = 0
-    w_peak = 0.0
-    thrust_time = 0.0
-    pointing_sum = 0.0
-    pointing_max = 0.0
-    dv = 0.0
-    gate = math.cos(math.radians(POINTING_GATE_DEG))
-    kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
+    x_est = nav.observe(0.0, X)
+    q_est, _ = nav.attitude(X)
+    first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
+    pointing = Pointing(first, dep.q0, formation, g.a_max_mps2, slew)
+    threshold = first.summary["include_angle_threshold_mps2"]
 
+    rows = []
+    stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0, "thrust_time": 0.0,
+             "pointing_sum": 0.0, "pointing_max": 0.0, "dv": 0.0}  # fmt: skip
+    kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
     for j in range(n_steps + 1):
         t = j * T
         if kick_step is not None and j == kick_step:
             X[:6] = (np.asarray(X[:6]) + np.asarray(kick[1], dtype=float)).tolist()
-        node, at_node = divmod(j, per_node)
-        if mode == "mpc" and at_node == 0 and 0 < node < g.N - MPC_FINAL_NODES:
-            replans += 1
-            q_now, _ = estimate_attitude(np.array(X[6:10]), np.array(X[10:13]))
-            x_now, axis_now = estimate_state(np.array(X[:6])), body_minus_x_axis(q_now)
-            # the ladder is sticky: once a margin has been given up it is not retried
-            for rung in range(rung_now, len(ladder)):
-                new = ladder[rung].replan(x_now, axis_now, k_start=node)
-                if new.a is not None:
-                    rung_now = rung
-                    if rung:
-                        ladder_used[rung] = ladder_used.get(rung, 0) + 1
-                    break
-            replan_log.append((node, new.status, new.summary.get("iterations")))
-            if new.a is not None:
-                active = new
-                now = schedule.at(t)
-                schedule = PointingSchedule(
-                    new.t,
-                    new.a,
-                    new.hold,
-                    point_above,
-                    now.q,
-                    t,
-                    chief,
-                    slew,
-                    rate_start=now.rate_rm,
-                )
-            else:
-                failures += 1
-        target = schedule.at(t)
-        q_true, w_true = np.array(X[6:10]), np.array(X[10:13])
-        q, w = estimate_attitude(q_true, w_true)  # what the attitude loop sees
-        _, w_o, _ = chief.radial(t)
-        ctrl = controller(q, w, target, w_o)
-        rate_limited_steps += ctrl.rate_limited
-        torque_limited_steps += ctrl.torque_limited
+        x_est = nav.observe(t, X)
+        q, w = nav.attitude(X)  # what the loop sees
         axis = body_minus_x_axis(q)
-        a_cmd = active.thrust_at(t + 0.5 * T) if j < n_steps else np.zeros(3)
+        node, at_node = divmod(j, per_node)
+        if at_node == 0 and j < n_steps:
+            new = guidance.update(node, nav.guidance_state(), axis)
+            if new is not None:
+                pointing.retarget(new, t, T)
+        target = pointing.at(t)
+        w_frame, _ = formation.frame_rate(t)
+        ctrl = controller(q, w, target, w_frame)
+        stats["rate_limited"] += ctrl.rate_limited
+        stats["torque_limited"] += ctrl.torque_limited
+        a_cmd = guidance.active.thrust_at(t + 0.5 * T) if j < n_steps else np.zeros(3)
+        u = guidance.thrust(a_cmd, axis, plant.mass)
         a_norm = float(np.linalg.norm(a_cmd))
         cos_err = float(axis @ a_cmd) / a_norm if a_norm > 0.0 else 1.0
-        if mode == "mpc":
-            u = mass * max(0.0, float(axis @ a_cmd)) if cos_err >= gate else 0.0
-        else:
-            u = mass * a_norm
         err = math.degrees(math.acos(min(1.0, max(-1.0, cos_err)))) if a_norm > threshold else 0.0
         if u > 0.0 and a_norm > threshold:
-            thrust_time += T
-            pointing_sum += err * T
-            pointing_max = max(pointing_max, err)
-        u_true = u * dist.thrust_scale
-        thrust_dir = (
-            body_minus_x_axis(q_true)
-            if axis_b is None
-            else attitude_matrix(q_true).T @ np.asarray(axis_b)
-        )
-        a_applied = thrust_dir * (u_true / mass)
+            stats["thrust_time"] += T
+            stats["pointing_sum"] += err * T
+            stats["pointing_max"] = max(stats["pointing_max"], err)
+        q_true = np.array(X[6:10])
+        a_applied = plant.thrust_direction(q_true) * (u * plant.scale / plant.mass)
         rows.append([
-            t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u_true, *a_cmd, err,
-            math.degrees(ctrl.error_angle), math.degrees(float(np.linalg.norm(w_true))),
+            t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u * plant.scale, *a_cmd,
+            err, math.degrees(ctrl.error_angle), math.degrees(float(np.linalg.norm(X[10:13]))),
+            *x_est,
         ])  # fmt: skip
         if j == n_steps:
             break
-        dv += u_true / mass * T
-        a_extra = None
-        if J2:
-            # differential J2 (deputy minus chief), held over the attitude step
-            rc, vc = chief.state(t)
-            C = rm_matrix(rc, vc)
-            rd = rc + C.T @ np.asarray(X[:3])
-            dj2 = j2_acceleration(rd, mu, J2, R_EARTH) - j2_acceleration(rc, mu, J2, R_EARTH)
-            a_extra = (C @ dj2).tolist()
-        X, peak = _rk4_coupled(
-            X, u_true, ctrl.torque.tolist(), t, h, n_sub, chief, mass, J_l, J_inv_l, mu, axis_b,
-            a_extra,
-        )  # fmt: skip
-        w_peak = max(w_peak, peak)
+        stats["dv"] += u * plant.scale / plant.mass * T
+        X, peak = plant.step(j, X, u, ctrl.torque)
+        stats["w_peak"] = max(stats["w_peak"], peak)
+        nav.propagate(t, T, axis * (u / plant.mass))  # the commanded thrust, estimated axis
         if progress is not None:
             progress(j + 1, n_steps)
 
     traj = np.array(rows)
     desired = formation.desired_state6(traj[:, 0])
+    summary = _summary(
+        scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps, wall0
+    )
+    return RunResult(traj, summary, first, desired, scenario)
+
+
+def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps,
+             wall0) -> dict[str, Any]:  # fmt: skip
+    """The run summary of CONTRACT (and more), with the verdict first in ``notes``."""
+    g, att = scenario.guidance, scenario.attitude
     err_f = traj[-1, 1:7] - desired[-1]
     box = np.r_[[g.box_position_m] * 3, [g.box_velocity_mps] * 3]
+    in_box = (np.abs(err_f) <= box).tolist()
+    landed = all(in_box)
     plan_dv = first.summary["delta_v_mps"]
-    summary = {
+    w_peak = stats["w_peak"]
+    summary: dict[str, Any] = {
+        "landed": landed,
         "terminal_position_error_m": err_f[:3].tolist(),
         "terminal_velocity_error_mps": err_f[3:].tolist(),
-        "in_box": (np.abs(err_f) <= box).tolist(),
-        "delta_v_mps": dv,
-        "delta_v_plan_ratio": dv / plan_dv if plan_dv > 0 else math.nan,
+        "in_box": in_box,
+        "terminal_error_in_boxes": float(np.max(np.abs(err_f) / box)),
+        "delta_v_mps": stats["dv"],
+        "delta_v_plan_ratio": stats["dv"] / plan_dv if plan_dv > 0 else math.nan,
         "max_body_rate_deg_s": math.degrees(w_peak),
         "omega_max_deg_s": math.degrees(g.omega_max_rad_s),
         "body_rate_exceeds_omega_max": bool(w_peak > g.omega_max_rad_s),
-        "max_pointing_error_deg": pointing_max,
-        "mean_pointing_error_deg": pointing_sum / thrust_time if thrust_time > 0 else 0.0,
-        "guidance_mode": mode,
-        "replans": replans,
-        "replan_failures": failures,
-        # re-plans answered by each rung of the fallback ladder: 1 full thrust (aim 50 % of
-        # the box), 2 full thrust and box, 3 closest approach; once down, the loop stays down
-        "replan_fallbacks": {str(k): v for k, v in sorted(ladder_used.items())},
-        "replan_failed_nodes": [n for n, st, _ in replan_log if st != "optimal"],
+        "max_pointing_error_deg": stats["pointing_max"],
+        "mean_pointing_error_deg": (
+            stats["pointing_sum"] / stats["thrust_time"] if stats["thrust_time"] > 0 else 0.0
+        ),
+        "guidance_mode": guidance.mode,
+        **guidance.counts,
+        "dynamics": "mu+J2" if formation.j2 else "two-body",
+        "drag_in_plant": scenario.dynamics.drag,
+        "navigation_sensor": nav.sensor,
+        "navigation_terminal_position_error_m": nav.error[:3].tolist(),
+        "navigation_terminal_velocity_error_mps": nav.error[3:].tolist(),
         "rate_limit": att.rate_limit,
-        "rate_limited_steps": rate_limited_steps,
+        "rate_limited_steps": stats["rate_limited"],
         "torque_max_Nm": att.torque_max_Nm,
-        "torque_limited_steps": torque_limited_steps,
+        "torque_limited_steps": stats["torque_limited"],
         "max_torque_Nm": float(np.max(np.abs(traj[:, TRAJECTORY_COLUMNS.index("Tx_Nm") :][:, :3]))),
-        "integrator": f"RK4, fixed step {h:g} s ({n_sub} per attitude step of {T:g} s)",
+        "integrator": f"RK4, fixed step {plant.h:g} s ({plant.n_sub} per attitude step of "
+        f"{att.T_s:g} s)",
         "attitude_steps": n_steps,
         "wall_time_s": time.perf_counter() - wall0,
         "plan": first.summary,
     }
-    notes = []
+    if isinstance(nav, FilteredNavigation):
+        summary["navigation_terminal_sigma"] = nav.sigma.tolist()
+        summary["navigation_mean_nees"] = nav.nees_sum / max(nav.fixes, 1)
+    notes = [_verdict(landed, err_f, box)]
+    if summary.get("replan_box_given_up"):
+        notes.append(
+            f"{summary['replan_box_given_up']} re-plans gave the box up (closest approach)"
+        )
     if summary["body_rate_exceeds_omega_max"]:
         notes.append(
             f"the body turned at up to {summary['max_body_rate_deg_s']:.2f} deg/s, above "
             f"omega_max = {summary['omega_max_deg_s']:g} deg/s"
             + ("" if att.rate_limit else " (attitude.rate_limit = true keeps it under)")
         )
-    if not all(summary["in_box"]):
-        notes.append("the deputy ended outside the terminal box")
     summary["notes"] = notes
-    return RunResult(traj, summary, first, desired, scenario)
+    return summary
 
 
-class InfeasiblePlan(Exception):
-    """The initial plan of a run is infeasible; carries the plan (and its message)."""
-
-    def __init__(self, plan: Plan) -> None:
-        self.plan = plan
-        super().__init__(plan.message or plan.status)
+def _verdict(landed: bool, err: Array, box: Array) -> str:
+    """One line: landed or missed, and by how much against the box."""
+    pos = np.abs(err[:3]) / box[:3]
+    vel = np.abs(err[3:]) / box[3:]
+    if landed:
+        return (
+            f"landed: terminal error {pos.max():.0%} of the position box and {vel.max():.0%} of "
+            f"the velocity box (worst axes)"
+        )
+    return (
+        f"MISSED the terminal box: position {np.max(np.abs(err[:3])):.3g} m "
+        f"({pos.max():.2g} x the box), velocity {np.max(np.abs(err[3:])) * 1e3:.3g} mm/s "
+        f"({vel.max():.2g} x the box)"
+    )

@@ -16,12 +16,31 @@ study              grid (default)                              measures
 ``shooting-angle`` shooting_angle_deg: 0 … 350 by 10           fuel against the direction of the
                                                                initial velocity error (SD frame)
 =================  ==========================================  ==================================
+
+The closed-loop study ``robustness`` (:data:`CLOSED_LOOP`) is a *family*, not a grid: each of
+its axes is varied alone from the given scenario, one closed-loop run
+(:func:`formfly.simulation.simulate`, perfect navigation, no dispersion) per point:
+
+=======================  ============================  =========================================
+axis (``--grid`` key)    family (default)              varies
+=======================  ============================  =========================================
+``guidance.N``           150, 200, 300 (Ts unchanged)  the horizon
+``guidance.a_max_mps2``  0.002, 0.005 m/s²             the thrust bound
+``attitude_seed``        0 … 9                         ``deputy.q0``: a uniform random unit
+                                                       quaternion (:func:`random_attitude`)
+``shooting_angle_deg``   0 … 330 by 30                 ``deputy.v0_mps``, as ``shooting-angle``
+=======================  ============================  =========================================
+
+27 points; status ``landed`` (all six axes in the terminal box), ``missed``, ``infeasible``
+(the loop's first plan; the row says why) or ``failed`` (the first plan's solver gave no
+answer — not a proof of infeasibility).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +50,7 @@ import numpy as np
 
 from formfly.campaign import Campaign
 from formfly.geometry import Formation
-from formfly.scenario import Scenario, ScenarioError, scenario_from_dict
+from formfly.scenario import Scenario, ScenarioError, apply_overrides, scenario_from_dict
 
 
 @dataclass(frozen=True)
@@ -39,6 +58,9 @@ class StudyDef:
     name: str
     axes: tuple[tuple[str, tuple[float, ...]], ...]  #: (key, default values), outer first
     title: str
+    #: ``False``: a grid (every combination of the axes), one plan per point; ``True``: a family
+    #: (each axis varied alone from the scenario), one closed-loop run per point.
+    family: bool = False
 
 
 _A_MAX = tuple(float(v) for v in np.round(np.linspace(1e-3, 4e-3, 13), 8))
@@ -73,9 +95,46 @@ ROW_KEYS = [
 #: Columns that measure time, not physics (excluded when comparing campaigns).
 TIMING_KEYS = ("solve_time_s", "plan_time_s", "wall_time_s")
 
+#: Closed-loop studies: families of scenarios, each axis varied alone (one run per point).
+CLOSED_LOOP: dict[str, StudyDef] = {
+    "robustness": StudyDef(
+        "robustness",
+        (
+            ("guidance.N", (150, 200, 300)),
+            ("guidance.a_max_mps2", (0.002, 0.005)),
+            ("attitude_seed", tuple(range(10))),
+            ("shooting_angle_deg", tuple(float(a) for a in range(0, 360, 30))),
+        ),
+        "Closed-loop landing over a family of scenarios",
+        family=True,
+    ),
+}
+#: Every study name ``formfly study`` takes: the paper's plan studies, then the closed-loop ones.
+STUDY_NAMES = [*STUDIES, *CLOSED_LOOP]
+#: What a family's axis varies, for the ``varies`` column: the axis itself, except that
+#: ``attitude_seed`` varies ``deputy.q0`` (written as ``deputy.q0_0 … deputy.q0_3``).
+VARIES = {"attitude_seed": "deputy.q0"}
+#: Run-summary keys written per point of a closed-loop study, after the varying columns,
+#: ``point`` and ``varies`` (the scenario key of the point's axis).
+FLIGHT_ROW_KEYS = [
+    "status", "landed",
+    *[f"in_box_{i}" for i in range(6)],
+    *[f"terminal_position_error_m_{i}" for i in range(3)],
+    *[f"terminal_velocity_error_mps_{i}" for i in range(3)],
+    "terminal_position_error_inf_m", "terminal_velocity_error_inf_mps",
+    "delta_v_mps", "plan_delta_v_mps", "delta_v_plan_ratio",
+    "replans", "replan_failures", "replan_fallbacks",
+    *[f"replan_fallbacks_{i}" for i in (1, 2, 3)],
+    "max_body_rate_deg_s", "max_pointing_error_deg", "mean_pointing_error_deg",
+    "guidance_mode", "N", "Ts_s", "a_max_mps2", "plan_status", "wall_time_s", "message",
+]  # fmt: skip
+
 
 def parse_grid(text: str, study: StudyDef) -> tuple[str, tuple[float, ...]]:
-    """``KEY=[v1, v2, …]`` or ``KEY=start:stop:count`` (inclusive linspace)."""
+    """``KEY=[v1, v2, …]`` or ``KEY=start:stop:count`` (inclusive linspace).
+
+    In a family (``study.family``) ``KEY=[]`` drops the axis.
+    """
     key, sep, values = text.partition("=")
     key = key.strip()
     known = [k for k, _ in study.axes]
@@ -93,7 +152,7 @@ def parse_grid(text: str, study: StudyDef) -> tuple[str, tuple[float, ...]]:
             grid = tuple(float(v) for v in np.linspace(float(start), float(stop), n))
         else:
             parsed = tomllib.loads(f"v = {values}")["v"]
-            if not isinstance(parsed, list) or not parsed:
+            if not isinstance(parsed, list) or not (parsed or study.family):
                 raise ValueError
             grid = tuple(parsed)
         if not all(
@@ -109,7 +168,22 @@ def parse_grid(text: str, study: StudyDef) -> tuple[str, tuple[float, ...]]:
         if not all(float(v).is_integer() for v in grid):
             raise ScenarioError("--grid", text, "guidance.N takes whole numbers")
         grid = tuple(int(v) for v in grid)
+    if key == "attitude_seed":
+        if not all(float(v).is_integer() and v >= 0 for v in grid):
+            raise ScenarioError("--grid", text, "attitude_seed takes whole numbers >= 0")
+        grid = tuple(int(v) for v in grid)
     return key, grid
+
+
+def random_attitude(seed: int) -> np.ndarray:
+    """A uniform random unit quaternion (scalar last, scalar part >= 0) from ``seed`` alone.
+
+    Four standard normals from ``numpy.random.default_rng(seed)``, normalized: the normal
+    distribution in R⁴ is isotropic, so the direction is uniform on S³, i.e. a uniform rotation.
+    """
+    q = np.random.default_rng(seed).standard_normal(4)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
 
 
 def shooting_velocity(scenario: Scenario, formation: Formation, angle_deg: float) -> np.ndarray:
@@ -139,6 +213,9 @@ def _overrides(raw: dict, point: dict) -> dict[str, Any]:
         scn = scenario_from_dict(raw)
         v0 = shooting_velocity(scn, Formation.from_scenario(scn), values.pop("shooting_angle_deg"))
         out["deputy.v0_mps"] = [float(v) for v in v0]
+    if "attitude_seed" in values:
+        values.pop("deputy.q0", None)  # the row's copy of what the seed draws
+        out["deputy.q0"] = [float(v) for v in random_attitude(values.pop("attitude_seed"))]
     out.update(values)
     return out
 
@@ -163,17 +240,156 @@ def evaluate_point(context: dict, point: dict) -> dict[str, Any]:
     return row
 
 
+def _first_plan_diagnosis(scn: Scenario, first: Any) -> str:
+    """One line on why the loop's first plan failed: its own message, else a diagnosis.
+
+    The closed loop plans with margins and skips the (costly) diagnosis; the same program is
+    planned again here with the diagnosis on, and the margins are named.
+    """
+    from formfly.guidance import PlanOptions, plan
+
+    if first.message:
+        return " ".join(str(first.message).split())
+    summary = first.summary or {}
+    g = scn.guidance
+    if first.status != "infeasible":
+        return f"the closed loop's first plan ended with solver status {first.status!r}"
+    planned = getattr(first, "scenario", None) or scn
+    message = ""
+    try:
+        again = plan(
+            planned,
+            respect_initial_attitude=summary.get("respect_initial_attitude"),
+            options=PlanOptions(box_fraction=summary.get("box_fraction", 0.999)),
+        )
+        if again.status == "infeasible":
+            message = " ".join(again.message.split())
+    except Exception:  # the diagnosis is a courtesy: the row must be written all the same
+        message = ""
+    message = message or f"no feasible plan for N = {g.N}, Ts = {g.Ts_s:g} s"
+    pg = planned.guidance
+    margins = []
+    if not math.isclose(pg.a_max_mps2, g.a_max_mps2, rel_tol=1e-12):
+        margins.append(f"a_max at {pg.a_max_mps2 / g.a_max_mps2:.0%} of guidance.a_max_mps2")
+    if not math.isclose(pg.omega_max_rad_s, g.omega_max_rad_s, rel_tol=1e-12):
+        margins.append(
+            f"omega_max at {pg.omega_max_rad_s / g.omega_max_rad_s:.0%} of guidance.omega_max_deg_s"
+        )
+    if summary.get("box_fraction", 1.0) < 0.99:
+        margins.append(f"aiming at {summary['box_fraction']:.0%} of the box")
+    if summary.get("respect_initial_attitude") and not g.respect_initial_attitude:
+        margins.append("first thrust within reach of deputy.q0")
+    if margins:
+        message += f" [the closed loop's first plan: {', '.join(margins)}]"
+    return message
+
+
+def evaluate_flight(context: dict, point: dict) -> dict[str, Any]:
+    """One closed-loop run of a family (top level, so that process pools and Dask can ship it)."""
+    from formfly.simulation import InfeasiblePlan, simulate
+
+    wall0 = time.perf_counter()
+    scn = scenario_from_dict(apply_overrides(context["scenario"], point["overrides"]))
+    g = scn.guidance
+    row: dict[str, Any] = {
+        **point["values"],
+        "varies": point["varies"],
+        "guidance_mode": g.mode,
+        "N": g.N,
+        "Ts_s": g.Ts_s,
+        "a_max_mps2": g.a_max_mps2,
+    }
+    try:
+        result = simulate(scn)
+    except InfeasiblePlan as exc:
+        first = exc.plan
+        return {
+            **row,
+            "status": "infeasible" if first.status == "infeasible" else "failed",
+            "landed": False,
+            "plan_status": first.status,
+            "message": _first_plan_diagnosis(scn, first),
+            "wall_time_s": time.perf_counter() - wall0,
+        }
+    s = result.summary
+    pos = [float(v) for v in s["terminal_position_error_m"]]
+    vel = [float(v) for v in s["terminal_velocity_error_mps"]]
+    in_box = [bool(v) for v in s["in_box"]]
+    landed = bool(s.get("landed", all(in_box)))
+    fallbacks = {str(k): int(v) for k, v in (s.get("replan_fallbacks") or {}).items()}
+    plan_summary = s.get("plan") or {}
+    return {
+        **row,
+        "status": "landed" if landed else "missed",
+        "landed": landed,
+        "in_box": in_box,
+        "terminal_position_error_m": pos,
+        "terminal_velocity_error_mps": vel,
+        "terminal_position_error_inf_m": max(abs(v) for v in pos),
+        "terminal_velocity_error_inf_mps": max(abs(v) for v in vel),
+        "delta_v_mps": s.get("delta_v_mps"),
+        "plan_delta_v_mps": plan_summary.get("delta_v_mps"),
+        "delta_v_plan_ratio": s.get("delta_v_plan_ratio"),
+        "replans": s.get("replans"),
+        "replan_failures": s.get("replan_failures"),
+        "replan_fallbacks": sum(fallbacks.values()),
+        **{f"replan_fallbacks_{i}": fallbacks.get(str(i), 0) for i in (1, 2, 3)},
+        "max_body_rate_deg_s": s.get("max_body_rate_deg_s"),
+        "max_pointing_error_deg": s.get("max_pointing_error_deg"),
+        "mean_pointing_error_deg": s.get("mean_pointing_error_deg"),
+        "guidance_mode": s.get("guidance_mode", g.mode),
+        "plan_status": plan_summary.get("status", "optimal"),
+        "message": "; ".join(s.get("notes") or []),
+        "wall_time_s": time.perf_counter() - wall0,
+    }
+
+
+def _family_points(study: StudyDef, axes: dict, scenario: Scenario) -> list[dict]:
+    """Each axis varied alone from the scenario, in the order of ``study.axes``."""
+    points = []
+    for key, _ in study.axes:
+        for value in axes[key]:
+            values: dict[str, Any] = {key: value}
+            if key == "attitude_seed":
+                values["deputy.q0"] = [float(v) for v in random_attitude(value)]
+            point = {"index": len(points), "values": values, "varies": VARIES.get(key, key)}
+            point["overrides"] = _overrides(scenario.raw, point)
+            scenario.with_overrides(point["overrides"])  # every point is validated before any runs
+            points.append(point)
+    return points
+
+
+def _build_family(study: StudyDef, scenario: Scenario, out: Path, axes: dict) -> Campaign:
+    keys = [k for k, _ in study.axes]
+    varying = []
+    for key in keys:
+        varying.append(key)
+        if key == "attitude_seed":
+            varying += [f"deputy.q0_{i}" for i in range(4)]
+    header = [*varying, "point", "varies", *FLIGHT_ROW_KEYS]
+    identity = {
+        "kind": f"study:{study.name}",
+        "scenario": scenario.raw,
+        "grid": {k: list(axes[k]) for k in keys},
+    }
+    points = _family_points(study, axes, scenario)
+    return Campaign(out, identity, points, header, evaluate_flight, {"scenario": scenario.raw})
+
+
 def build_study(
     name: str, scenario: Scenario, out: Path, grids: list[str] | None = None
 ) -> Campaign:
     """The campaign of study ``name`` on ``scenario``, with optional ``--grid`` overrides."""
-    if name not in STUDIES:
-        raise ScenarioError("study", name, f"unknown study (known: {', '.join(STUDIES)})")
-    study = STUDIES[name]
+    known = {**STUDIES, **CLOSED_LOOP}
+    if name not in known:
+        raise ScenarioError("study", name, f"unknown study (known: {', '.join(known)})")
+    study = known[name]
     axes = dict(study.axes)
     for text in grids or []:
         key, values = parse_grid(text, study)
         axes[key] = values
+    if study.family:
+        return _build_family(study, scenario, out, axes)
     keys = [k for k, _ in study.axes]
     points = []
     for index, combo in enumerate(itertools.product(*(axes[k] for k in keys))):
@@ -201,6 +417,86 @@ def build_study(
 
 def study_figure(name: str, rows: list[dict[str, Any]], scenario: Scenario, path: Path) -> Path:
     """The study's figure in the paper's form; infeasible points drawn as red crosses."""
-    from formfly.figures import study_plot
+    from formfly.figures import robustness_plot, study_plot
 
+    if name in CLOSED_LOOP:
+        return robustness_plot(rows, scenario, path)
     return study_plot(STUDIES[name], rows, scenario, path)
+
+
+def point_label(row: dict[str, Any]) -> str:
+    """What a family's point varies: ``guidance.N = 300``, ``deputy.q0 (attitude_seed 3)``."""
+    if row.get("attitude_seed") is not None:
+        return f"deputy.q0 (attitude_seed {row['attitude_seed']})"
+    if row.get("shooting_angle_deg") is not None:
+        return f"shooting_angle_deg = {row['shooting_angle_deg']:g}"
+    key = row.get("varies")
+    return f"{key} = {row.get(key)}" if key in row else str(key)
+
+
+def robustness_summary(rows: list[dict[str, Any]], scenario: Scenario) -> dict[str, Any]:
+    """Points, feasible (flown), landed, the landing rate landed / feasible, and what missed."""
+    g = scenario.guidance
+    flown = [r for r in rows if r.get("status") in ("landed", "missed")]
+    landed = [r for r in flown if r.get("landed")]
+    rate = len(landed) / len(flown) if flown else None
+
+    def brief(r: dict[str, Any], *keys: str) -> dict[str, Any]:
+        return {"point": r["point"], "varies": r.get("varies"), "label": point_label(r)} | {
+            k: r.get(k) for k in keys
+        }
+
+    errors = ("terminal_position_error_inf_m", "terminal_velocity_error_inf_mps")
+    by_varies: dict[str, dict[str, int]] = {}
+    for r in rows:
+        group = by_varies.setdefault(
+            str(r.get("varies")), {"points": 0, "feasible": 0, "landed": 0}
+        )
+        group["points"] += 1
+        group["feasible"] += r.get("status") in ("landed", "missed")
+        group["landed"] += r.get("status") in ("landed", "missed") and bool(r.get("landed"))
+    return {
+        "points": len(rows),
+        "feasible": len(flown),
+        "landed": len(landed),
+        "missed": len(flown) - len(landed),
+        "infeasible": sum(r.get("status") == "infeasible" for r in rows),
+        "failed": sum(r.get("status") not in ("landed", "missed", "infeasible") for r in rows),
+        "landing_rate": rate,
+        "landing_rate_percent": None if rate is None else 100.0 * rate,
+        "box_position_m": g.box_position_m,
+        "box_velocity_mps": g.box_velocity_mps,
+        "by_varies": by_varies,
+        "missed_points": [
+            brief(r, *errors, *[f"in_box_{i}" for i in range(6)])
+            for r in flown
+            if not r.get("landed")
+        ],
+        "infeasible_points": [
+            brief(r, "status", "message")
+            for r in rows
+            if r.get("status") not in ("landed", "missed")
+        ],
+    }
+
+
+def format_robustness(summary: dict[str, Any], out: Path) -> str:
+    """The text report: the landing rate on the first line, then what missed and why not flown."""
+    rate = summary["landing_rate_percent"]
+    percent = "n/a" if rate is None else f"{rate:.1f} %"
+    failed = f", {summary['failed']} failed" if summary["failed"] else ""
+    lines = [
+        f"robustness: {summary['landed']} of {summary['feasible']} feasible points landed "
+        f"({percent}), {summary['infeasible']} infeasible{failed}"
+    ]
+    box_r, box_v = summary["box_position_m"], summary["box_velocity_mps"]
+    for m in summary["missed_points"]:
+        lines.append(
+            f"  missed     point {m['point']:>2}  {m['label']}: |dr|inf = "
+            f"{m['terminal_position_error_inf_m']:.3g} m (box {box_r:g} m), |dv|inf = "
+            f"{m['terminal_velocity_error_inf_mps'] * 1e3:.3g} mm/s (box {box_v * 1e3:g} mm/s)"
+        )
+    for m in summary["infeasible_points"]:
+        lines.append(f"  {m['status']:<10} point {m['point']:>2}  {m['label']}: {m['message']}")
+    lines.append(f"{summary['points']} points, files in {out}")
+    return "\n".join(lines)

@@ -51,7 +51,7 @@ def sliding_mode_torque(
     q: ArrayLike,
     w: ArrayLike,
     target: TargetState,
-    omega_o: float,
+    omega_o: float | ArrayLike,
     inertia: ArrayLike,
     k: float,
     G: ArrayLike,
@@ -69,8 +69,9 @@ def sliding_mode_torque(
         Body inertial rate, body axes, rad/s.
     target : TargetState
         q̄_e, ω_e, ω̇_e (inertial rate of the target, target axes).
-    omega_o : float
-        Orbit rate of the RM frame, rad/s.
+    omega_o : float or (3,) array_like
+        Inertial rate of the RM frame, rad/s: ω_o about RM z (two-body), or the vector
+        [ω_x, 0, ω_o] in RM components (a J2 chief).
     inertia : (3, 3) array_like
     k, G, epsilon
         Gains: k (1/s), G (3×3, rad/s²), boundary layer ε (3,) rad/s.
@@ -87,9 +88,10 @@ def sliding_mode_torque(
     dq = xi_e.T @ q
     dq4 = float(q @ qe)
     sg = 1.0 if dq4 >= 0.0 else -1.0
-    z = np.array([0.0, 0.0, 1.0])
-    w_rel = w - attitude_matrix(q) @ z * omega_o
-    we_rel = target.omega - attitude_matrix(qe) @ z * omega_o
+    # the RM frame's inertial rate in RM components: [0, 0, ω_o] (two-body) or [ω_x, 0, ω_o]
+    w_frame = np.array([0.0, 0.0, omega_o]) if np.ndim(omega_o) == 0 else np.asarray(omega_o)
+    w_rel = w - attitude_matrix(q) @ w_frame
+    we_rel = target.omega - attitude_matrix(qe) @ w_frame
     dq_dot = 0.5 * (xi_e.T @ xi_q @ w_rel - xi_q.T @ xi_e @ we_rel)
     c = k * sg * dq
     c_dot = k * sg * dq_dot
@@ -147,7 +149,7 @@ class SlidingModeController:
         self.omega_max, self.torque_max = omega_max, torque_max
 
     def __call__(
-        self, q: ArrayLike, w: ArrayLike, target: TargetState, omega_o: float
+        self, q: ArrayLike, w: ArrayLike, target: TargetState, omega_o: float | ArrayLike
     ) -> ControlOutput:
         cap = None
         if self.omega_max is not None:

@@ -18,7 +18,7 @@ Time profile (the lessons of SPEC §7):
   Ts, so never faster than the plan allows); a turn from rest — the first, or across a coast —
   follows a cubic smoothstep, so ω_e starts and ends at the frame's rate; ω_e and ω̇_e are the
   exact derivatives of q̄_e(t) within each turn (the RM frame's own rotation at ω_o
-  about z included): ω_e = M(q̄_e)(n φ ṡ + ẑ ω_o), ω̇_e = −[ω̃×] ω_e + M(q̄_e)(n φ s̈ + ẑ ω̇_o),
+  included, ω_f = [ω_x, 0, ω_o]): ω_e = M(q̄_e)(n φ ṡ + ω_f), ω̇_e = −[ω̃×] ω_e + M(q̄_e)(n φ s̈ + ω̇_f),
   ω̃ = M(q̄_e) n φ ṡ the target's rate relative to RM.
 """
 
@@ -32,12 +32,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, quat_product
-from formfly.geometry import KeplerOrbit
+from formfly.geometry import Formation, KeplerOrbit
 
 Array = NDArray[np.float64]
 
 #: Shortest slew from rest, s (several attitude-control periods).
 MIN_SLEW_S = 10.0
+#: Ramp-up (and ramp-down) time of a slew from rest to rest, s.
+RAMP_S = 5.0
 
 
 def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
@@ -109,6 +111,47 @@ class _Segment:
     angle: float  #: total rotation, rad
     linear: bool = False  #: constant rate (between burning nodes) rather than smoothstep
     m0: float = 0.0  #: initial slope of the cubic (0: smoothstep, from rest)
+    m1: float = 0.0  #: final slope of the cubic (1: it hands over to a constant-rate turn)
+    ramp: float = 0.0  #: > 0: a trapezoid from rest to rest, this fraction of it per ramp
+
+
+def _trapezoid(tau: float, ramp: float) -> tuple[float, float, float]:
+    """s, ds/dτ, d²s/dτ² of a rest-to-rest trapezoid in τ ∈ [0, 1], ramps of ``ramp`` each.
+
+    Peak slope v = 1/(1 − ramp): s = vτ²/(2ρ) on [0, ρ], vρ/2 + v(τ − ρ) on [ρ, 1 − ρ],
+    1 − v(1 − τ)²/(2ρ) on [1 − ρ, 1].
+    """
+    v = 1.0 / (1.0 - ramp)
+    if tau < ramp:
+        return v * tau * tau / (2.0 * ramp), v * tau / ramp, v / ramp
+    if tau > 1.0 - ramp:
+        r = 1.0 - tau
+        return 1.0 - v * r * r / (2.0 * ramp), v * r / ramp, -v / ramp
+    return v * ramp / 2.0 + v * (tau - ramp), v, 0.0
+
+
+def _peak_factor(seg: _Segment) -> float:
+    """Peak rate of a segment's profile over its mean rate."""
+    if seg.linear:
+        return 1.0
+    if seg.ramp > 0.0:
+        return 1.0 / (1.0 - seg.ramp)
+    return hermite_peak(seg.m0, seg.m1)
+
+
+def hermite_peak(m0: float, m1: float) -> float:
+    """Largest slope on [0, 1] of the cubic with s(0) = 0, s(1) = 1, s'(0) = m0, s'(1) = m1.
+
+    s = a τ³ + b τ² + m0 τ, a = m0 + m1 − 2, b = 3 − 2 m0 − m1; an interior maximum of s' sits
+    at τ* = −b / (3a) when a < 0. Smoothstep (0, 0): 1.5; linear (1, 1): 1.
+    """
+    a, b = m0 + m1 - 2.0, 3.0 - 2.0 * m0 - m1
+    peak = max(m0, m1)
+    if a < 0.0:
+        tau = -b / (3.0 * a)
+        if 0.0 < tau < 1.0:
+            peak = max(peak, (3.0 * a * tau + 2.0 * b) * tau + m0)
+    return peak
 
 
 class PointingSchedule:
@@ -127,8 +170,9 @@ class PointingSchedule:
         Target attitude at ``t_start`` (continuity with what the body is tracking).
     t_start : float
         s; nodes before it are ignored.
-    chief : KeplerOrbit
-        For the RM frame's rotation rate ω_o(t) and ω̇_o(t).
+    chief : Formation or KeplerOrbit
+        The dynamics model: its ``frame_rate(t)`` gives the RM frame's inertial rate and its
+        derivative (RM components).
     slew_rate_max : float, optional
         Peak rate of the target relative to RM, rad/s (normally just under ω_max). A turn that
         its keyframe leaves too little time for is stretched to respect it (the body then
@@ -147,9 +191,10 @@ class PointingSchedule:
         threshold: float,
         q_start: ArrayLike,
         t_start: float,
-        chief: KeplerOrbit,
+        chief: Formation | KeplerOrbit,
         slew_rate_max: float | None = None,
         rate_start: ArrayLike | None = None,
+        continue_turn: bool = False,
     ) -> None:
         self.chief = chief
         t_nodes = np.asarray(t_nodes, dtype=float)
@@ -169,6 +214,9 @@ class PointingSchedule:
             d = a[k] / norms[k]
             t_key = t_k + (0.5 * Ts if hold == "zoh" else 0.0)
             prev_burns = k > 0 and burning[k - 1] and t_nodes[k - 1] >= t_start - 1e-9
+            # a re-plan in the middle of a burn continues the turn already under way at
+            # constant rate, as between two burning nodes (not a new turn from rest)
+            prev_burns = prev_burns or (first_live and continue_turn and t_k <= t_start + Ts)
             if not prev_burns and not first_live and t_k > t_start + 1e-9:
                 keys.append((t_k, d, False))  # pointed before the burn starts after a coast
             keys.append((max(t_key, t_start), d, prev_burns))
@@ -196,23 +244,35 @@ class PointingSchedule:
                 continue  # overrun by a stretched turn
             q, t0 = self._q, self._t
             axis, angle = _slew(body_minus_x_axis(q), d)
+            # the first turn of a re-planned schedule starts at the rate already under way (a
+            # cubic Hermite from it); a continued turn hands over at constant rate (m1 = 1)
+            first = not self._segments and self._rate_start is not None and angle > 1e-12
+            rate0 = float(self._rate_start @ axis) if first else 0.0
+            m1 = 1.0 if continues else 0.0
+            linear = continues and not first
+            # a slew from rest to rest (no rate under way, none handed over) is a trapezoid:
+            # RAMP_S up to the peak rate, constant, RAMP_S down; it reaches the angle φ at peak
+            # rate ω in φ/ω + RAMP_S (a smoothstep would take 1.5 φ/ω)
+            trapezoid = not continues and rate0 <= 1e-9
+            dur = max(t_key - t0, 1e-9)
             if self._slew_rate_max is not None and angle > 0.0:
-                # a smoothstep peaks at 1.5× its mean rate, a constant-rate turn at 1×
-                fastest = t0 + (1.0 if continues else 1.5) * angle / self._slew_rate_max
+                if trapezoid:
+                    fastest = t0 + angle / self._slew_rate_max + RAMP_S
+                else:
+                    # the profile peaks at hermite_peak × its mean rate (linear 1)
+                    m0 = float(np.clip(rate0 * dur / angle, 0.0, 1.5)) if first else m1
+                    peak = 1.0 if linear else hermite_peak(m0, m1)
+                    fastest = t0 + peak * angle / self._slew_rate_max
                 # a slew from rest or across a coast is flown early (but never in less than
                 # MIN_SLEW_S, which the held-torque loop could not follow)
                 t_key = max(t_key, fastest) if continues else max(fastest, t0 + MIN_SLEW_S)
             if t_key - t0 > 1e-9:
                 m0 = 0.0
-                if (
-                    not self._segments
-                    and self._rate_start is not None
-                    and angle > 1e-12
-                    and not continues
-                ):
+                if first:
                     # initial slope of the Hermite profile, in units of angle / duration
-                    m0 = float(np.clip(self._rate_start @ axis * (t_key - t0) / angle, 0.0, 1.5))
-                self._segments.append(_Segment(t0, t_key, q, axis, angle, continues, m0))
+                    m0 = float(np.clip(rate0 * (t_key - t0) / angle, 0.0, 1.5))
+                ramp = min(RAMP_S / (t_key - t0), 0.5) if trapezoid else 0.0
+                self._segments.append(_Segment(t0, t_key, q, axis, angle, linear, m0, m1, ramp))
                 self._starts.append(t0)
             # else: no time to turn, a step in the target that the controller will see
             self._q, self._t = rotated(q, axis, angle), t_key
@@ -220,8 +280,7 @@ class PointingSchedule:
     def at(self, t: float) -> TargetState:
         """q̄_e, ω_e, ω̇_e at time t (s)."""
         self._build_until(t)
-        _, w_o, wd_o = self.chief.radial(t)
-        z = np.array([0.0, 0.0, 1.0])
+        w_f, wd_f = self.chief.frame_rate(t)
         i = bisect.bisect_right(self._starts, t) - 1
         if not self._segments or i < 0 or t >= self._segments[i].t_b:
             # holding: no turn at all, before the first turn, or after the last
@@ -230,23 +289,26 @@ class PointingSchedule:
             else:
                 q = self._segments[0].q_a if i < 0 else self._hold_after(i)
             M = attitude_matrix(q)
-            return TargetState(q, M @ z * w_o, M @ z * wd_o, body_minus_x_axis(q), np.zeros(3))
+            return TargetState(q, M @ w_f, M @ wd_f, body_minus_x_axis(q), np.zeros(3))
         seg = self._segments[i]
         dur = seg.t_b - seg.t_a
         tau = (t - seg.t_a) / dur
         if seg.linear:
             s, s_dot, s_ddot = tau, 1.0 / dur, 0.0
+        elif seg.ramp > 0.0:
+            s, s_dot, s_ddot = _trapezoid(tau, seg.ramp)
+            s_dot, s_ddot = s_dot / dur, s_ddot / dur**2
         else:
-            # cubic Hermite: s(0) = 0, s'(0) = m0, s(1) = 1, s'(1) = 0 (m0 = 0: smoothstep)
-            c3, c2, c1 = seg.m0 - 2.0, 3.0 - 2.0 * seg.m0, seg.m0
+            # cubic Hermite: s(0) = 0, s'(0) = m0, s(1) = 1, s'(1) = m1 (0, 0: smoothstep)
+            c3, c2, c1 = seg.m0 + seg.m1 - 2.0, 3.0 - 2.0 * seg.m0 - seg.m1, seg.m0
             s = ((c3 * tau + c2) * tau + c1) * tau
             s_dot = ((3.0 * c3 * tau + 2.0 * c2) * tau + c1) / dur
             s_ddot = (6.0 * c3 * tau + 2.0 * c2) / dur**2
         q = rotated(seg.q_a, seg.axis, seg.angle * s)
         M = attitude_matrix(q)
         w_rel = M @ seg.axis * (seg.angle * s_dot)  # relative to RM, target axes
-        omega = w_rel + M @ z * w_o
-        omega_dot = -np.cross(w_rel, omega) + M @ (seg.axis * (seg.angle * s_ddot) + z * wd_o)
+        omega = w_rel + M @ w_f
+        omega_dot = -np.cross(w_rel, omega) + M @ (seg.axis * (seg.angle * s_ddot) + wd_f)
         rate_rm = seg.axis * (seg.angle * s_dot)
         return TargetState(q, omega, omega_dot, body_minus_x_axis(q), rate_rm)
 
@@ -257,5 +319,5 @@ class PointingSchedule:
     def max_slew_rate(self) -> float:
         """Largest rate of the target relative to RM over the whole schedule, rad/s."""
         self._build_until(math.inf)
-        rates = [(1.0 if s.linear else 1.5) * s.angle / (s.t_b - s.t_a) for s in self._segments]
+        rates = [_peak_factor(s) * s.angle / (s.t_b - s.t_a) for s in self._segments]
         return max(rates, default=0.0)

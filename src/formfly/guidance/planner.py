@@ -56,6 +56,8 @@ EXACT_PENALTY = (1e2, 3.0, 3e3)
 #: The exact formulation's iteration is done when its objective changes by less than this
 #: fraction between passes (and no pair violates the limit).
 EXACT_OBJECTIVE_TOL = 1e-6
+#: Slack of the a-posteriori reachability check of :meth:`Planner.unreachable_nodes`, rad.
+REACH_TOLERANCE_RAD = 1e-3
 #: Longest horizon the infeasibility diagnosis searches, steps.
 HORIZON_SEARCH_MAX = 4000
 
@@ -197,6 +199,11 @@ class PlanOptions:
     diagnose: bool = True
     #: ... and search the shortest feasible N (CLI: yes; studies: no).
     suggest_horizon: bool = True
+    #: With ``respect_initial_attitude``: node j after the start within (j + cone_offset) ω_max Ts
+    #: of the initial axis (see :class:`formfly.guidance.program.ProgramData`).
+    cone_offset: float = 1.0
+    #: ... and the cones grow at this rate, rad/s (None: the scenario's ω_max).
+    cone_rate_radps: float | None = None
 
 
 def _box(scenario: Scenario) -> Array:
@@ -245,6 +252,8 @@ class Planner:
         self.desired = self.formation.desired_state6(self.grid.t)
         self.box = _box(scenario)
         self.theta_max = g.omega_max_rad_s * g.Ts_s
+        rate = self.options.cone_rate_radps
+        self.theta_cone = self.theta_max if rate is None else rate * g.Ts_s
         self.n = n_controls(g.N, self.hold)
         self.threshold = THRUST_ON_FRACTION * g.a_max_mps2
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
@@ -271,11 +280,38 @@ class Planner:
             dt=g.Ts_s,
             d0=d0,
             k_start=k_start,
+            cone_offset=self.options.cone_offset,
+            d_goal=self._goals(previous),
+            theta_cone=self.theta_cone,
         )
         if form == "exact":
             data.directions = node_directions(previous, self.threshold)
             data.penalty = min(EXACT_PENALTY[0] * EXACT_PENALTY[1] ** exact_pass, EXACT_PENALTY[2])
         return data
+
+    def _goals(self, a: Array | None) -> Array | None:
+        """Each node's direction in thrusts a (a coast: its nearest burn's), for the cones."""
+        if a is None or not self.respect:
+            return None
+        return node_directions(np.asarray(a, dtype=float), self.threshold)
+
+    def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
+        """Burning nodes further from d₀ than the body can turn by then, (j + offset) ω_max Ts.
+
+        Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
+        without such nodes, and the successive linearization iterates until there are none.
+        """
+        if not self.respect:
+            return 0
+        norms = np.linalg.norm(a, axis=1)
+        j = np.arange(len(a)) - k_start + self.options.cone_offset
+        on = (norms > self.threshold) & (np.arange(len(a)) >= k_start)
+        cos = (a @ d0) / np.maximum(norms, 1e-300)
+        reach = np.minimum(j * self.theta_cone, math.pi)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
+        # 1e-7 / (|a_k| / a_max) on small nodes
+        return int(np.sum(on & (angle > reach + REACH_TOLERANCE_RAD)))
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
         shape = (self.n, self.hold, form, self.respect, self.options.objective)
@@ -345,6 +381,7 @@ class Planner:
             x_flown = push(grid, x0, solution.a, hold, k_start)
             gap = x_flown[-1] - tmap.terminal_state(solution.a)
             consistent = self._consistent(x_flown[-1], gap)
+            consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
             violations = self._violations(solution.a) if self.formulation != "none" else 0
             history.append(_history_row(iteration, form, solution, gap, violations, consistent))
             rank = (not consistent, violations, solution.objective)
@@ -370,7 +407,10 @@ class Planner:
         )
 
     def replan(
-        self, x0: ArrayLike, initial_axis: ArrayLike | None = None, k_start: int = 0
+        self,
+        x0: ArrayLike,
+        initial_axis: ArrayLike | None = None,
+        k_start: int = 0,
     ) -> Plan:
         """Re-plan from a new state, re-using the last linearization (the MPC step).
 
@@ -398,13 +438,14 @@ class Planner:
                 k_start,
             )
             tmap = condense(disc)
-        data = self._data(tmap, x0, self.formulation, d0, k_start, None, 0)
+        data = self._data(tmap, x0, self.formulation, d0, k_start, a_last, 0)
         solution = self._solve(data, self.formulation)
         if solution.status != "optimal":
             return self.plan(x0, initial_axis, k_start, reference=a_last)
         x_flown = push(self.grid, x0, solution.a, self.hold, k_start)
         gap = x_flown[-1] - tmap.terminal_state(solution.a, x0)
         consistent = self._consistent(x_flown[-1], gap)
+        consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
         if not consistent:
             return self.plan(x0, initial_axis, k_start, reference=solution.a)
         row = _history_row(1, self.formulation, solution, gap, self._violations(solution.a), True)

@@ -50,6 +50,9 @@ OBJECTIVES = ("fuel", "miss")
 #: The initial-attitude cones stop at this half-angle: the set of directions within more than
 #: 90° of an axis is not convex.
 INITIAL_CONE_MAX = math.radians(89.0)
+#: The narrowest reachable cone, rad: the pointing tolerance of a node that must leave along
+#: the axis the body has now.
+MIN_CONE = math.radians(0.5)
 #: Weight of the fuel (per node, in a_max Δt) against the miss (in boxes) in ``miss``.
 MISS_FUEL_WEIGHT = 1e-3
 #: Solvers tried in order; the first is the default, the next ones the fallback.
@@ -89,6 +92,17 @@ class ProgramData:
     penalty: float = 1e3  #: exact: price of the cone buffer per unit of ã, against Σ σ̃
     d0: Array | None = None  #: (3,) initial body −x axis in RM (respect_initial_attitude)
     k_start: int = 0  #: first live node (a re-plan mid-maneuver); earlier nodes are held at 0
+    #: Node k_start + j lies within (j + cone_offset) θ of d₀: 1 when d₀ is the axis at the
+    #: start of an interval the body turns through (zoh); ≈ 0 when the first node's thrust
+    #: must leave along the axis the body has now (foh, the closed loop's re-plans)
+    cone_offset: float = 1.0
+    #: (n, 3) where each node's thrust was headed in the previous iterate (unit, RM; zero rows:
+    #: nowhere): once its reachable cap is wider than the convex cap, the cone's axis moves
+    #: from d₀ towards it (see :func:`reachable_cones`)
+    d_goal: Array | None = None
+    #: Growth of the reachable cones per node, rad (default: ``theta_max``, the body turning at
+    #: ω_max from the start; a slew from rest that ramps its rate up reaches less)
+    theta_cone: float | None = None
 
 
 @dataclass
@@ -205,11 +219,58 @@ class SocpProgram:
                 U.value, F.value, H.value = u * t, f, g
             self.penalty.value = data.penalty
         if self.respect_initial_attitude:
-            half = (np.arange(self.n) - data.k_start + 1) * data.theta_max
-            cone = live & (half <= INITIAL_CONE_MAX)
-            self.D0.value = np.where(cone[:, None], np.asarray(data.d0, dtype=float)[None, :], 0.0)
-            self.C0.value = np.where(cone, np.cos(np.minimum(half, INITIAL_CONE_MAX)), 1.0)[:, None]
+            growth = data.theta_max if data.theta_cone is None else data.theta_cone
+            half = (np.arange(self.n) - data.k_start + data.cone_offset) * growth
+            axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
+            cone = live & constrained
+            self.D0.value = np.where(cone[:, None], axes, 0.0)
+            self.C0.value = np.where(cone, np.cos(radius), 1.0)[:, None]
             self.W0.value = (~cone).astype(float)
+
+
+def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tuple[Array, Array]:
+    """Convex cones inside the directions the body can reach from d₀, one per node.
+
+    The thrust axis can reach, by node j, the cap of angular radius ψ_j = ``half[j]`` around
+    d₀ (turning at ω_max). A cap wider than 90° is not convex, so node j is constrained to a
+    cone of radius r_j = min(ψ_j, 89°) about an axis e_j that has moved α_j = ψ_j − r_j from d₀
+    along the great circle towards its goal g_j: α_j + r_j ≤ ψ_j keeps the cone inside the
+    reachable cap, so a body that turns towards g_j can fly it. A node without a goal (no
+    ``d_goal``, or a zero row) keeps its axis at d₀ and is left free past the cap (radius 0
+    marks "no cone"); so is every node with ψ_j ≥ 180°, which can point anywhere. A node
+    with ψ_j ≤ 0 must thrust within :data:`MIN_CONE` of d₀ (a cone of radius zero, a ray,
+    has no interior, and interior-point solvers answer "inaccurate" on it).
+
+    Parameters
+    ----------
+    half : (n,) array
+        ψ_j, rad.
+    d0 : (3,) array
+        Unit axis now.
+    d_goal : (n, 3) or (3,) array, optional
+        Unit goals (the previous iterate's node directions); zero rows: none.
+
+    Returns
+    -------
+    axes : (n, 3) ndarray
+    radius : (n,) ndarray, rad
+    constrained : (n,) bool ndarray
+    """
+    d0 = np.asarray(d0, dtype=float)
+    half = np.maximum(np.asarray(half, dtype=float), MIN_CONE)
+    n = len(half)
+    radius = np.minimum(half, INITIAL_CONE_MAX)
+    goal = np.zeros((n, 3)) if d_goal is None else np.broadcast_to(d_goal, (n, 3)).astype(float)
+    has_goal = np.linalg.norm(goal, axis=1) > 0.5
+    cos_g = np.clip(goal @ d0, -1.0, 1.0)
+    perp = goal - cos_g[:, None] * d0
+    norm = np.linalg.norm(perp, axis=1)
+    fallback = _normals(d0[None, :])[0][0]  # a goal opposite d₀: any great circle will do
+    perp = np.where((norm > 1e-9)[:, None], perp / np.maximum(norm, 1e-300)[:, None], fallback)
+    alpha = np.where(has_goal, np.minimum(half - radius, np.arccos(cos_g)), 0.0)
+    axes = np.cos(alpha)[:, None] * d0 + np.sin(alpha)[:, None] * perp
+    free = (half >= math.pi) | (~has_goal & (half > INITIAL_CONE_MAX))
+    return axes, radius, ~free
 
 
 def _normals(e: Array) -> tuple[Array, Array]:
