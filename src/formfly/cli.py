@@ -1,8 +1,8 @@
 """The ``formfly`` command line (CONTRACT.md, "Commands").
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
-traceback); 3 no feasible plan; ``study robustness``: 4 a feasible point was flown and ended
-outside the terminal box, 5 a point's first plan got no answer from any solver.
+traceback); 3 no feasible plan; 4 the run was flown but ended outside the terminal box (``run``;
+``study robustness``: some feasible point did); 5 a numerical failure no solver resolved.
 """
 
 from __future__ import annotations
@@ -198,15 +198,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
         try:
             result = simulate(scenario, progress=progress)
         except InfeasiblePlan as exc:
-            write_json(out / "summary.json", {"plan": exc.plan.summary})
-            print(f"formfly: infeasible: {exc.plan.message or exc.plan.status}", file=sys.stderr)
-            return EXIT_INFEASIBLE
+            summary = {"landed": False, "status": exc.plan.status, "plan": exc.plan.summary}
+            write_json(out / "summary.json", summary)
+            if args.json:
+                print(dumps(summary))
+            status = exc.plan.status
+            print(f"formfly: {status}: {exc.plan.message or status}", file=sys.stderr)
+            return EXIT_INFEASIBLE if status == "infeasible" else EXIT_NUMERICAL
     write_json(out / "summary.json", result.summary)
     write_table(out / "trajectory.csv", TRAJECTORY_COLUMNS, result.trajectory)
     figures = run_figures(result, out)
     write_report_html(out / "report.html", result.summary, figures)
     _emit(result.summary, args.json, format_run(result.summary, out))
-    return EXIT_OK
+    return EXIT_OK if result.landed else EXIT_MISSED
 
 
 def _cmd_study(args: argparse.Namespace) -> int:

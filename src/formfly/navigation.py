@@ -257,6 +257,11 @@ class RelativeNavigationFilter:
         Time of ``x0``, s.
     max_step : float
         Largest RK4 substep of a prediction, s (default 0.5).
+    bias_time_s : float, optional
+        With a value, the state carries the thrust's error per unit thrust p (RM), a
+        first-order Gauss–Markov process of this time constant and steady 1σ
+        √(σ_f² + σ_θ²): the scale and axis errors persist over a burn and scale with the
+        thrust (then they enter through p, not as white noise).
 
     Attributes
     ----------
@@ -287,10 +292,21 @@ class RelativeNavigationFilter:
         thrust_pointing_sigma_rad: float = 0.0,
         t0: float = 0.0,
         max_step: float = DEFAULT_MAX_STEP,
+        bias_time_s: float | None = None,
     ) -> None:
         self.model = model
-        self.x: Array = _vector("x0", x0, _DIM)
-        self.P: Array = _covariance("P0", P0)
+        x0 = _vector("x0", x0, _DIM)
+        P0 = _covariance("P0", P0)
+        #: an unknown thrust error p (RM, per unit of thrust) in the state: ẋ = f(x, a + |a| p),
+        #: p a first-order Gauss–Markov process ṗ = −p/τ + w of steady σ_p² = σ_f² + σ_θ² — the
+        #: thrust's scale and axis errors persist over a burn, which white noise cannot
+        #: describe, and scale with the thrust (they vanish when it stops)
+        self.bias_time_s = None if bias_time_s is None else _positive("bias_time_s", bias_time_s)
+        n = _DIM + (3 if self.bias_time_s else 0)
+        self.xa: Array = np.zeros(n)
+        self.xa[:_DIM] = x0
+        self.Pa: Array = np.zeros((n, n))
+        self.Pa[:_DIM, :_DIM] = P0
         self.t = float(t0)
         if not math.isfinite(self.t):
             raise ValueError("t0 must be finite")
@@ -300,10 +316,34 @@ class RelativeNavigationFilter:
             "thrust_pointing_sigma_rad", thrust_pointing_sigma_rad
         )
         self.max_step = _positive("max_step", max_step)
-        self.Phi: Array = np.eye(_DIM)
+        if self.bias_time_s:
+            self.Pa[_DIM:, _DIM:] = self._bias_var() * np.eye(3)
+        self.Phi: Array = np.eye(n)
         self.nis: float | None = None
         self.innovation: Array | None = None
         self.innovation_cov: Array | None = None
+
+    @property
+    def x(self) -> Array:
+        """Current estimate of [r; v], m and m/s."""
+        return self.xa[:_DIM]
+
+    @x.setter
+    def x(self, value: Array) -> None:
+        self.xa[:_DIM] = value
+
+    @property
+    def P(self) -> Array:
+        """Covariance of :attr:`x`."""
+        return self.Pa[:_DIM, :_DIM]
+
+    def _bias_var(self) -> float:
+        return self.thrust_sigma_fraction**2 + self.thrust_pointing_sigma_rad**2
+
+    @property
+    def bias(self) -> Array:
+        """Estimated thrust error per unit thrust, RM (zeros without the bias state)."""
+        return self.xa[_DIM:] if self.bias_time_s else np.zeros(3)
 
     @classmethod
     def from_fix(
@@ -356,7 +396,7 @@ class RelativeNavigationFilter:
         Q[:3, 3:] = Q[3:, :3] = (q * dt**2 / 2.0) * eye
         Q[3:, 3:] = (q * dt) * eye
         sf, sp = self.thrust_sigma_fraction, self.thrust_pointing_sigma_rad
-        if (sf > 0.0 or sp > 0.0) and np.any(a):
+        if (sf > 0.0 or sp > 0.0) and np.any(a) and not self.bias_time_s:
             aat = np.outer(a, a)
             sigma_a = sf**2 * aat + sp**2 * (float(a @ a) * eye - aat)
             gamma = np.vstack([(0.5 * dt**2) * eye, dt * eye])
@@ -364,8 +404,20 @@ class RelativeNavigationFilter:
         return 0.5 * (Q + Q.T)
 
     def _derivatives(self, t: float, x: Array, phi: Array, a: Array) -> tuple[Array, Array]:
-        xdot = np.asarray(self.model.rhs(t, x, a), dtype=float)
-        A = np.asarray(self.model.jacobian(t, x), dtype=float)
+        if not self.bias_time_s:
+            xdot = np.asarray(self.model.rhs(t, x, a), dtype=float)
+            A = np.asarray(self.model.jacobian(t, x), dtype=float)
+            return xdot, A @ phi
+        p = x[_DIM:]
+        a_norm = float(np.linalg.norm(a))
+        xdot = np.r_[
+            np.asarray(self.model.rhs(t, x[:_DIM], a + a_norm * p), dtype=float),
+            -p / self.bias_time_s,
+        ]
+        A = np.zeros((_DIM + 3, _DIM + 3))
+        A[:_DIM, :_DIM] = self.model.jacobian(t, x[:_DIM])
+        A[3:_DIM, _DIM:] = a_norm * np.eye(3)
+        A[_DIM:, _DIM:] = -np.eye(3) / self.bias_time_s
         return xdot, A @ phi
 
     def _rk4(self, t: float, h: float, x: Array, phi: Array, a: Array) -> tuple[Array, Array]:
@@ -401,12 +453,16 @@ class RelativeNavigationFilter:
             return
         n = max(1, math.ceil(dt / self.max_step - 1e-9))
         h = dt / n
-        x, phi = self.x, np.eye(_DIM)
+        x, phi = self.xa, np.eye(len(self.xa))
         for i in range(n):
             x, phi = self._rk4(t + i * h, h, x, phi, a)
-        P = phi @ self.P @ phi.T + self.process_noise(dt, a)
-        self.x = x
-        self.P = 0.5 * (P + P.T)
+        Q = np.zeros_like(self.Pa)
+        Q[:_DIM, :_DIM] = self.process_noise(dt, a)
+        if self.bias_time_s:
+            Q[_DIM:, _DIM:] = (2.0 * self._bias_var() * dt / self.bias_time_s) * np.eye(3)
+        P = phi @ self.Pa @ phi.T + Q
+        self.xa = x
+        self.Pa = 0.5 * (P + P.T)
         self.Phi = phi
         self.t = t + dt
 
@@ -431,14 +487,17 @@ class RelativeNavigationFilter:
         R = _covariance("R", R)
         nu = z - self.x
         S = self.P + R
-        # one solve for S⁻¹P and S⁻¹ν; K = P S⁻¹ = (S⁻¹P)ᵀ as P and S are symmetric
-        sol = np.linalg.solve(S, np.column_stack([self.P, nu]))
-        K = sol[:, :_DIM].T
-        nis = float(nu @ sol[:, _DIM])
-        self.x = self.x + K @ nu
-        I_K = np.eye(_DIM) - K
-        P = I_K @ self.P @ I_K.T + K @ R @ K.T
-        self.P = 0.5 * (P + P.T)
+        n = len(self.xa)
+        PH = self.Pa[:, :_DIM]  # P Hᵀ with H = [I₆, 0]
+        # one solve for S⁻¹(HP) and S⁻¹ν; K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ as P and S are symmetric
+        sol = np.linalg.solve(S, np.column_stack([PH.T, nu]))
+        K = sol[:, :n].T
+        nis = float(nu @ sol[:, n])
+        self.xa = self.xa + K @ nu
+        H = np.eye(_DIM, n)
+        I_K = np.eye(n) - K @ H
+        P = I_K @ self.Pa @ I_K.T + K @ R @ K.T
+        self.Pa = 0.5 * (P + P.T)
         self.nis = nis
         self.innovation = nu
         self.innovation_cov = S

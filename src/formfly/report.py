@@ -50,6 +50,7 @@ def format_run(s: dict[str, Any], out: Path | None = None) -> str:
     p = s["plan"]
     box = "all axes" if all(s["in_box"]) else f"NOT all axes {s['in_box']}"
     lines = [
+        s["notes"][0] if s.get("notes") else ("landed" if s.get("landed") else "MISSED"),
         f"run: {s['guidance_mode']}  ({p['formulation']}, {p['control_hold']}, N = {p['N']}, "
         f"Ts = {p['Ts_s']:g} s; {s['integrator']})",
         f"  terminal error    r {_vec(s['terminal_position_error_m'], 100.0, '+.3f')} cm   "
@@ -61,11 +62,21 @@ def format_run(s: dict[str, Any], out: Path | None = None) -> str:
         f"{s['omega_max_deg_s']:g} deg/s, rate limit {'on' if s['rate_limit'] else 'off'})",
         f"  pointing error    max {s['max_pointing_error_deg']:.3f} deg, mean "
         f"{s['mean_pointing_error_deg']:.3f} deg while thrusting",
-        f"  re-plans          {s['replans']} ({s['replan_failures']} failed, fallbacks "
-        f"{s['replan_fallbacks'] or 'none'})",
+        f"  re-plans          {s['replans']}"
+        + (f" of {s['replan_checks']} checks" if "replan_checks" in s else "")
+        + f" ({s['replan_failures']} failed, {s.get('replan_box_given_up', 0)} gave the box "
+        f"up; fallbacks {s.get('replan_fallbacks') or 'none'})",
+        f"  model             {s.get('dynamics', 'two-body')}"
+        + (", drag in the plant" if s.get("drag_in_plant") else "")
+        + f"; navigation {s.get('navigation_sensor', 'truth')}"
+        + (
+            f" (terminal estimate error v {_vec(s['navigation_terminal_velocity_error_mps'], 1e3, '+.4f')} mm/s)"  # noqa: E501
+            if s.get("navigation_sensor") == "relative-gps"
+            else ""
+        ),
         f"  wall time         {s['wall_time_s']:.2f} s",
     ]
-    lines += [f"  note: {n}" for n in s.get("notes", [])]
+    lines += [f"  note: {n}" for n in s.get("notes", [])[1:]]
     if out is not None:
         lines.append(f"  files in          {out}")
     return "\n".join(lines)

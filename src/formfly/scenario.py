@@ -240,6 +240,7 @@ class _Navigation(BaseModel):
     process_noise_m2ps3: NonNegative = 3e-11
     thrust_sigma_fraction: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
     thrust_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
+    bias_time_s: Positive = 120.0
 
 
 class _ScenarioFile(BaseModel):
@@ -367,7 +368,9 @@ class NavigationSpec:
     σ per axis, 1σ; fixes at ``rate_hz``. The filter's model of what it does not know: a white
     acceleration of spectral density ``process_noise_m2ps3`` (m²/s³ per axis) for the forces
     its model leaves out, and the thrust's execution error, ``thrust_sigma_fraction`` of its
-    magnitude and ``thrust_sigma_deg`` of its direction (1σ).
+    magnitude and ``thrust_sigma_deg`` of its direction (1σ), which persist over a burn and
+    scale with the thrust: estimated with the state as an error per unit thrust (a
+    Gauss–Markov process of time constant ``bias_time_s``).
     """
 
     sensor: str = "truth"
@@ -377,6 +380,7 @@ class NavigationSpec:
     process_noise_m2ps3: float = 3e-11
     thrust_sigma_fraction: float = 0.01
     thrust_sigma_deg: float = 0.1
+    bias_time_s: float = 120.0
 
 
 @dataclass(frozen=True)

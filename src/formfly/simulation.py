@@ -85,8 +85,11 @@ PLAN_RATE_FRACTION = 0.8
 POINTING_RATE_FRACTION = 0.95
 #: Re-plan when the active plan's predicted terminal error leaves this fraction of the box.
 REPLAN_BAND = 0.7
-#: Final approach: no re-plans in the last nodes (a re-plan there has no room to act).
-MPC_FINAL_NODES = 4
+#: Final approach: no re-plan at the last node (it would have one interval to act in).
+MPC_FINAL_NODES = 1
+#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max
+#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``).
+MPC_TRIM = {"trim_nodes": 6, "trim_fraction": 0.3}
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc).
@@ -293,6 +296,7 @@ class TruthNavigation:
         self.sig_att = (d.nav_attitude_sigma_rad, d.nav_rate_sigma_radps)
         self.x = np.zeros(6)
         self.error = np.zeros(6)
+        self.bias: Array | None = None  #: estimated unmodelled acceleration, RM, m/s²
 
     def observe(self, t: float, X: list) -> Array:
         self.x = np.array(X[:6])
@@ -337,6 +341,7 @@ class FilteredNavigation(TruthNavigation):
         self.formation = formation
         self.q = nav.process_noise_m2ps3
         self.thrust_sigma = (nav.thrust_sigma_fraction, math.radians(nav.thrust_sigma_deg))
+        self.bias_time_s = nav.bias_time_s
         self.filter: RelativeNavigationFilter | None = None
         self.next_fix = 0.0
         self.fixes = 0
@@ -351,6 +356,7 @@ class FilteredNavigation(TruthNavigation):
                     self.formation, z, self.gps.R, t0=t, q_accel=self.q,
                     thrust_sigma_fraction=self.thrust_sigma[0],
                     thrust_pointing_sigma_rad=self.thrust_sigma[1], max_step=1.0,
+                    bias_time_s=self.bias_time_s,
                 )  # fmt: skip
             else:
                 self.filter.update(z, self.gps.R)
@@ -358,6 +364,7 @@ class FilteredNavigation(TruthNavigation):
             self.nees_sum += self.filter.nees(x_true)
             self.next_fix += self.gps.period_s
         self.x = self.filter.x.copy()
+        self.bias = self.filter.bias.copy() if self.filter.bias_time_s else None
         self.error = self.x - x_true
         return self.x
 
@@ -407,9 +414,57 @@ class OpenLoopGuidance:
     def update(self, node: int, x: Array, axis: Array) -> Plan | None:
         return None
 
+    expected_scale = 1.0
+
+    def applied(self, node: int, dv_cmd: Array) -> None:
+        """The open loop learns nothing from what it flew."""
+
     def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
         """u = m |a_cmd|, along whatever axis the body has (the paper's loop)."""
         return mass * float(np.linalg.norm(a_cmd))
+
+
+class ThrustCalibration:
+    """In-flight estimate of the thrust scale ŝ = actual / commanded (rate: every node).
+
+    Over each node interval the loop reports the Δv it commanded (along the estimated axis);
+    at the next node the estimated state is compared with the model's prediction from the
+    previous node under that Δv (held over the interval). The velocity residual r projected on
+    the commanded Δv gives ŝ − 1 by recursive least squares,
+    ŝ = 1 + Σ rᵀΔv_c / (w₀ + Σ |Δv_c|²), with the prior ŝ = 1 worth :attr:`PRIOR_NODES`
+    full-thrust nodes, w₀ = PRIOR_NODES (a_max Ts)². The residual also holds navigation noise,
+    drag and misalignment; projected on Δv_c and averaged over a burn they fall well under the
+    scale error itself. Limitation: one scale for the whole run (no drift).
+    """
+
+    PRIOR_NODES = 4.0
+
+    def __init__(self, grid: Any, prior_dv: float) -> None:
+        self.grid = grid
+        self.num = 0.0
+        self.den = self.PRIOR_NODES * prior_dv**2
+        self.prev: tuple[int, Array] | None = None
+        self.dv: tuple[int, Array] | None = None
+
+    @property
+    def scale(self) -> float:
+        return 1.0 + self.num / self.den
+
+    def commanded(self, node: int, dv_cmd: Array) -> None:
+        self.dv = (node, np.asarray(dv_cmd, dtype=float))
+
+    def observe(self, node: int, x: Array) -> None:
+        if self.prev is not None and self.dv is not None and self.dv[0] == node:
+            k, x_prev = self.prev
+            dv = self.dv[1]
+            if k == node - 1 and float(dv @ dv) > 0.0:
+                a = np.zeros((self.grid.N, 3))
+                a[k] = dv / self.grid.Ts
+                predicted = push(self.grid, x_prev, a, "zoh", k)[node]
+                r = x[3:] - predicted[3:]
+                self.num += float(r @ dv)
+                self.den += float(dv @ dv)
+        self.prev = (node, np.array(x, dtype=float))
 
 
 class MpcGuidance:
@@ -455,11 +510,11 @@ class MpcGuidance:
                 formation=formation,
             )
 
-        aim = {"box_fraction": MPC_BOX_FRACTION, "solvers": ("CLARABEL",)}
+        aim = {"box_fraction": MPC_BOX_FRACTION, "solvers": ("CLARABEL",), **MPC_TRIM}
         self.ladder = [
             planner(margins, cones, **aim),
             planner(full_thrust, cones, **aim),
-            planner(full_thrust, cones),
+            planner(full_thrust, cones, **MPC_TRIM),
             planner(scenario, cones, diagnose=True, suggest_horizon=True),
             planner(scenario, cones, objective="miss"),
         ]
@@ -469,6 +524,8 @@ class MpcGuidance:
         self.N = g.N
         self.active: Plan | None = None
         self.gate = math.cos(math.radians(POINTING_GATE_DEG))
+        self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
+        self.u_max_mps2 = g.a_max_mps2
         self.counts: dict[str, Any] = {
             "replans": 0,
             "replan_checks": 0,
@@ -499,6 +556,7 @@ class MpcGuidance:
 
     def update(self, node: int, x: Array, axis: Array) -> Plan | None:
         """At a node: keep the active plan, or re-plan from x (estimate) and the body axis."""
+        self.calibration.observe(node, x)
         if not 0 < node < self.N - MPC_FINAL_NODES:
             return None
         self.counts["replan_checks"] += 1
@@ -526,12 +584,26 @@ class MpcGuidance:
         return new
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
-        """u = m max(0, a_cmd · axis), zero beyond the pointing gate."""
+        """u = m max(0, a_cmd · axis) / ŝ, zero beyond the pointing gate, at most m a_max.
+
+        ŝ is the thrust scale estimated in flight (:class:`ThrustCalibration`): a thruster
+        1 % weak would otherwise leave the fuel-optimal final burn, flown at the edge of the
+        margin, short by 1 % — the whole velocity box.
+        """
         a_norm = float(np.linalg.norm(a_cmd))
         along = float(axis @ a_cmd)
         if a_norm == 0.0 or along < self.gate * a_norm:
             return 0.0
-        return mass * along
+        return mass * min(along / self.calibration.scale, self.u_max_mps2)
+
+    def applied(self, node: int, dv_cmd: Array) -> None:
+        """The commanded Δv (RM, m/s) of the interval ending at ``node``, for the calibration."""
+        self.calibration.commanded(node, dv_cmd)
+
+    @property
+    def expected_scale(self) -> float:
+        """The thrust the loop expects per unit commanded: the calibrated scale ŝ."""
+        return self.calibration.scale
 
 
 # -- pointing -------------------------------------------------------------------------------------
@@ -654,6 +726,7 @@ def simulate(
     stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0, "thrust_time": 0.0,
              "pointing_sum": 0.0, "pointing_max": 0.0, "dv": 0.0}  # fmt: skip
     kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
+    dv_node = np.zeros(3)
     for j in range(n_steps + 1):
         t = j * T
         if kick_step is not None and j == kick_step:
@@ -690,9 +763,14 @@ def simulate(
         if j == n_steps:
             break
         stats["dv"] += u * plant.scale / plant.mass * T
+        dv_node = (dv_node if at_node else np.zeros(3)) + axis * (u / plant.mass * T)
+        if at_node == per_node - 1:
+            guidance.applied(node + 1, dv_node)
         X, peak = plant.step(j, X, u, ctrl.torque)
         stats["w_peak"] = max(stats["w_peak"], peak)
-        nav.propagate(t, T, axis * (u / plant.mass))  # the commanded thrust, estimated axis
+        # the filter is driven by the thrust the loop expects: commanded, times the calibrated
+        # scale, along the estimated axis
+        nav.propagate(t, T, axis * (u * guidance.expected_scale / plant.mass))
         if progress is not None:
             progress(j + 1, n_steps)
 
@@ -731,6 +809,7 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
         ),
         "guidance_mode": guidance.mode,
         **guidance.counts,
+        "thrust_scale_estimate": getattr(getattr(guidance, "calibration", None), "scale", 1.0),
         "dynamics": "mu+J2" if formation.j2 else "two-body",
         "drag_in_plant": scenario.dynamics.drag,
         "navigation_sensor": nav.sensor,

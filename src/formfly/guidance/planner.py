@@ -204,6 +204,11 @@ class PlanOptions:
     cone_offset: float = 1.0
     #: ... and the cones grow at this rate, rad/s (None: the scenario's ω_max).
     cone_rate_radps: float | None = None
+    #: A terminal trim phase: the last ``trim_nodes`` nodes thrust at most ``trim_fraction`` of
+    #: a_max, so that the final approach has authority both ways (throttle up or down) and an
+    #: execution error in its last intervals is a fraction of one full-thrust interval's.
+    trim_nodes: int = 0
+    trim_fraction: float = 1.0
 
 
 def _box(scenario: Scenario) -> Array:
@@ -256,6 +261,10 @@ class Planner:
         self.theta_cone = self.theta_max if rate is None else rate * g.Ts_s
         self.n = n_controls(g.N, self.hold)
         self.threshold = THRUST_ON_FRACTION * g.a_max_mps2
+        self._sigma_cap = None
+        if self.options.trim_nodes > 0:
+            self._sigma_cap = np.ones(self.n)
+            self._sigma_cap[max(0, self.n - self.options.trim_nodes) :] = self.options.trim_fraction
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
         self._last_tmap = None
 
@@ -283,6 +292,7 @@ class Planner:
             cone_offset=self.options.cone_offset,
             d_goal=self._goals(previous),
             theta_cone=self.theta_cone,
+            sigma_cap=self._sigma_cap,
         )
         if form == "exact":
             data.directions = node_directions(previous, self.threshold)

@@ -103,6 +103,8 @@ class ProgramData:
     #: Growth of the reachable cones per node, rad (default: ``theta_max``, the body turning at
     #: ω_max from the start; a slew from rest that ramps its rate up reaches less)
     theta_cone: float | None = None
+    #: (n,) caps on σ̃_k = σ_k / a_max (a terminal trim phase: a gentle final approach); None: 1
+    sigma_cap: Array | None = None
 
 
 @dataclass
@@ -201,7 +203,8 @@ class SocpProgram:
         """Scale the numbers of one solve into the parameters."""
         P = scaling.state_weights()
         live = np.arange(self.n) >= data.k_start
-        self.sigma_max.value = live.astype(float)
+        cap = np.ones(self.n) if data.sigma_cap is None else np.asarray(data.sigma_cap, float)
+        self.sigma_max.value = np.where(live, cap, 0.0)
         self.G.value = (P[:, None] * data.G) * data.a_max
         self.h.value = P * data.offset
         self.box.value = P * data.box

@@ -1,0 +1,161 @@
+"""The closed loop's parts, each alone: plant, navigation, guidance trigger and calibration,
+pointing profiles, reachable cones."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import formfly
+from formfly.attitude.pointing import _trapezoid, hermite_peak
+from formfly.core.atmosphere import drag_acceleration
+from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones
+from formfly.navigation import chi2_average_bounds
+from formfly.simulation import (
+    Disturbances,
+    MpcGuidance,
+    Plant,
+    ThrustCalibration,
+    simulate,
+)
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+unit3 = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1)
+
+
+@given(unit3, unit3, st.floats(0.0, 4.0))
+def test_reachable_cones_stay_inside_the_reachable_cap(d0, goal, rate):
+    """Every admissible direction of node j's cone lies within ψ_j of d₀ (the cap the body
+    can reach), wider caps than 89° included; the axes move towards the goal."""
+    d0, goal = _unit(d0), _unit(goal)
+    half = (np.arange(60) + 1.0) * math.radians(rate)
+    axes, radius, constrained = reachable_cones(half, d0, goal)
+    angle_axis = np.arccos(np.clip(axes @ d0, -1, 1))
+    psi = np.maximum(half, math.radians(0.5))
+    c = constrained
+    # (arccos near 1 is ill-conditioned: 1e-7 rad of slack)
+    assert np.all(angle_axis[c] + radius[c] <= psi[c] + 1e-7)
+    assert np.all(radius <= INITIAL_CONE_MAX + 1e-12)
+    # nodes that can point anywhere are free; the others keep a cone
+    assert np.all(~constrained[half >= math.pi]) and np.all(constrained[half < math.pi])
+    # past the convex cap the axis heads to the goal, and gets no further than the goal
+    to_goal = np.arccos(np.clip(goal @ d0, -1, 1))
+    assert np.all(angle_axis <= to_goal + 1e-7)
+
+
+@given(st.floats(0.0, 1.5), st.floats(0.0, 1.0))
+def test_hermite_peak_is_the_profile_maximum(m0, m1):
+    tau = np.linspace(0.0, 1.0, 20001)
+    a, b = m0 + m1 - 2.0, 3.0 - 2.0 * m0 - m1
+    slope = (3 * a * tau + 2 * b) * tau + m0
+    assert hermite_peak(m0, m1) == pytest.approx(slope.max(), abs=1e-6)
+
+
+@pytest.mark.parametrize("ramp", [0.05, 0.2, 0.5])
+def test_trapezoid_is_a_rest_to_rest_turn(ramp):
+    """s(0) = 0, s(1) = 1, zero rate at both ends, and s', s'' the derivatives of s."""
+    tau = np.linspace(0.0, 1.0, 4001)
+    s, ds, dds = np.array([_trapezoid(x, ramp) for x in tau]).T
+    assert s[0] == pytest.approx(0.0) and s[-1] == pytest.approx(1.0)
+    assert ds[0] == pytest.approx(0.0) and ds[-1] == pytest.approx(0.0, abs=1e-12)
+    assert ds.max() == pytest.approx(1.0 / (1.0 - ramp))
+    assert np.allclose(np.gradient(s, tau)[1:-1], ds[1:-1], atol=2e-3)
+    inner = (np.abs(tau - ramp) > 1e-3) & (np.abs(tau - 1 + ramp) > 1e-3)
+    assert np.allclose(np.gradient(ds, tau)[inner][2:-2], dds[inner][2:-2], atol=5e-2 / ramp)
+
+
+def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
+    """One attitude step of the plant: a 2 % weak thruster delivers 98 % of the commanded Δv;
+    differential drag is C (a_D,deputy − a_D,chief), and zero for equal B at the chief."""
+    scn = paper.with_overrides({"dynamics.drag": True, "dynamics.deputy_ballistic_m2_kg": 0.02})
+    f = formfly.Formation.from_scenario(scn)
+    plant = Plant(scn, f, Disturbances(thrust_scale=0.98), n_steps=4, T=0.5, n_sub=5)
+    X = paper.deputy.initial_state.tolist()
+    ref = Plant(paper, f, Disturbances(), n_steps=4, T=0.5, n_sub=5)
+    free, _ = ref.step(0, X, 0.0, np.zeros(3))
+    pushed, _ = ref.step(0, X, 0.4, np.zeros(3))
+    weak, _ = plant.step(0, X, 0.4, np.zeros(3))
+    dv_nominal = np.array(pushed[3:6]) - np.array(free[3:6])
+    a_drag = np.array(plant.extra_acceleration(0, X))
+    dv_weak = np.array(weak[3:6]) - np.array(free[3:6]) - a_drag * 0.5
+    assert np.linalg.norm(dv_weak) == pytest.approx(0.98 * np.linalg.norm(dv_nominal), rel=1e-6)
+    # the drag part against a direct evaluation in ECI
+    cs = f.chief_state(0.0)
+    rd, vd = f.rm_to_eci(0.0, np.array(X[:3]), np.array(X[3:6]))
+    a_eci = drag_acceleration(rd, vd, 0.02) - drag_acceleration(cs.r_eci, cs.v_eci, 0.01)
+    assert np.allclose(a_drag, cs.rm_matrix @ a_eci, rtol=1e-9, atol=1e-15)
+    assert 1e-9 < np.linalg.norm(a_drag) < 1e-5
+
+
+def test_thrust_calibration_recovers_a_weak_thruster(paper):
+    """Fly Δv through the model with a 3 % weak thruster; the calibration's ŝ finds 0.97."""
+    f = formfly.Formation.from_scenario(paper)
+    grid = formfly.Planner(paper, formation=f).grid
+    cal = ThrustCalibration(grid, paper.guidance.a_max_mps2 * paper.guidance.Ts_s)
+    from formfly.guidance.discretize import push
+
+    x = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    rng = np.random.default_rng(3)
+    cal.observe(0, x)
+    for k in range(40):
+        a_cmd = 1.8e-3 * _unit(rng.normal(size=3))
+        a = np.zeros((grid.N, 3))
+        a[k] = 0.97 * a_cmd
+        x = push(grid, x, a, "zoh", k)[k + 1]
+        cal.commanded(k + 1, a_cmd * grid.Ts)
+        cal.observe(k + 1, x)
+    # with exact states, ŝ − 1 is the true −3 % shrunk by the prior only: S / (w₀ + S)
+    S = 40 * (1.8e-3 * grid.Ts) ** 2
+    w0 = ThrustCalibration.PRIOR_NODES * (paper.guidance.a_max_mps2 * grid.Ts) ** 2
+    assert cal.scale - 1.0 == pytest.approx(-0.03 * S / (w0 + S), rel=1e-3)
+
+
+def test_mpc_keeps_a_plan_that_still_lands(paper):
+    """The event trigger: from the plan's own predicted state the MPC does not re-plan; a
+    1 m error off that state makes it re-plan."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = 40
+    x_k = plan.x_flown[k]
+    axis = plan.a[k] / np.linalg.norm(plan.a[k])
+    assert mpc.update(k, x_k, axis) is None and mpc.counts["replans"] == 0
+    new = mpc.update(k + 1, plan.x_flown[k + 1] + np.r_[1.0, 0, 0, 0, 0, 0], axis)
+    assert new is not None and mpc.counts["replans"] == 1 and new.summary["k_start"] == k + 1
+
+
+@pytest.fixture(scope="module")
+def gps_run(paper):
+    scn = paper.with_overrides({"navigation.sensor": "relative-gps", "dynamics.j2": True})
+    return simulate(scn, disturbances=Disturbances(seed=11))
+
+
+def test_filtered_navigation_is_consistent_and_better_than_the_sensor(gps_run):
+    """In the closed loop (J2 model, thrust known to the filter), the filter's time-averaged
+    NEES lies within the χ² bounds of a consistent filter (or below: a conservative one), and
+    its velocity error ends well under the sensor's 0.5 mm/s."""
+    s = gps_run.summary
+    assert s["navigation_sensor"] == "relative-gps"
+    _, hi = chi2_average_bounds(6, 1000)
+    assert 0.3 * 6 < s["navigation_mean_nees"] < hi
+    est = gps_run.trajectory[:, -6:]
+    truth = gps_run.trajectory[:, 1:7]
+    rms_v = np.sqrt(np.mean((est[400:, 3:] - truth[400:, 3:]) ** 2))
+    assert rms_v < 0.5e-3 / 3
+    assert np.all(np.abs(s["navigation_terminal_velocity_error_mps"]) < 3 * np.array(
+        s["navigation_terminal_sigma"][3:]
+    ))  # fmt: skip
+
+
+def test_relative_gps_run_lands_on_the_paper_scenario_with_j2(gps_run):
+    s = gps_run.summary
+    assert s["dynamics"] == "mu+J2"
+    assert s["landed"], s["notes"]
