@@ -1,8 +1,10 @@
 """Closed-loop speed: the paper run (1000 s, T = 0.5 s) in open-loop and MPC mode.
 
 formfly integrates the 13-state plant with a fixed-step RK4 on plain floats (5 steps per attitude
-period). The straightforward reference replaces that integrator, and nothing else, by one
-``solve_ivp`` call per attitude step on the array right-hand side — what one writes first.
+period). The straightforward reference swaps that integrator, and nothing else, for one
+``solve_ivp`` call per attitude step on the array right-hand side — what one writes first —
+through the plant's ``integrator=`` seam. The MPC line also gives the re-plans: the
+event-triggered loop re-plans only when the predicted miss leaves the band.
 
 Run: ``python benchmarks/bench_closed_loop.py``.
 """
@@ -19,17 +21,20 @@ from formfly import load_scenario
 from formfly.core.dynamics import coupled_rhs
 
 
-def reference_step(x, u, torque, t, h, n, chief, mass, J, J_inv, mu, axis_b=None, a_extra=None):
-    """One attitude step by solve_ivp (RK45, rtol 1e-10) on the array right-hand side (the
-    nominal plant: no misalignment, no disturbance acceleration)."""
+def reference_step(x, u, torque, rows, h, n, mass, J, J_inv, axis_b=None, a_extra=None):
+    """One attitude step by solve_ivp (RK45, rtol 1e-10) on the array right-hand side, the
+    frame's motion interpolated linearly between the tabulated half-steps (two-body plant)."""
     assert axis_b is None and a_extra is None
     J, J_inv = np.array(J), np.array(J_inv)
+    table = np.array([r[:3] for r in rows])
+    mu = rows[0][3]
+    s = np.linspace(0.0, h * n, len(rows))
 
     def rhs(tt, X):
-        R, w, wd = chief.radial(tt)
+        R, w, wd = (np.interp(tt, s, table[:, i]) for i in range(3))
         return coupled_rhs(X, u, torque, R, w, wd, mass, J, mu, J_inv)
 
-    sol = solve_ivp(rhs, (t, t + h * n), np.array(x), rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(rhs, (0.0, h * n), np.array(x), rtol=1e-10, atol=1e-12)
     y = sol.y[:, -1]
     y[6:10] /= np.linalg.norm(y[6:10])
     return y.tolist(), float(np.max(np.linalg.norm(sol.y[10:13], axis=0)))
@@ -47,18 +52,24 @@ def main() -> None:
     print("closed-loop benchmark, paper scenario (1000 s, T = 0.5 s, 2000 attitude steps)")
     for mode in ("open-loop", "mpc"):
         ours, t_ours = timed(lambda mode=mode: sim.simulate(scn, mode=mode))
-        original = sim._rk4_coupled
-        sim._rk4_coupled = reference_step
-        try:
-            ref, t_ref = timed(lambda mode=mode: sim.simulate(scn, mode=mode))
-        finally:
-            sim._rk4_coupled = original
+        ref, t_ref = timed(
+            lambda mode=mode: sim.simulate(scn, mode=mode, integrator=reference_step)
+        )
         dr = np.max(np.abs(ours.trajectory[-1, 1:4] - ref.trajectory[-1, 1:4]))
+        s = ours.summary
+        extra = f"   re-plans {s['replans']} of {s['replan_checks']} checks" if mode == "mpc" else ""
         print(
             f"{mode:9s}: formfly {t_ours:6.2f} s   reference (per-step solve_ivp) {t_ref:6.2f} s"
             f"   ratio x{t_ref / t_ours:.1f}   terminal states differ by {dr * 1e3:.3f} mm   "
-            f"in box: {all(ours.summary['in_box'])}"
+            f"landed: {s['landed']}{extra}"
         )
+    for label, overrides in (
+        ("mpc, J2 model and plant", {"dynamics.j2": True}),
+        ("mpc, J2 + drag + relative GPS", {"dynamics.j2": True, "dynamics.drag": True,
+                                           "navigation.sensor": "relative-gps"}),
+    ):  # fmt: skip
+        run, t_run = timed(lambda o=overrides: sim.simulate(scn.with_overrides(o)))
+        print(f"{label:30s}: {t_run:6.2f} s   landed: {run.summary['landed']}")
 
 
 if __name__ == "__main__":

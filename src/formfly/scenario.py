@@ -238,7 +238,7 @@ class _Navigation(BaseModel):
     position_sigma_m: Positive = 0.02
     velocity_sigma_mps: Positive = 0.0005
     process_noise_m2ps3: NonNegative = 3e-11
-    thrust_sigma_fraction: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
+    thrust_sigma_fraction: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.003
     thrust_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
     bias_time_s: Positive = 120.0
 
@@ -378,7 +378,7 @@ class NavigationSpec:
     position_sigma_m: float = 0.02
     velocity_sigma_mps: float = 0.0005
     process_noise_m2ps3: float = 3e-11
-    thrust_sigma_fraction: float = 0.01
+    thrust_sigma_fraction: float = 0.003
     thrust_sigma_deg: float = 0.1
     bias_time_s: float = 120.0
 

@@ -75,7 +75,7 @@ from formfly.scenario import Scenario
 Array = NDArray[np.float64]
 
 #: The MPC re-plans aim at this fraction of the terminal box ...
-MPC_BOX_FRACTION = 0.5
+MPC_BOX_FRACTION = 0.25
 #: ... and plan with this fraction of a_max, keeping authority in reserve for the loop.
 MPC_THRUST_FRACTION = 0.9
 #: Re-plans turn the thrust between nodes by at most this fraction of ω_max Ts ...

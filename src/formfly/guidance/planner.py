@@ -216,6 +216,32 @@ def _box(scenario: Scenario) -> Array:
     return np.r_[np.full(3, g.box_position_m), np.full(3, g.box_velocity_mps)]
 
 
+@dataclass
+class _Run:
+    """What one planning call knows besides its solves: start, timing, start state, history."""
+
+    start: float  #: perf_counter at the call
+    solve_time: float  #: s, solver alone
+    x0: Array
+    d0: Array  #: unit body −x axis at the start node
+    k_start: int
+    history: list[dict[str, Any]]
+
+    def times(self) -> dict[str, float]:
+        return {"solve_time_s": self.solve_time, "plan_time_s": time.perf_counter() - self.start}
+
+
+@dataclass
+class _Solve:
+    """One solve of the successive linearization and what it was solved on."""
+
+    solution: ProgramSolution | None
+    disc: Discretization | None
+    tmap: Any
+    x_flown: Array | None  #: its thrust flown through the nonlinear dynamics
+    consistent: bool
+
+
 class Planner:
     """The fuel-optimal planner of one scenario on one node grid, built once, solved many times.
 
@@ -291,7 +317,11 @@ class Planner:
             k_start=k_start,
             cone_offset=self.options.cone_offset,
             d_goal=self._goals(previous),
-            theta_cone=self.theta_cone,
+            # the exact formulation's margin applies to the cones too: a chain of nodes at
+            # the cones' edges is a chain of include angles at the limit
+            theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN)
+            if form == "exact"
+            else self.theta_cone,
             sigma_cap=self._sigma_cap,
         )
         if form == "exact":
@@ -396,25 +426,16 @@ class Planner:
             history.append(_history_row(iteration, form, solution, gap, violations, consistent))
             rank = (not consistent, violations, solution.objective)
             if best is None or rank < best[0]:
-                best = (rank, solution, disc, tmap, x_flown, consistent)
+                best = (rank, _Solve(solution, disc, tmap, x_flown, consistent))
             a_ref, x_ref = solution.a, x_flown
             if self._done(history, form, consistent, violations, solution.objective):
                 break
-        if best is not None and (solution is None or solution.status == "optimal"):
-            _, solution, disc, tmap, x_flown, consistent = best
-        return self._finish(
-            start,
-            solve_time,
-            solution,
-            disc,
-            tmap,
-            x0,
-            d0,
-            k_start,
-            x_flown if best is not None else None,
-            consistent,
-            history,
-        )
+        if best is not None and solution.status == "optimal":
+            chosen = best[1]
+        else:  # the last solve failed: report it (no thrust)
+            chosen = _Solve(solution, None, None, None, False)
+        run = _Run(start, solve_time, x0, d0, k_start, history)
+        return self._finish(run, chosen)
 
     def replan(
         self,
@@ -459,20 +480,10 @@ class Planner:
         if not consistent:
             return self.plan(x0, initial_axis, k_start, reference=solution.a)
         row = _history_row(1, self.formulation, solution, gap, self._violations(solution.a), True)
-        history = [{**row, "reused_linearization": True}]
-        return self._finish(
-            start,
-            solution.solve_time_s,
-            solution,
-            disc,
-            tmap,
-            x0,
-            d0,
-            k_start,
-            x_flown,
-            consistent,
-            history,
+        run = _Run(
+            start, solution.solve_time_s, x0, d0, k_start, [{**row, "reused_linearization": True}]
         )
+        return self._finish(run, _Solve(solution, disc, tmap, x_flown, consistent))
 
     # -- helpers ---------------------------------------------------------------------------------
     def _initial_axis(self, initial_axis: ArrayLike | None) -> Array:
@@ -497,95 +508,76 @@ class Planner:
         settled = abs(previous - objective) <= EXACT_OBJECTIVE_TOL * objective
         return consistent and form == "exact" and violations == 0 and settled
 
-    def _finish(
-        self, start, solve_time, solution, disc, tmap, x0, d0, k_start, x_flown, consistent, history
-    ) -> Plan:
-        g = self.scenario.guidance
+    def _finish(self, run: _Run, chosen: _Solve) -> Plan:
+        """The :class:`Plan` of one planning call: the chosen solve, measured, or the failure."""
+        solution = chosen.solution
         base = {
             "formulation": self.formulation,
             "control_hold": self.hold,
             "respect_initial_attitude": self.respect,
-            "N": g.N,
-            "Ts_s": g.Ts_s,
-            "t0_s": float(self.grid.t[k_start]),
-            "k_start": k_start,
-            "iterations": len(history) + (solution is not None and solution.status != "optimal"),
+            "N": self.scenario.guidance.N,
+            "Ts_s": self.scenario.guidance.Ts_s,
+            "t0_s": float(self.grid.t[run.k_start]),
+            "k_start": run.k_start,
+            "iterations": len(run.history)
+            + (solution is not None and solution.status != "optimal"),
             "box_fraction": self.options.box_fraction,
             "solver": solution.solver if solution else None,
             "solver_attempts": [list(x) for x in solution.attempts] if solution else [],
-            "history": history,
+            "history": run.history,
         }
         if solution is None or solution.status != "optimal":
-            status = solution.status if solution else "solver_error"
-            message = ""
-            if status == "infeasible" and self.options.diagnose:
-                message = self.diagnose_infeasible(x0, d0, k_start)
-            summary = {
-                "status": status,
-                **base,
-                "message": message,
-                "solve_time_s": solve_time,
-                "plan_time_s": time.perf_counter() - start,
-            }
-            return Plan(
-                status,
-                self.grid.t,
-                None,
-                None,
-                self.desired,
-                None,
-                None,
-                self.hold,
-                summary,
-                message,
-                self.scenario,
-            )
-        self._last = (solution.a, k_start)
-        self._last_tmap = (disc, tmap)
-        x_plan = linear_states(disc, x0, solution.a)
+            return self._failed_plan(run, solution, base)
+        return self._solved_plan(run, chosen, base)
+
+    def _failed_plan(self, run: _Run, solution: ProgramSolution | None, base: dict) -> Plan:
+        status = solution.status if solution else "solver_error"
+        message = ""
+        if status == "infeasible" and self.options.diagnose:
+            message = self.diagnose_infeasible(run.x0, run.d0, run.k_start)
+        summary = {"status": status, **base, "message": message, **run.times()}
+        return Plan(
+            status, self.grid.t, None, None, self.desired, None, None, self.hold, summary,
+            message, self.scenario,
+        )  # fmt: skip
+
+    def _solved_plan(self, run: _Run, chosen: _Solve, base: dict) -> Plan:
+        solution, disc = chosen.solution, chosen.disc
+        self._last = (solution.a, run.k_start)
+        self._last_tmap = (disc, chosen.tmap)
+        x_plan = linear_states(disc, run.x0, solution.a)
+        x_flown = chosen.x_flown
         measured = measure(
             solution.a, solution.sigma, x_flown[-1], self.desired[-1], self.scenario, self.hold
         )
         burning = np.flatnonzero(np.linalg.norm(solution.a, axis=1) > self.threshold)
         first_angle = (
-            math.degrees(angle_between(solution.a[burning[0]], d0)) if burning.size else 0.0
+            math.degrees(angle_between(solution.a[burning[0]], run.d0)) if burning.size else 0.0
         )
         gap = x_flown[-1] - x_plan[-1]
-        status = "optimal"
-        message = ""
+        status, message = "optimal", ""
         if self.formulation == "exact" and measured["include_angle_violations"]:
             status = "not_converged"
             message = (
                 f"the exact formulation did not reach zero include-angle violations in "
-                f"{len(history)} iterations (best: {measured['include_angle_violations']})"
+                f"{len(run.history)} iterations (best: {measured['include_angle_violations']})"
             )
         summary = {
             "status": status,
             **measured,
             **base,
             "message": message,
-            "consistent": consistent,
+            "consistent": chosen.consistent,
             "consistency_position_m": gap[:3].tolist(),
             "consistency_velocity_mps": gap[3:].tolist(),
             "first_burn_node": int(burning[0]) if burning.size else None,
             "first_burn_angle_from_initial_axis_deg": first_angle,
-            "solve_time_s": solve_time,
-            "plan_time_s": time.perf_counter() - start,
+            **run.times(),
         }
         return Plan(
-            status,
-            self.grid.t,
-            x_plan,
-            x_flown,
-            self.desired,
-            solution.a,
-            solution.sigma,
-            self.hold,
-            summary,
-            message,
-            self.scenario,
-            disc,
-        )
+            status, self.grid.t, x_plan, x_flown, self.desired, solution.a, solution.sigma,
+            self.hold, summary, message, self.scenario, disc,
+        )  # fmt: skip
 
     # -- infeasibility -----------------------------------------------------------------------------
     def feasible_once(

@@ -238,9 +238,10 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     d₀ (turning at ω_max). A cap wider than 90° is not convex, so node j is constrained to a
     cone of radius r_j = min(ψ_j, 89°) about an axis e_j that has moved α_j = ψ_j − r_j from d₀
     along the great circle towards its goal g_j: α_j + r_j ≤ ψ_j keeps the cone inside the
-    reachable cap, so a body that turns towards g_j can fly it. A node without a goal (no
-    ``d_goal``, or a zero row) keeps its axis at d₀ and is left free past the cap (radius 0
-    marks "no cone"); so is every node with ψ_j ≥ 180°, which can point anywhere. A node
+    reachable cap, so a body that turns towards g_j can fly it. A node without a goal beyond
+    the cap (no ``d_goal``, a zero row, or a goal within 89° of d₀) keeps its axis at d₀ and
+    is left free past the cap; so is every node with ψ_j ≥ 180°, which can point anywhere.
+    (The planner checks a posteriori that free nodes stay within reach, and iterates.) A node
     with ψ_j ≤ 0 must thrust within :data:`MIN_CONE` of d₀ (a cone of radius zero, a ray,
     has no interior, and interior-point solvers answer "inaccurate" on it).
 
@@ -264,8 +265,9 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     n = len(half)
     radius = np.minimum(half, INITIAL_CONE_MAX)
     goal = np.zeros((n, 3)) if d_goal is None else np.broadcast_to(d_goal, (n, 3)).astype(float)
-    has_goal = np.linalg.norm(goal, axis=1) > 0.5
     cos_g = np.clip(goal @ d0, -1.0, 1.0)
+    # a goal inside the convex cap needs no moving cone: past the cap such a node stays free
+    has_goal = (np.linalg.norm(goal, axis=1) > 0.5) & (cos_g < math.cos(INITIAL_CONE_MAX))
     perp = goal - cos_g[:, None] * d0
     norm = np.linalg.norm(perp, axis=1)
     fallback = _normals(d0[None, :])[0][0]  # a goal opposite d₀: any great circle will do
