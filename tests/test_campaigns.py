@@ -153,7 +153,9 @@ def test_montecarlo_without_dispersions_is_the_nominal_run(small_mc_scenario, tm
     from formfly.simulation import simulate
 
     quiet = ["--set", "montecarlo.j2=false", "--set", "montecarlo.modes=['mpc']"]
+    quiet += ["--set", "montecarlo.drag=false", "--set", "montecarlo.sensor='truth'"]
     for key in (
+        "ballistic_sigma_fraction",
         "nav_position_sigma_m",
         "nav_velocity_sigma_mps",
         "nav_attitude_sigma_deg",

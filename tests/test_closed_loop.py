@@ -261,3 +261,44 @@ def test_schedule_is_continuous(paper_schedule, frac):
     assert 2 * math.asin(
         min(1.0, np.linalg.norm(a[:3] * b[3] - b[:3] * a[3] - np.cross(a[:3], b[:3])))
     ) < math.radians(0.8)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"guidance.N": 150},  # 15 % above the shortest feasible horizon: thrust near saturation
+        {"guidance.a_max_mps2": 0.005},  # short burns, long coasts, large turns between them
+        {"attitude_seed": 104},  # random initial attitudes: the first burn far from −x_b
+        {"attitude_seed": 117},
+    ],
+    ids=["N150", "amax5", "q104", "q117"],
+)
+def test_mpc_lands_off_the_paper_numbers(paper, overrides):
+    """Perfect navigation, no dispersion: scenarios the first release missed by metres (and
+    random attitudes outside the robustness study's seeds) land, with no re-plan giving the box
+    up and the body under ω_max."""
+    from formfly.studies import random_attitude
+
+    overrides = dict(overrides)
+    if "attitude_seed" in overrides:
+        overrides = {"deputy.q0": random_attitude(overrides.pop("attitude_seed")).tolist()}
+    run = simulate(paper.with_overrides(overrides))
+    s = run.summary
+    assert s["landed"], s["notes"]
+    assert s["replan_box_given_up"] == 0
+    assert s["max_body_rate_deg_s"] <= 0.8
+
+
+def test_run_exit_status_tells_a_miss_and_an_infeasible_plan(tmp_path, capsys):
+    """A flown miss exits 4 and says so first; an infeasible first plan exits 3 with the
+    planner's diagnosis (and the JSON summary), before flying."""
+    status = main(["run", "--set", 'guidance.mode="open-loop"', "--out", str(tmp_path / "ol")])
+    out, _ = capsys.readouterr()
+    assert status == 4 and out.splitlines()[0].startswith("MISSED the terminal box")
+    s = json.loads((tmp_path / "ol" / "summary.json").read_text())
+    assert s["landed"] is False and (tmp_path / "ol" / "report.html").exists()
+    status = main(["run", "--set", "guidance.N=60", "--json", "--out", str(tmp_path / "inf")])
+    out, err = capsys.readouterr()
+    assert status == 3
+    assert "no feasible plan for N = 60" in err and "shortest feasible horizon" in err
+    assert json.loads(out)["landed"] is False

@@ -92,8 +92,10 @@ MPC_FINAL_NODES = 1
 MPC_TRIM = {"trim_nodes": 6, "trim_fraction": 0.3}
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
-#: No thrust while the body −x axis is further than this from the commanded direction (mpc).
-POINTING_GATE_DEG = 20.0
+#: No thrust while the body −x axis is further than this from the commanded direction (mpc):
+#: 5° off is 9 % of the thrust across the command, in the trim phase a quarter of the velocity
+#: box in 10 s (measured: a 20° gate left 4 % of perfect-navigation Monte Carlo runs just out).
+POINTING_GATE_DEG = 5.0
 
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
