@@ -93,9 +93,12 @@ MPC_TRIM = {"trim_nodes": 6, "trim_fraction": 0.3}
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):
-#: 5° off is 9 % of the thrust across the command, in the trim phase a quarter of the velocity
-#: box in 10 s (measured: a 20° gate left 4 % of perfect-navigation Monte Carlo runs just out).
-POINTING_GATE_DEG = 5.0
+#: the re-plans make up what was not flown ...
+POINTING_GATE_DEG = 20.0
+#: ... except in the terminal trim phase, where there is no time left to: 5° off is 9 % of the
+#: thrust across the command, a quarter of the velocity box in 10 s at the trim's 30 % of a_max
+#: (measured: with 20° throughout, 4 % of perfect-navigation Monte Carlo runs ended just out).
+TRIM_GATE_DEG = 5.0
 
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
@@ -421,7 +424,7 @@ class OpenLoopGuidance:
     def applied(self, node: int, dv_cmd: Array) -> None:
         """The open loop learns nothing from what it flew."""
 
-    def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
+    def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
         """u = m |a_cmd|, along whatever axis the body has (the paper's loop)."""
         return mass * float(np.linalg.norm(a_cmd))
 
@@ -526,6 +529,8 @@ class MpcGuidance:
         self.N = g.N
         self.active: Plan | None = None
         self.gate = math.cos(math.radians(POINTING_GATE_DEG))
+        self.trim_gate = math.cos(math.radians(TRIM_GATE_DEG))
+        self.t_trim = (g.N - MPC_TRIM["trim_nodes"]) * g.Ts_s  #: start of the trim phase, s
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
         self.u_max_mps2 = g.a_max_mps2
         self.counts: dict[str, Any] = {
@@ -585,8 +590,9 @@ class MpcGuidance:
         self.active = new
         return new
 
-    def thrust(self, a_cmd: Array, axis: Array, mass: float) -> float:
-        """u = m max(0, a_cmd · axis) / ŝ, zero beyond the pointing gate, at most m a_max.
+    def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
+        """u = m max(0, a_cmd · axis) / ŝ at time t, zero beyond the pointing gate (the trim
+        phase's narrower one from ``t_trim``), at most m a_max.
 
         ŝ is the thrust scale estimated in flight (:class:`ThrustCalibration`): a thruster
         1 % weak would otherwise leave the fuel-optimal final burn, flown at the edge of the
@@ -594,7 +600,8 @@ class MpcGuidance:
         """
         a_norm = float(np.linalg.norm(a_cmd))
         along = float(axis @ a_cmd)
-        if a_norm == 0.0 or along < self.gate * a_norm:
+        gate = self.trim_gate if t >= self.t_trim - 1e-9 else self.gate
+        if a_norm == 0.0 or along < gate * a_norm:
             return 0.0
         return mass * min(along / self.calibration.scale, self.u_max_mps2)
 
@@ -747,7 +754,7 @@ def simulate(
         stats["rate_limited"] += ctrl.rate_limited
         stats["torque_limited"] += ctrl.torque_limited
         a_cmd = guidance.active.thrust_at(t + 0.5 * T) if j < n_steps else np.zeros(3)
-        u = guidance.thrust(a_cmd, axis, plant.mass)
+        u = guidance.thrust(a_cmd, axis, plant.mass, t)
         a_norm = float(np.linalg.norm(a_cmd))
         cos_err = float(axis @ a_cmd) / a_norm if a_norm > 0.0 else 1.0
         err = math.degrees(math.acos(min(1.0, max(-1.0, cos_err)))) if a_norm > threshold else 0.0
