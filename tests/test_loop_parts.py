@@ -43,8 +43,15 @@ def test_reachable_cones_stay_inside_the_reachable_cap(d0, goal, rate):
     # (arccos near 1 is ill-conditioned: 1e-7 rad of slack)
     assert np.all(angle_axis[c] + radius[c] <= psi[c] + 1e-7)
     assert np.all(radius <= INITIAL_CONE_MAX + 1e-12)
-    # nodes that can point anywhere are free; the others keep a cone
-    assert np.all(~constrained[half >= math.pi]) and np.all(constrained[half < math.pi])
+    # nodes that can point anywhere are free; within the convex cap every node keeps a cone,
+    # and past it every node whose goal lies beyond the cap
+    psi_c = np.maximum(half, math.radians(0.5))
+    beyond = goal @ d0 < math.cos(INITIAL_CONE_MAX)
+    assert np.all(~constrained[half >= math.pi])
+    assert np.all(constrained[psi_c <= INITIAL_CONE_MAX])
+    assert np.all(
+        constrained[(half < math.pi)] == ((psi_c <= INITIAL_CONE_MAX) | beyond)[half < math.pi]
+    )
     # past the convex cap the axis heads to the goal, and gets no further than the goal
     to_goal = np.arccos(np.clip(goal @ d0, -1, 1))
     assert np.all(angle_axis <= to_goal + 1e-7)
