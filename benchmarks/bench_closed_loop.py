@@ -57,7 +57,9 @@ def main() -> None:
         )
         dr = np.max(np.abs(ours.trajectory[-1, 1:4] - ref.trajectory[-1, 1:4]))
         s = ours.summary
-        extra = f"   re-plans {s['replans']} of {s['replan_checks']} checks" if mode == "mpc" else ""
+        extra = (
+            f"   re-plans {s['replans']} of {s['replan_checks']} checks" if mode == "mpc" else ""
+        )
         print(
             f"{mode:9s}: formfly {t_ours:6.2f} s   reference (per-step solve_ivp) {t_ref:6.2f} s"
             f"   ratio x{t_ref / t_ours:.1f}   terminal states differ by {dr * 1e3:.3f} mm   "
