@@ -76,20 +76,11 @@ def gravity_gradient(r: ArrayLike, mu: float, j2: float = 0.0, radius: float = R
     return grad + j2_gradient(r, mu, j2, radius) if j2 else grad
 
 
-@dataclass(frozen=True)
-class KeplerOrbit:
-    """A two-body orbit given by its classical elements at t = 0.
-
-    Parameters
-    ----------
-    elements : OrbitElements
-        SI elements (m, rad), mean anomaly at t = 0.
-    mu : float
-        Gravitational parameter, m³/s².
-    """
+class _ElementsGeometry:
+    """Sizes of an orbit from its elements at t = 0 (osculating, for a perturbed one)."""
 
     elements: OrbitElements
-    mu: float = MU_EARTH
+    mu: float
 
     @property
     def mean_motion(self) -> float:
@@ -110,6 +101,22 @@ class KeplerOrbit:
     def apogee_altitude_m(self) -> float:
         """a(1 + e) − R_⊕, m."""
         return self.elements.apogee_radius_m - R_EARTH
+
+
+@dataclass(frozen=True)
+class KeplerOrbit(_ElementsGeometry):
+    """A two-body orbit given by its classical elements at t = 0.
+
+    Parameters
+    ----------
+    elements : OrbitElements
+        SI elements (m, rad), mean anomaly at t = 0.
+    mu : float
+        Gravitational parameter, m³/s².
+    """
+
+    elements: OrbitElements
+    mu: float = MU_EARTH
 
     def state(self, t: ArrayLike) -> tuple[Array, Array]:
         """ECI position and velocity at times t, vectorized Kepler propagation."""
@@ -149,7 +156,7 @@ class KeplerOrbit:
 
 
 @dataclass(frozen=True)
-class J2Orbit:
+class J2Orbit(_ElementsGeometry):
     """An orbit under μ + J2, from its *osculating* classical elements at t = 0 (SPEC §4.1).
 
     Integrated by SciPy's DOP853 (rtol 1e-12, atol 1e-6 m) with dense output, forwards from
@@ -171,24 +178,6 @@ class J2Orbit:
 
     #: Every extension integrates at least this far ahead, s.
     CHUNK_S = 3000.0
-
-    @property
-    def mean_motion(self) -> float:
-        """Osculating n = √(μ/a³) at t = 0, rad/s."""
-        return math.sqrt(self.mu / self.elements.a_m**3)
-
-    @property
-    def period_s(self) -> float:
-        """Osculating period 2π/n at t = 0, s."""
-        return 2.0 * math.pi / self.mean_motion
-
-    @property
-    def perigee_altitude_m(self) -> float:
-        return self.elements.perigee_radius_m - R_EARTH
-
-    @property
-    def apogee_altitude_m(self) -> float:
-        return self.elements.apogee_radius_m - R_EARTH
 
     def _dense(self, t_max: float):
         sol = self._solution.get("sol")
