@@ -343,8 +343,7 @@ class Formation:
     def frame_rate(self, t: float) -> tuple[Array, Array]:
         """The RM frame's inertial rate [ω_x, 0, ω_o] and its derivative, RM components."""
         if not self.j2:
-            _, w, wd = self.chief.radial(t)
-            return np.array([0.0, 0.0, w]), np.array([0.0, 0.0, wd])
+            return self.chief.frame_rate(t)
         cs = self.chief_state(float(t))
         return (
             np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),

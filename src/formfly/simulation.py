@@ -1,4 +1,6 @@
-"""The multi-rate closed loop of SPEC §7 (Wu et al. 2010, Fig. 2), as a schedule of parts.
+"""The multi-rate closed loop of Wu et al. (2010), Fig. 2, as a schedule of parts.
+
+User documentation: ``docs/closed_loop.md``.
 
 Parts, each with its rate, inputs and outputs, testable alone:
 
@@ -66,6 +68,7 @@ from formfly.constants import J2_EARTH, R_EARTH
 from formfly.core.atmosphere import drag_acceleration
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
+from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
 from formfly.guidance.discretize import push
 from formfly.guidance.planner import Plan, Planner, PlanOptions
@@ -258,20 +261,17 @@ class Plant:
         if self._chief is None:
             return None
         cs = self._chief
-        C, rc, vc = cs.rm_matrix[j], cs.r_eci[j], cs.v_eci[j]
-        r, v = np.asarray(X[:3]), np.asarray(X[3:6])
-        w = np.array([float(cs.omega_x[j]), 0.0, float(cs.omega_o[j])])
-        rd = rc + C.T @ r
+        rc, vc = cs.r_eci[j], cs.v_eci[j]
+        rd, vd = rm_to_eci(rc, vc, np.asarray(X[:3]), np.asarray(X[3:6]), cs.a_eci[j])
         a = np.zeros(3)
         if self.drag:
-            vd = vc + C.T @ (v + np.cross(w, r))
             a += drag_acceleration(rd, vd, self.B[0]) - drag_acceleration(rc, vc, self.B[1])
         if self.plant_j2:
             mu = self.formation.mu
             a += j2_acceleration(rd, mu, J2_EARTH, R_EARTH) - j2_acceleration(
                 rc, mu, J2_EARTH, R_EARTH
             )
-        return (C @ a).tolist()
+        return (cs.rm_matrix[j] @ a).tolist()
 
     def step(self, j: int, X: list, u: float, torque: Array) -> tuple[list, float]:
         """Advance the state over attitude step j (t = jT to (j + 1)T); returns X and peak |ω|."""
@@ -301,7 +301,6 @@ class TruthNavigation:
         self.sig_att = (d.nav_attitude_sigma_rad, d.nav_rate_sigma_radps)
         self.x = np.zeros(6)
         self.error = np.zeros(6)
-        self.bias: Array | None = None  #: estimated unmodelled acceleration, RM, m/s²
 
     def observe(self, t: float, X: list) -> Array:
         self.x = np.array(X[:6])
@@ -329,7 +328,7 @@ class TruthNavigation:
 
 
 class FilteredNavigation(TruthNavigation):
-    """Relative-GPS fixes through the EKF of :mod:`formfly.navigation` (SPEC §10).
+    """Relative-GPS fixes through the EKF of :mod:`formfly.navigation`.
 
     Rates: fixes at ``navigation.rate_hz`` (the sensor, :class:`~formfly.navigation.RelativeGPS`),
     a prediction every attitude step with the *commanded* thrust acceleration along the
@@ -369,7 +368,6 @@ class FilteredNavigation(TruthNavigation):
             self.nees_sum += self.filter.nees(x_true)
             self.next_fix += self.gps.period_s
         self.x = self.filter.x.copy()
-        self.bias = self.filter.bias.copy() if self.filter.bias_time_s else None
         self.error = self.x - x_true
         return self.x
 
@@ -664,7 +662,7 @@ def simulate(
     formation: Formation | None = None,
     integrator: Integrator | None = None,
 ) -> RunResult:
-    """Fly the scenario in closed loop (SPEC §7): the parts of this module, stepped in turn.
+    """Fly the scenario in closed loop: the parts of this module, stepped in turn.
 
     Parameters
     ----------
@@ -793,7 +791,7 @@ def simulate(
 
 def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps,
              wall0) -> dict[str, Any]:  # fmt: skip
-    """The run summary of CONTRACT (and more), with the verdict first in ``notes``."""
+    """The run summary (README, "The closed loop"), with the verdict first in ``notes``."""
     g, att = scenario.guidance, scenario.attitude
     err_f = traj[-1, 1:7] - desired[-1]
     box = np.r_[[g.box_position_m] * 3, [g.box_velocity_mps] * 3]

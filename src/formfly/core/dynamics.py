@@ -326,8 +326,7 @@ def j2_gradient(
     """∂a_J2/∂r of :func:`j2_acceleration`, (..., 3, 3), 1/s².
 
     With f = −(3/2) J2 μ R²/|r|⁵, s = 1 − 5Z²/|r|²:
-    ∂a_i/∂r_j = −5 f r_j a_i/(f |r|²) + f [s δ_ij − 10 (Z k_j/|r|² − Z² r_j/|r|⁴) r_i
-    + 2 k_i k_j].
+    ∂a_i/∂r_j = −5 a_i r_j/|r|² + f [s δ_ij − 10 (Z k_j/|r|² − Z² r_j/|r|⁴) r_i + 2 k_i k_j].
     """
     r = np.asarray(r, dtype=float)
     k = np.array([0.0, 0.0, 1.0]) if pole is None else np.asarray(pole, dtype=float)

@@ -41,7 +41,13 @@ from formfly.guidance.discretize import (
     n_controls,
     push,
 )
-from formfly.guidance.program import ProgramData, ProgramSolution, Scaling, solve
+from formfly.guidance.program import (
+    ProgramData,
+    ProgramSolution,
+    Scaling,
+    reach_angles,
+    solve,
+)
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -199,10 +205,8 @@ class PlanOptions:
     diagnose: bool = True
     #: ... and search the shortest feasible N (CLI: yes; studies: no).
     suggest_horizon: bool = True
-    #: With ``respect_initial_attitude``: node j after the start within (j + cone_offset) ω_max Ts
-    #: of the initial axis (see :class:`formfly.guidance.program.ProgramData`).
-    cone_offset: float = 1.0
-    #: ... and the cones grow at this rate, rad/s (None: the scenario's ω_max).
+    #: With ``respect_initial_attitude``: node j after the start lies within (j + 1) ω Ts of
+    #: the initial axis, the reachable cones growing at this ω, rad/s (None: ω_max).
     cone_rate_radps: float | None = None
     #: A terminal trim phase: the last ``trim_nodes`` nodes thrust at most ``trim_fraction`` of
     #: a_max, so that the final approach has authority both ways (throttle up or down) and an
@@ -315,7 +319,6 @@ class Planner:
             dt=g.Ts_s,
             d0=d0,
             k_start=k_start,
-            cone_offset=self.options.cone_offset,
             d_goal=self._goals(previous),
             # the exact formulation's margin applies to the cones too: a chain of nodes at
             # the cones' edges is a chain of include angles at the limit
@@ -336,7 +339,7 @@ class Planner:
         return node_directions(np.asarray(a, dtype=float), self.threshold)
 
     def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
-        """Burning nodes further from d₀ than the body can turn by then, (j + offset) ω_max Ts.
+        """Burning nodes further from d₀ than the body can turn by then (:func:`reach_angles`).
 
         Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
         without such nodes, and the successive linearization iterates until there are none.
@@ -344,10 +347,9 @@ class Planner:
         if not self.respect:
             return 0
         norms = np.linalg.norm(a, axis=1)
-        j = np.arange(len(a)) - k_start + self.options.cone_offset
         on = (norms > self.threshold) & (np.arange(len(a)) >= k_start)
         cos = (a @ d0) / np.maximum(norms, 1e-300)
-        reach = np.minimum(j * self.theta_cone, math.pi)
+        reach = np.minimum(reach_angles(len(a), k_start, self.theta_cone), math.pi)
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
         # 1e-7 / (|a_k| / a_max) on small nodes

@@ -92,10 +92,6 @@ class ProgramData:
     penalty: float = 1e3  #: exact: price of the cone buffer per unit of ã, against Σ σ̃
     d0: Array | None = None  #: (3,) initial body −x axis in RM (respect_initial_attitude)
     k_start: int = 0  #: first live node (a re-plan mid-maneuver); earlier nodes are held at 0
-    #: Node k_start + j lies within (j + cone_offset) θ of d₀: 1 when d₀ is the axis at the
-    #: start of an interval the body turns through (zoh); ≈ 0 when the first node's thrust
-    #: must leave along the axis the body has now (foh, the closed loop's re-plans)
-    cone_offset: float = 1.0
     #: (n, 3) where each node's thrust was headed in the previous iterate (unit, RM; zero rows:
     #: nowhere): once its reachable cap is wider than the convex cap, the cone's axis moves
     #: from d₀ towards it (see :func:`reachable_cones`)
@@ -223,12 +219,18 @@ class SocpProgram:
             self.penalty.value = data.penalty
         if self.respect_initial_attitude:
             growth = data.theta_max if data.theta_cone is None else data.theta_cone
-            half = (np.arange(self.n) - data.k_start + data.cone_offset) * growth
+            half = reach_angles(self.n, data.k_start, growth)
             axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
             cone = live & constrained
             self.D0.value = np.where(cone[:, None], axes, 0.0)
             self.C0.value = np.where(cone, np.cos(radius), 1.0)[:, None]
             self.W0.value = (~cone).astype(float)
+
+
+def reach_angles(n: int, k_start: int, growth: float) -> Array:
+    """ψ_k = (k − k_start + 1) growth: how far from d₀ the body can have turned the thrust by
+    node k's interval (it turns through interval k_start, so node k_start is one step out)."""
+    return (np.arange(n) - k_start + 1.0) * growth
 
 
 def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tuple[Array, Array]:
