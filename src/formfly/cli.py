@@ -1,4 +1,4 @@
-"""The ``formfly`` command line (CONTRACT.md, "Commands").
+"""The ``formfly`` command line (README, "Set up and run" and the sections per command).
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
 traceback); 3 no feasible plan; 4 the run was flown but ended outside the terminal box (``run``;
@@ -19,12 +19,12 @@ from formfly.scenario import Scenario, ScenarioError, load_scenario
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
-EXIT_MISSED = 4  #: the run was flown but ended outside the terminal box (CONTRACT)
-EXIT_NUMERICAL = 5  #: a numerical failure that no solver resolved (CONTRACT)
+EXIT_MISSED = 4  #: the run was flown but ended outside the terminal box
+EXIT_NUMERICAL = 5  #: a numerical failure that no solver resolved
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with CONTRACT's error form: one line on stderr, exit status 2."""
+    """argparse with formfly's error form: one line on stderr, exit status 2."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")

@@ -1,4 +1,4 @@
-"""The paper's parameter studies (SPEC §9; Wu et al. 2010, Fig. 11–16) as resumable campaigns.
+"""The paper's parameter studies (Wu et al. 2010, Fig. 11–16) as resumable campaigns.
 
 Each study is a grid over scenario keys (or a study parameter), one plan per point. A point
 whose program is infeasible is a row with status ``infeasible`` — never a crash, never dropped.
@@ -188,7 +188,7 @@ def random_attitude(seed: int) -> np.ndarray:
 
 
 def shooting_velocity(scenario: Scenario, formation: Formation, angle_deg: float) -> np.ndarray:
-    """v₀ for shooting angle φ (SPEC §9): keep r₀ and |v_e0|, turn v_e0 in the SD frame.
+    """v₀ for shooting angle φ (docs/studies.md): keep r₀ and |v_e0|, turn v_e0 in the SD frame.
 
     X_s along r_e0 = r₀ − r_d0, Z_s along r_e0 × v_e0, Y_s = Z_s × X_s;
     v_e0(φ) = |v_e0| (cos φ Y_s + sin φ X_s), v₀ = v_d0 + v_e0(φ).
