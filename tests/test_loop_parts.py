@@ -14,6 +14,7 @@ from formfly.core.atmosphere import drag_acceleration
 from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones
 from formfly.navigation import chi2_average_bounds
 from formfly.simulation import (
+    MPC_TRIM,
     Disturbances,
     MpcGuidance,
     Plant,
@@ -166,3 +167,31 @@ def test_relative_gps_run_lands_on_the_paper_scenario_with_j2(gps_run):
     s = gps_run.summary
     assert s["dynamics"] == "mu+J2"
     assert s["landed"], s["notes"]
+
+
+def test_trim_replan_aims_inside_the_box_and_near_the_axis(paper):
+    """A re-plan in the trim phase whose 25 % aim is out of reach aims halfway between the
+    tightest reachable error and the box's edge: inside the box by a margin, where the
+    fuel-optimal plan to the whole box ends on its edge; and it keeps every node within the
+    trim cone of the axis the body has now."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = paper.guidance.N - 4
+    axis = plan.a[k] / np.linalg.norm(plan.a[k])
+    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 2e-3, 0.0]  # 2 mm/s along-track, late
+    new = mpc.update(k, x, axis)
+    assert new is not None and mpc.rung == 2  # the margins' aim is out of reach
+
+    def miss(p):  # flown terminal error, in boxes
+        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
+
+    edge = mpc.ladder[2].replan(x, axis, k_start=k)  # fuel-optimal to the whole box
+    assert miss(edge) > 0.99
+    assert miss(new) < 0.9
+    assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] - 1e-9  # margin costs fuel
+    live = np.linalg.norm(new.a[k:], axis=1) > 1e-9
+    cos = new.a[k:][live] @ axis / np.linalg.norm(new.a[k:][live], axis=1)
+    limit = MPC_TRIM["trim_cone_rad"] + 1e-3
+    assert np.all(np.arccos(np.clip(cos, -1.0, 1.0)) <= limit)

@@ -90,9 +90,6 @@ POINTING_RATE_FRACTION = 0.95
 REPLAN_BAND = 0.7
 #: Final approach: no re-plan at the last node (it would have one interval to act in).
 MPC_FINAL_NODES = 1
-#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max
-#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``).
-MPC_TRIM = {"trim_nodes": 6, "trim_fraction": 0.3}
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):
@@ -102,6 +99,16 @@ POINTING_GATE_DEG = 20.0
 #: thrust across the command, a quarter of the velocity box in 10 s at the trim's 30 % of a_max
 #: (measured: with 20° throughout, 4 % of perfect-navigation Monte Carlo runs ended just out).
 TRIM_GATE_DEG = 5.0
+#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max, and
+#: a re-plan inside it keeps its thrust within half the trim gate of the axis the body has then
+#: (a body that cannot follow the plan at all is still inside the gate)
+#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``,
+#: ``trim_cone_rad``).
+MPC_TRIM: dict[str, Any] = {
+    "trim_nodes": 6,
+    "trim_fraction": 0.3,
+    "trim_cone_rad": math.radians(TRIM_GATE_DEG / 2.0),
+}
 
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
@@ -521,6 +528,14 @@ class MpcGuidance:
             planner(scenario, cones, diagnose=True, suggest_horizon=True),
             planner(scenario, cones, objective="miss"),
         ]
+        #: in the trim phase, in place of rung 2 (the whole box): the tightest aim still
+        #: reachable under rung 1's limits, found by the closest approach, then the cheapest
+        #: plan to the aim halfway between it and the box's edge. A fuel-optimal plan ends on
+        #: the edge of its box, and after the trim there is no time left to correct the
+        #: execution error that puts it over. (The closest approach is not flown itself: with
+        #: fuel nearly free its σ are slack, and the wu2010 turn limit with them.)
+        self.trim_closest = planner(full_thrust, cones, objective="miss", **MPC_TRIM)
+        self.trim_aim = planner(full_thrust, cones, **MPC_TRIM)
         self.rung = 0
         self.box = self.ladder[0].box
         self.desired_N = self.ladder[0].desired[-1]
@@ -570,13 +585,14 @@ class MpcGuidance:
             return None
         self.counts["replans"] += 1
         new = None
-        for rung in range(self.rung, len(self.ladder)):
-            new = self.ladder[rung].replan(x, axis, k_start=node)
-            if new.a is not None:
+        for rung, planner in self._rungs(node):
+            new = planner(x, axis, node)
+            if new is not None and new.a is not None:
                 self.rung = rung
                 self._count_rung(rung)
                 break
-        if new is None or new.a is None:
+            new = None
+        if new is None:
             self.counts["replan_failures"] += 1
             self.counts["replan_failed_nodes"].append(node)
             return None
@@ -587,6 +603,25 @@ class MpcGuidance:
             self.counts["replan_failed_nodes"].append(node)
         self.active = new
         return new
+
+    def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
+        """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
+        rungs = [(r, p.replan) for r, p in enumerate(self.ladder)][self.rung :]
+        if node * self.ladder[0].grid.Ts >= self.t_trim - 1e-9 and self.rung <= 2:
+            rungs = [r for r in rungs if r[0] < 2] + [(2, self._trim_plan)] + rungs[-2:]
+        return rungs
+
+    def _trim_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
+        """Trim phase, the margins' aim out of reach: aim halfway between the tightest
+        reachable terminal error b* (in boxes, the closest approach) and the box's edge."""
+        closest = self.trim_closest.replan(x, axis, k_start=node)
+        if closest.a is None or closest.x_flown is None:
+            return None
+        reach = float(np.max(np.abs(closest.x_flown[-1] - self.desired_N) / self.box))
+        if reach >= 1.0:
+            return None
+        self.trim_aim.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
+        return self.trim_aim.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
         """u = m max(0, a_cmd · axis) / ŝ at time t, zero beyond the pointing gate (the trim

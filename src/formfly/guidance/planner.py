@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -213,6 +213,12 @@ class PlanOptions:
     #: execution error in its last intervals is a fraction of one full-thrust interval's.
     trim_nodes: int = 0
     trim_fraction: float = 1.0
+    #: With ``respect_initial_attitude`` and a trim phase: a re-plan that starts inside the
+    #: trim phase keeps every node within this angle of the axis the body has now, rad (None:
+    #: only the reachable cones). The trim's small thrust leaves the wu2010 turn limit slack
+    #: (σ above |a| costs little), so without it a trim plan may zig-zag between nodes by
+    #: more than the body can follow in the little time left.
+    trim_cone_rad: float | None = None
 
 
 def _box(scenario: Scenario) -> Array:
@@ -325,6 +331,7 @@ class Planner:
             theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN)
             if form == "exact"
             else self.theta_cone,
+            cone_cap=self._cone_cap(k_start),
             sigma_cap=self._sigma_cap,
         )
         if form == "exact":
@@ -338,6 +345,12 @@ class Planner:
             return None
         return node_directions(np.asarray(a, dtype=float), self.threshold)
 
+    def _cone_cap(self, k_start: int) -> float | None:
+        """The trim phase's cap on the reachable cones, if this solve starts inside it."""
+        o = self.options
+        in_trim = o.trim_nodes > 0 and k_start >= self.n - o.trim_nodes
+        return o.trim_cone_rad if in_trim else None
+
     def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
         """Burning nodes further from d₀ than the body can turn by then (:func:`reach_angles`).
 
@@ -349,7 +362,9 @@ class Planner:
         norms = np.linalg.norm(a, axis=1)
         on = (norms > self.threshold) & (np.arange(len(a)) >= k_start)
         cos = (a @ d0) / np.maximum(norms, 1e-300)
-        reach = np.minimum(reach_angles(len(a), k_start, self.theta_cone), math.pi)
+        reach = np.minimum(
+            reach_angles(len(a), k_start, self.theta_cone, self._cone_cap(k_start)), math.pi
+        )
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
         # 1e-7 / (|a_k| / a_max) on small nodes
@@ -438,6 +453,10 @@ class Planner:
             chosen = _Solve(solution, None, None, None, False)
         run = _Run(start, solve_time, x0, d0, k_start, history)
         return self._finish(run, chosen)
+
+    def aim_at(self, box_fraction: float) -> None:
+        """Aim the next solves at this fraction of the terminal box (PlanOptions.box_fraction)."""
+        self.options = replace(self.options, box_fraction=float(box_fraction))
 
     def replan(
         self,

@@ -99,6 +99,9 @@ class ProgramData:
     #: Growth of the reachable cones per node, rad (default: ``theta_max``, the body turning at
     #: ω_max from the start; a slew from rest that ramps its rate up reaches less)
     theta_cone: float | None = None
+    #: Cap on the reachable cones' half-angles, rad (None: none): a re-plan inside the terminal
+    #: trim phase keeps its thrust near the axis the body has now
+    cone_cap: float | None = None
     #: (n,) caps on σ̃_k = σ_k / a_max (a terminal trim phase: a gentle final approach); None: 1
     sigma_cap: Array | None = None
 
@@ -219,7 +222,7 @@ class SocpProgram:
             self.penalty.value = data.penalty
         if self.respect_initial_attitude:
             growth = data.theta_max if data.theta_cone is None else data.theta_cone
-            half = reach_angles(self.n, data.k_start, growth)
+            half = reach_angles(self.n, data.k_start, growth, data.cone_cap)
             axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
             cone = live & constrained
             self.D0.value = np.where(cone[:, None], axes, 0.0)
@@ -227,10 +230,12 @@ class SocpProgram:
             self.W0.value = (~cone).astype(float)
 
 
-def reach_angles(n: int, k_start: int, growth: float) -> Array:
+def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) -> Array:
     """ψ_k = (k − k_start + 1) growth: how far from d₀ the body can have turned the thrust by
-    node k's interval (it turns through interval k_start, so node k_start is one step out)."""
-    return (np.arange(n) - k_start + 1.0) * growth
+    node k's interval (it turns through interval k_start, so node k_start is one step out),
+    at most ``cap`` (rad) if given."""
+    half = (np.arange(n) - k_start + 1.0) * growth
+    return half if cap is None else np.minimum(half, cap)
 
 
 def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tuple[Array, Array]:
