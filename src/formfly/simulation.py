@@ -43,7 +43,11 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
 * **margins, given up one by one**: the re-plans aim at :data:`MPC_BOX_FRACTION` of the box
   with :data:`MPC_THRUST_FRACTION` of a_max; when that is infeasible the ladder gives up the
   thrust margin, then the aim, then the slew margins; its last rung, the closest approach,
-  gives the box up and is counted as such (``replan_box_given_up``);
+  gives the box up and is counted as such (``replan_box_given_up``). In the terminal trim
+  phase the whole-box rung is replaced by an aim halfway between the tightest reachable
+  terminal error and the box's edge (a fuel-optimal plan ends on its box's edge, and there is
+  no time left to correct what carries it over), and trim re-plans stay within
+  ``trim_cone_rad`` of the body axis;
 * **thrust projected** on the actual axis, u = m max(0, a_cmdᵀ(−x_b)), none beyond
   :data:`POINTING_GATE_DEG`: a misdirected thruster spends no fuel the wrong way.
 
@@ -489,9 +493,11 @@ class MpcGuidance:
     3. the whole ω_max as well, between nodes and in the cones: the physical limits;
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
-    The first plan takes the first rung that answers among 0–3; if none does, the run is
-    refused (:class:`InfeasiblePlan`, with the diagnosis of rung 3). Later re-plans start from
-    the rung last used (a margin given up is not retried).
+    In the trim phase rung 2 is :meth:`_trim_plan` (the closest approach's error b*, then
+    the cheapest plan to (1 + b*)/2 of the box). The first plan takes the first rung that
+    answers among 0–3; if none does, the run is refused (:class:`InfeasiblePlan`, with the
+    diagnosis of rung 3). Later re-plans start from the rung last used (a margin given up is
+    not retried).
     """
 
     mode = "mpc"
