@@ -1,9 +1,10 @@
 """The dynamics model of a formation: chief orbit, RM frame motion, relative dynamics, desired
 trajectory — one object for the planner, the plant, the navigation filter and the references.
 
-The object layer over :mod:`formfly.core.orbit` and :mod:`formfly.core.dynamics` (SPEC §3–4,
-§4.1). A :class:`Formation` is built from a scenario and answers, at any times t (s since the
-scenario epoch):
+The object layer over :mod:`formfly.core.orbit` and :mod:`formfly.core.dynamics` (Wu et al.
+2010, §2; the J2 model: docs/closed_loop.md, "One dynamics model for everything"). A
+:class:`Formation` is built from a scenario and answers, at any times t (s since the scenario
+epoch):
 
 * the chief's ECI state and the motion of its RM frame (:meth:`Formation.frame`): radius R,
   the frame's rates ω = [ω_x, 0, ω_o] and their derivatives, the Earth's pole in RM;
@@ -11,13 +12,13 @@ scenario epoch):
   :meth:`Formation.jacobian`), and the same numbers tabulated for fixed-step integrators
   (:meth:`Formation.frame_table`);
 * the desired relative trajectory r_d(t), v_d(t): the natural motion of a spacecraft on the
-  deputy's *target* orbit, differenced against the chief and expressed in RM (SPEC §4).
+  deputy's *target* orbit, differenced against the chief and expressed in RM.
 
 Two force models, chosen by ``dynamics.j2``:
 
 * **two-body** (the paper's, the default): chief and target are :class:`KeplerOrbit` (closed
   form); ω_x = 0 and Eq. 1–4 hold as the paper writes them;
-* **μ + J2** (SPEC §4.1): chief and target are :class:`J2Orbit` (integrated numerically from
+* **μ + J2**: chief and target are :class:`J2Orbit` (integrated numerically from
   their osculating elements at t = 0); the RM frame is the chief's actual one, turning about x
   too, and the relative dynamics carry the differential J2 field.
 
@@ -157,7 +158,7 @@ class KeplerOrbit(_ElementsGeometry):
 
 @dataclass(frozen=True)
 class J2Orbit(_ElementsGeometry):
-    """An orbit under μ + J2, from its *osculating* classical elements at t = 0 (SPEC §4.1).
+    """An orbit under μ + J2, from its *osculating* classical elements at t = 0.
 
     Integrated by SciPy's DOP853 (rtol 1e-12, atol 1e-6 m) with dense output, forwards from
     t = 0 and extended on demand; evaluating it at many times costs one interpolation. Times
@@ -279,7 +280,7 @@ class Formation:
         return self.mu, self.j2, self.radius
 
     def chief_state(self, t: ArrayLike) -> ChiefState:
-        """The chief's ECI state, RM frame and the frame's motion at times t (SPEC §3, §4.1)."""
+        """The chief's ECI state, RM frame and the frame's motion at times t."""
         r, v = self.chief.state(t)
         a = gravity(r, *self._field())
         jerk = np.einsum("...ij,...j->...i", gravity_gradient(r, *self._field()), v)
@@ -382,7 +383,7 @@ class Formation:
 
     def desired_state(self, t: ArrayLike) -> tuple[Array, Array]:
         """Desired relative trajectory r_d(t), v_d(t) in RM: the target's natural motion
-        differenced against the chief's under the same field (SPEC §4, §4.1).
+        differenced against the chief's under the same field.
 
         Returns
         -------

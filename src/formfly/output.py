@@ -1,4 +1,4 @@
-"""Files a run leaves behind: summaries as JSON, tables as CSV (CONTRACT.md "Files")."""
+"""Files a run leaves behind: summaries as JSON, tables as CSV (the README's "Files in --out")."""
 
 from __future__ import annotations
 

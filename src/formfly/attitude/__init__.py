@@ -1,6 +1,6 @@
 """Pointing and attitude control: from planned thrust to a target attitude, and the tracker.
 
-SPEC §6 (Wu et al. 2010, §3.2).
+Wu et al. (2010), §3.2; the loop they sit in: docs/closed_loop.md.
 """
 
 from formfly.attitude.controller import ControlOutput, SlidingModeController, sliding_mode_torque

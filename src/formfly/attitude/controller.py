@@ -1,4 +1,4 @@
-"""The variable-structure (sliding-mode) attitude tracker of SPEC §6 (Wu et al. 2010, Eq. 47–50;
+"""The variable-structure (sliding-mode) attitude tracker (Wu et al. 2010, §3.2, Eq. 47–50;
 Crassidis, Vadali & Markley, J. Guid. Control Dyn. 23(3), 2000, 564–572).
 
     s = (ω − ω_e) + k sgn(δq4) δq
@@ -8,7 +8,7 @@ so that ṡ = −G Θ: s reaches its boundary layer and, on it, δq decays as ex
 
 formfly keeps attitudes relative to the *rotating* RM frame. The error quaternion δq̄ = q̄ ⊗ q̄_e⁻¹
 is the same whichever frame both are referred to, but its kinematics must then use rates
-relative to that frame (SPEC §6):
+relative to that frame:
 
     δq̇ = ½ [ Ξᵀ(q̄_e) Ξ(q̄) ω̃ − Ξᵀ(q̄) Ξ(q̄_e) ω̃_e ],   ω̃ = ω − M(q̄) ẑ ω_o,  ω̃_e = ω_e − M(q̄_e) ẑ ω_o.
 

@@ -1,10 +1,11 @@
 """Thrust pointing: from planned thrust directions to a smooth target attitude q̄_e(t), ω_e, ω̇_e.
 
-SPEC §6–7. The thruster fires along body −x, so the target attitude is any attitude whose −x_b
-axis lies along the planned thrust direction; the roll about that axis is free and is chosen so
-that every slew is the *smallest* rotation from the previous target (rotation about d_prev × d).
+Wu et al. (2010), §3.2; docs/closed_loop.md. The thruster fires along body −x, so the target
+attitude is any attitude whose −x_b axis lies along the planned thrust direction; the roll about
+that axis is free and is chosen so that every slew is the *smallest* rotation from the previous
+target (rotation about d_prev × d).
 
-Time profile (the lessons of SPEC §7):
+Time profile (what the closed loop measured, docs/closed_loop.md):
 
 * a zero-order-hold thrust jumps direction at a node, which no body of finite rate follows, so
   each turn between two burning nodes is *centred on its node*: node k's direction is held at the
