@@ -549,7 +549,8 @@ class MpcGuidance:
         self.active: Plan | None = None
         self.gate = math.cos(math.radians(POINTING_GATE_DEG))
         self.trim_gate = math.cos(math.radians(TRIM_GATE_DEG))
-        self.t_trim = (g.N - MPC_TRIM["trim_nodes"]) * g.Ts_s  #: start of the trim phase, s
+        self.trim_node = g.N - MPC_TRIM["trim_nodes"]  #: first node of the trim phase
+        self.t_trim = self.trim_node * g.Ts_s  #: start of the trim phase, s
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
         self.u_max_mps2 = g.a_max_mps2
         self.counts: dict[str, Any] = {
@@ -612,10 +613,12 @@ class MpcGuidance:
 
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
-        rungs = [(r, p.replan) for r, p in enumerate(self.ladder)][self.rung :]
-        if node * self.ladder[0].grid.Ts >= self.t_trim - 1e-9 and self.rung <= 2:
-            rungs = [r for r in rungs if r[0] < 2] + [(2, self._trim_plan)] + rungs[-2:]
-        return rungs
+        trim = node >= self.trim_node
+        return [
+            (r, self._trim_plan if trim and r == 2 else p.replan)
+            for r, p in enumerate(self.ladder)
+            if r >= self.rung
+        ]
 
     def _trim_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
         """Trim phase, the margins' aim out of reach: aim halfway between the tightest
