@@ -79,6 +79,35 @@ def test_trapezoid_is_a_rest_to_rest_turn(ramp):
     assert np.allclose(np.gradient(ds, tau)[inner][2:-2], dds[inner][2:-2], atol=5e-2 / ramp)
 
 
+@pytest.mark.parametrize(("slew_deg", "turn_deg"), [(10.0, 1.0), (10.0, 0.5), (15.0, 2.0)])
+def test_a_burn_after_a_slew_from_rest_starts_its_turn_from_rest(slew_deg, turn_deg):
+    """The target slews from rest to a burn's first direction, then turns with the burn: the
+    turn starts from rest (no step in rate for the tracker to overshoot; the first release
+    stepped to the turn's rate at once, and the body peaked over ω_max), and no target rate
+    exceeds the slew limit."""
+    from formfly.attitude import PointingSchedule, align_minus_x
+
+    formation = formfly.Formation.from_scenario(formfly.load_scenario("wu2010"))
+    Ts, n = 5.0, 12
+    angles = np.radians(slew_deg + turn_deg * np.arange(n))
+    a = 1e-3 * np.c_[np.cos(angles), np.sin(angles), np.zeros(n)]
+    a[0] = 0.0  # a coast, then a burn turning by turn_deg per node
+    q0 = align_minus_x(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    slew = math.radians(0.7)
+    schedule = PointingSchedule(np.arange(n + 1) * Ts, a, "zoh", 5e-5, q0, 0.0, formation, slew)
+    t = np.arange(0.0, 40.0, 0.01)
+    rate = np.array([np.linalg.norm(schedule.at(ti).rate_rm) for ti in t])
+    assert rate.max() <= slew * (1.0 + 1e-9)
+    # the slew from rest ends at rest, where the rate (past its first peak) starts to rise
+    rise = int(np.argmax(rate > 0.5 * slew))
+    fall = rise + int(np.argmax(np.diff(rate[rise:]) < 0.0))  # the ramp down
+    end = fall + int(np.argmax(np.diff(rate[fall:]) > 0.0))
+    assert rise > 0 and end > fall > rise and t[end] < 30.0 and rate[end] < 0.02 * slew
+    # 0.01 s later the burn's turn is under way but still near rest (the step to its rate the
+    # first release made is 86–100 % of the slew limit in these cases)
+    assert 0.0 < rate[end + 1] < 0.02 * slew
+
+
 def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
     """One attitude step of the plant: a 2 % weak thruster delivers 98 % of the commanded Δv;
     differential drag is C (a_D,deputy − a_D,chief), and zero for equal B at the chief."""

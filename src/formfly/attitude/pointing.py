@@ -235,6 +235,7 @@ class PointingSchedule:
         self._starts: list[float] = []
         self._q = np.asarray(q_start, dtype=float) / np.linalg.norm(q_start)
         self._t = float(t_start)
+        self._at_rest = self._rate_start is None  #: the target's rate at self._t is zero
 
     def _build_until(self, t: float) -> None:
         """Turn keys into segments until the segments cover time t (or the keys run out)."""
@@ -250,7 +251,10 @@ class PointingSchedule:
             first = not self._segments and self._rate_start is not None and angle > 1e-12
             rate0 = float(self._rate_start @ axis) if first else 0.0
             m1 = 1.0 if continues else 0.0
-            linear = continues and not first
+            # a continued turn is flown at constant rate, unless the target is at rest (a slew
+            # to the burn's first direction just ended): then it starts from rest (m0 = 0)
+            # instead of stepping to the turn's rate, a step the tracker overshoots
+            linear = continues and not first and not self._at_rest
             # a slew from rest to rest (no rate under way, none handed over) is a trapezoid:
             # RAMP_S up to the peak rate, constant, RAMP_S down; it reaches the angle φ at peak
             # rate ω in φ/ω + RAMP_S (a smoothstep would take 1.5 φ/ω)
@@ -261,7 +265,7 @@ class PointingSchedule:
                     fastest = t0 + angle / self._slew_rate_max + RAMP_S
                 else:
                     # the profile peaks at hermite_peak × its mean rate (linear 1)
-                    m0 = float(np.clip(rate0 * dur / angle, 0.0, 1.5)) if first else m1
+                    m0 = float(np.clip(rate0 * dur / angle, 0.0, 1.5)) if first else 0.0
                     peak = 1.0 if linear else hermite_peak(m0, m1)
                     fastest = t0 + peak * angle / self._slew_rate_max
                 # a slew from rest or across a coast is flown early (but never in less than
@@ -275,6 +279,7 @@ class PointingSchedule:
                 ramp = min(RAMP_S / (t_key - t0), 0.5) if trapezoid else 0.0
                 self._segments.append(_Segment(t0, t_key, q, axis, angle, linear, m0, m1, ramp))
                 self._starts.append(t0)
+                self._at_rest = m1 == 0.0
             # else: no time to turn, a step in the target that the controller will see
             self._q, self._t = rotated(q, axis, angle), t_key
 
