@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formfly import Formation
+from formfly import Formation, load_scenario
 from formfly.attitude import PointingSchedule, SlidingModeController, align_minus_x
 from formfly.attitude.pointing import TargetState
 from formfly.cli import main
@@ -302,3 +302,35 @@ def test_run_exit_status_tells_a_miss_and_an_infeasible_plan(tmp_path, capsys):
     assert status == 3
     assert "no feasible plan for N = 60" in err and "shortest feasible horizon" in err
     assert json.loads(out)["landed"] is False
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_run_refuses_a_plan_that_exists_only_without_the_loops_margins(tmp_path, capsys, seed):
+    """N = 150 from a random attitude: the fuel-optimal plan exists at the physical limits
+    (checked with the planner alone) but not with the loop's thrust, rate and aim margins;
+    flown, such plans missed the box by metres, so the run refuses them before flying (exit 3),
+    names the margins and gives the shortest horizon that has room for them, which does."""
+    from formfly.guidance import plan
+    from formfly.simulation import MpcGuidance
+    from formfly.studies import random_attitude
+
+    q0 = random_attitude(seed).tolist()
+    scn = load_scenario("wu2010", {"guidance.N": 150, "deputy.q0": q0})
+    at_limits = plan(scn, respect_initial_attitude=True)
+    assert at_limits.status == "optimal" and at_limits.a is not None
+    args = ["run", "--set", "guidance.N=150", "--set", f"deputy.q0={q0}", "--json"]
+    status = main([*args, "--out", str(tmp_path / "margins")])
+    out, err = capsys.readouterr()
+    assert status == 3
+    assert err.startswith("formfly: infeasible: a plan exists only without the closed loop's")
+    s = json.loads(out)
+    assert s["landed"] is False and s["status"] == "infeasible"
+    n_min = int(err.split("shortest feasible horizon at Ts = 5 s: N = ")[1].split()[0])
+    assert 150 < n_min <= 200
+    # the horizon it names has a first plan with every margin, and the one before it none
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    axis = body_minus_x_axis(scn.deputy.q0)
+    for n, feasible in ((n_min, True), (n_min - 1, False)):
+        longer = scn.with_overrides({"guidance.N": n})
+        mpc = MpcGuidance(longer, Formation.from_scenario(longer), frame_rate_max=1.2e-3)
+        assert (mpc.ladder[0].plan(x0, axis).a is not None) == feasible

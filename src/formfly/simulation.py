@@ -40,6 +40,9 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
   :data:`PLAN_RATE_FRACTION` ω_max Ts; a re-plan in the middle of a burn continues the turn
   already under way (:class:`~formfly.attitude.PointingSchedule` ``continue_turn``) instead of
   restarting it from rest, which had made the body turn at two thirds of the planned rate;
+* **the first plan keeps every margin**: a scenario whose plan exists only without them is
+  refused before flying (exit 3), with the horizon that has room for them (flown, such plans
+  missed the box: their execution errors had no authority left to be corrected with);
 * **margins, given up one by one**: the re-plans aim at :data:`MPC_BOX_FRACTION` of the box
   with :data:`MPC_THRUST_FRACTION` of a_max; when that is infeasible the ladder gives up the
   thrust margin, then the aim, then the slew margins; its last rung, the closest approach,
@@ -60,7 +63,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -494,9 +497,10 @@ class MpcGuidance:
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
     In the trim phase rung 2 is :meth:`_trim_plan` (the closest approach's error b*, then
-    the cheapest plan to (1 + b*)/2 of the box). The first plan takes the first rung that
-    answers among 0–3; if none does, the run is refused (:class:`InfeasiblePlan`, with the
-    diagnosis of rung 3). Later re-plans start from the rung last used (a margin given up is
+    the cheapest plan to (1 + b*)/2 of the box). The first plan must be rung 0's: a run whose
+    plan exists only without the margins (rungs 1–3) or not at all is refused before flying
+    (:class:`InfeasiblePlan`, with a diagnosis: rung 0's with the margins named, or rung 3's).
+    Later re-plans start from the rung last used (a margin given up is
     not retried).
     """
 
@@ -563,13 +567,46 @@ class MpcGuidance:
         }
 
     def first_plan(self, x0: Array, axis: Array) -> Plan:
-        for rung in range(len(self.ladder) - 1):
-            plan = self.ladder[rung].plan(x0, axis)
-            if plan.a is not None:
-                self.rung, self.active = rung, plan
-                self._count_rung(rung)
-                return plan
-        raise InfeasiblePlan(plan)
+        """The first plan, with all of rung 0's margins, or the run is refused.
+
+        A plan that exists only without them (rungs 1–3: the whole a_max, the whole box, the
+        whole ω_max) leaves the loop nothing to correct its execution errors with: flown, such
+        plans missed the box (docs/closed_loop.md). The refusal says which it is.
+        """
+        plan = self.ladder[0].plan(x0, axis)
+        if plan.a is not None:
+            self.rung, self.active = 0, plan
+            return plan
+        raise InfeasiblePlan(self._refusal(plan, x0, axis))
+
+    def _refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
+        """The refused first plan, its message saying why: no plan at the physical limits
+        (rung 3's diagnosis), or one only there (rung 0's diagnosis with its margins named)."""
+        limits = self.ladder[3].plan(x0, axis)
+        if limits.a is None:
+            return limits
+        g = self.ladder[0].scenario.guidance
+        diagnosis = Planner(
+            self.ladder[0].scenario,
+            options=replace(self.ladder[0].options, diagnose=True, suggest_horizon=True),
+            respect_initial_attitude=True,
+            hold="zoh",
+            formation=self.ladder[0].formation,
+        ).plan(x0, axis)
+        why = " ".join((diagnosis.message or diagnosis.status).split())
+        message = (
+            "a plan exists only without the closed loop's margins, which keep "
+            f"{1 - MPC_THRUST_FRACTION:.0%} of a_max and {1 - PLAN_RATE_FRACTION:.0%} of ω_max "
+            f"in reserve and aim at {MPC_BOX_FRACTION:.0%} of the box to correct execution "
+            f"errors (planned with a_max = {g.a_max_mps2:.4g} m/s², ω_max = "
+            f"{math.degrees(g.omega_max_rad_s):.3g} deg/s): {why}"
+        )
+        return replace(
+            plan,
+            status="infeasible",
+            message=message,
+            summary={**plan.summary, "status": "infeasible", "message": message},
+        )
 
     def _count_rung(self, rung: int) -> None:
         if rung:
