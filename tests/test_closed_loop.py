@@ -334,3 +334,7 @@ def test_run_refuses_a_plan_that_exists_only_without_the_loops_margins(tmp_path,
         longer = scn.with_overrides({"guidance.N": n})
         mpc = MpcGuidance(longer, Formation.from_scenario(longer), frame_rate_max=1.2e-3)
         assert (mpc.ladder[0].plan(x0, axis).a is not None) == feasible
+    # guidance.require_margins = false flies it from the first rung that answers
+    anyway = scn.with_overrides({"guidance.require_margins": False})
+    mpc = MpcGuidance(anyway, Formation.from_scenario(anyway), frame_rate_max=1.2e-3)
+    assert mpc.first_plan(x0, axis).a is not None and mpc.rung >= 1

@@ -156,6 +156,7 @@ class _Guidance(BaseModel):
     control_hold: Literal["zoh", "foh"] = "zoh"
     respect_initial_attitude: bool = False
     mode: Literal["mpc", "open-loop"] = "mpc"
+    require_margins: bool = True
 
 
 class _Attitude(BaseModel):
@@ -320,6 +321,9 @@ class GuidanceSpec:
     respect_initial_attitude: bool = False
     #: Closed loop: ``mpc`` (re-plan every Ts) or ``open-loop`` (fly the initial plan).
     mode: str = "mpc"
+    #: ``mpc``: refuse (exit 3) a first plan that exists only without the loop's margins;
+    #: false flies it anyway, on the first rung of the ladder that answers.
+    require_margins: bool = True
 
     @property
     def t_f_s(self) -> float:
@@ -556,6 +560,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             control_hold=g.control_hold,
             respect_initial_attitude=g.respect_initial_attitude,
             mode=g.mode,
+            require_margins=g.require_margins,
         ),
         attitude=AttitudeSpec(
             k=att.k,

@@ -547,6 +547,7 @@ class MpcGuidance:
         self.trim_closest = planner(full_thrust, cones, objective="miss", **MPC_TRIM)
         self.trim_aim = planner(full_thrust, cones, **MPC_TRIM)
         self.rung = 0
+        self.require_margins = g.require_margins
         self.box = self.ladder[0].box
         self.desired_N = self.ladder[0].desired[-1]
         self.N = g.N
@@ -571,12 +572,21 @@ class MpcGuidance:
 
         A plan that exists only without them (rungs 1–3: the whole a_max, the whole box, the
         whole ω_max) leaves the loop nothing to correct its execution errors with: flown, such
-        plans missed the box (docs/closed_loop.md). The refusal says which it is.
+        plans mostly missed the box (docs/closed_loop.md). The refusal says which it is.
+        ``guidance.require_margins = false`` flies the first rung among 0–3 that answers.
         """
         plan = self.ladder[0].plan(x0, axis)
         if plan.a is not None:
             self.rung, self.active = 0, plan
             return plan
+        if not self.require_margins:  # flown anyway, on the first rung that answers
+            for rung in range(1, len(self.ladder) - 1):
+                plan = self.ladder[rung].plan(x0, axis)
+                if plan.a is not None:
+                    self.rung, self.active = rung, plan
+                    self._count_rung(rung)
+                    return plan
+            raise InfeasiblePlan(plan)
         raise InfeasiblePlan(self._refusal(plan, x0, axis))
 
     def _refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
