@@ -42,7 +42,8 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
   restarting it from rest, which had made the body turn at two thirds of the planned rate;
 * **the first plan keeps every margin**: a scenario whose plan exists only without them is
   refused before flying (exit 3), with the horizon that has room for them (flown, such plans
-  missed the box: their execution errors had no authority left to be corrected with);
+  mostly missed the box: their execution errors had no authority left to be corrected with;
+  ``guidance.require_margins = false`` flies them anyway);
 * **margins, given up one by one**: the re-plans aim at :data:`MPC_BOX_FRACTION` of the box
   with :data:`MPC_THRUST_FRACTION` of a_max; when that is infeasible the ladder gives up the
   thrust margin, then the aim, then the slew margins; its last rung, the closest approach,
