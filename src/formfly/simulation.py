@@ -495,7 +495,7 @@ class MpcGuidance:
     1. the same with the whole a_max;
     2. the whole box as well;
     3. the whole ω_max as well between nodes: the physical limits (its reachable cones still
-       grow at PLAN_RATE_FRACTION ω_max, the rate the pointing can follow from rest);
+       grow at PLAN_RATE_FRACTION ω_max, below the pointing's rate, for a slew's ramps);
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
     In the trim phase rung 2 is :meth:`_trim_plan` (the closest approach's error b*, then
