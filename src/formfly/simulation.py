@@ -577,26 +577,22 @@ class MpcGuidance:
         plans mostly missed the box (docs/closed_loop.md). The refusal says which it is.
         ``guidance.require_margins = false`` flies the first rung among 0–3 that answers.
         """
-        plan = self.ladder[0].plan(x0, axis)
-        if plan.a is not None:
-            self.rung, self.active = 0, plan
+        for rung in range(len(self.ladder) - 1):
+            plan = self.ladder[rung].plan(x0, axis)
+            if rung == 0:
+                margins = plan  # rung 0's answer, kept for the refusal's diagnosis
+            if plan.a is None:
+                continue
+            if rung and self.require_margins:
+                raise InfeasiblePlan(self._margin_refusal(margins, x0, axis))
+            self.rung, self.active = rung, plan
+            self._count_rung(rung)
             return plan
-        if not self.require_margins:  # flown anyway, on the first rung that answers
-            for rung in range(1, len(self.ladder) - 1):
-                plan = self.ladder[rung].plan(x0, axis)
-                if plan.a is not None:
-                    self.rung, self.active = rung, plan
-                    self._count_rung(rung)
-                    return plan
-            raise InfeasiblePlan(plan)
-        raise InfeasiblePlan(self._refusal(plan, x0, axis))
+        raise InfeasiblePlan(plan)  # rung 3's: no plan within the physical limits, diagnosed
 
-    def _refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
-        """The refused first plan, its message saying why: no plan at the physical limits
-        (rung 3's diagnosis), or one only there (rung 0's diagnosis with its margins named)."""
-        limits = self.ladder[3].plan(x0, axis)
-        if limits.a is None:
-            return limits
+    def _margin_refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
+        """Rung 0's infeasible plan, its message saying that a plan exists only without the
+        margins, with rung 0's diagnosis (binding limit, shortest horizon with them)."""
         g = self.ladder[0].scenario.guidance
         diagnosis = Planner(
             self.ladder[0].scenario,
