@@ -35,7 +35,7 @@ META = "campaign.json"
 
 
 def flatten(row: dict[str, Any]) -> dict[str, Any]:
-    """Vectors as ``key_0, key_1, …`` (CONTRACT "Files"); nested dicts dropped."""
+    """Vectors as ``key_0, key_1, …`` (the README's CSV files); nested dicts dropped."""
     out: dict[str, Any] = {}
     for key, value in row.items():
         if isinstance(value, list | tuple):

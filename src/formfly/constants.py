@@ -1,4 +1,4 @@
-"""Physical constants used throughout formfly (SPEC §2), SI units."""
+"""Physical constants used throughout formfly, in SI units."""
 
 #: Earth's gravitational parameter, m³/s², the paper's 3.986e5 km³/s² (Wu et al. 2010, §4).
 MU_EARTH = 3.986e14

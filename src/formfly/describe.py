@@ -1,6 +1,6 @@
 """The ``describe`` summary: a scenario's orbits, the desired relative state and the initial error.
 
-CONTRACT.md, "Describe summary".
+What ``formfly describe --json`` prints; :func:`describe` lists its keys.
 """
 
 from __future__ import annotations

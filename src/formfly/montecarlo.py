@@ -177,7 +177,7 @@ def miss_split(rows: list[dict[str, Any]], guidance: Any) -> dict[str, int]:
 
 
 def summarize(rows: list[dict[str, Any]], scenario: Scenario, seed: int) -> dict[str, Any]:
-    """CONTRACT's Monte Carlo summary for the first mode, and ``by_mode`` for all of them."""
+    """The Monte Carlo summary (docs/montecarlo.md) for the first mode; ``by_mode`` for all."""
     g = scenario.guidance
 
     def stats(sel: list[dict[str, Any]]) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Scenarios: the TOML format of CONTRACT.md, loading, ``--set`` overrides and validation.
+"""Scenarios: the TOML format (README, "Scenario files"), loading, ``--set``, validation.
 
 A scenario file carries its units in its key names (``a_km``, ``i_deg``, …); loading validates
 every value and converts it to SI (m, s, kg, rad) in the frozen dataclasses below, which is what
@@ -10,7 +10,7 @@ Every problem is raised as :class:`ScenarioError`, which names the key and the o
 
 Defaults: ``[chief]``, ``[target]`` and the deputy's initial relative state (``r0_m``,
 ``v0_mps``) define a problem and are required; every other key defaults to the paper's value
-(Wu et al. 2010, §4; SPEC §8).
+(Wu et al. 2010, §4).
 """
 
 from __future__ import annotations
@@ -305,7 +305,7 @@ class DeputySpec:
 
 @dataclass(frozen=True)
 class GuidanceSpec:
-    """Planner settings (SPEC §5): thrust and rate bounds, grid, terminal box. SI units."""
+    """Planner settings (README, "The plan"): thrust, rate bounds, grid, terminal box. SI."""
 
     a_max_mps2: float
     omega_max_rad_s: float
@@ -333,7 +333,7 @@ class GuidanceSpec:
 
 @dataclass(frozen=True)
 class AttitudeSpec:
-    """Variable-structure controller gains (SPEC §6): k, G (3×3), ε (3), period T (s)."""
+    """Sliding-mode tracker gains (Wu et al. 2010, Eq. 47–50): k, G (3×3), ε (3), period T, s."""
 
     k: float
     G: Array

@@ -1,4 +1,4 @@
-"""Quaternion attitude algebra, scalar-last, exactly as SPEC §2 and Wu et al. (2010) Eq. 5–10.
+"""Quaternion attitude algebra, scalar-last, exactly as Wu et al. (2010) Eq. 5–10.
 
 Conventions (Shuster, "A survey of attitude representations", J. Astronaut. Sci. 41(4), 1993):
 
@@ -116,7 +116,7 @@ def omega_matrix(w: ArrayLike) -> Array:
 
 
 def quat_product(p: ArrayLike, q: ArrayLike) -> Array:
-    """Quaternion product p̄ ⊗ q̄ = [p4 q + q4 p − p × q; p4 q4 − pᵀq] (SPEC §2).
+    """Quaternion product p̄ ⊗ q̄ = [p4 q + q4 p − p × q; p4 q4 − pᵀq].
 
     Chosen so that M(p̄ ⊗ q̄) = M(p̄) M(q̄): the rotation q̄ first, then p̄.
 
@@ -159,7 +159,7 @@ def quat_normalize(q: ArrayLike) -> Array:
 
 
 def error_quaternion(q: ArrayLike, q_target: ArrayLike) -> Array:
-    """Error quaternion δq̄ = q̄ ⊗ q̄_e⁻¹ (Wu et al. 2010, Eq. 47; SPEC §2).
+    """Error quaternion δq̄ = q̄ ⊗ q̄_e⁻¹ (Wu et al. 2010, Eq. 47).
 
     Its vector part equals Ξᵀ(q̄_e) q̄ and its scalar part q̄ᵀ q̄_e.
 

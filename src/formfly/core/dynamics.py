@@ -1,11 +1,11 @@
 """Equations of motion on plain arrays: relative translation, attitude, and the coupled model.
 
-Wu et al. (2010) Eq. 1–11; SPEC §4. The chief enters only through its radius R and the motion
+Wu et al. (2010) Eq. 1–11. The chief enters only through its radius R and the motion
 of its RM frame at the current time: the rate ω_o about RM z and its derivative ω̇_o (for a
 Keplerian chief, :func:`formfly.core.orbit.radial_state`), and — for a chief perturbed by J2
-(SPEC §4.1) — the rate ω_x about RM x, its derivative, and the Earth's pole in RM components
-(:func:`formfly.core.orbit.rm_frame_motion`). One set of equations serves both: the Keplerian
-case is ω_x = 0 and no J2.
+(docs/closed_loop.md) — the rate ω_x about RM x, its derivative, and the Earth's pole in RM
+components (:func:`formfly.core.orbit.rm_frame_motion`). One set of equations serves both: the
+Keplerian case is ω_x = 0 and no J2.
 
 States
 ------
@@ -47,7 +47,7 @@ def relative_gravity_terms(
 
     For a Keplerian chief (the paper's model, ``omega_x = 0``, ``j2 = 0``)
     Q = [μ(R+x)/ρ³ − μ/R² − x ω_o² − y ω̇_o,  μy/ρ³ − y ω_o² + x ω̇_o,  μz/ρ³], ρ = |[R + x, y, z]|.
-    In general (SPEC §4.1: a J2 chief, whose RM frame also turns about its x axis)
+    In general (a J2 chief, whose RM frame also turns about its x axis)
     −Q = Δg(r) − ω̇ × r − ω × (ω × r), with ω = [ω_x, 0, ω_o] the RM frame's inertial rate in RM
     components (its y component is zero for any chief: ŷ stays in the orbit plane), ω̇ its rate,
     and Δg = g(R x̂ + r) − g(R x̂) the differential gravity (point mass, plus J2 when ``j2`` ≠ 0
@@ -114,7 +114,7 @@ def relative_rhs(
 
     For a Keplerian chief ω × ṙ = C ṙ = ω_o [−ẏ, ẋ, 0]. The keywords of
     :func:`relative_gravity_terms` (``omega_x``, ``omega_x_dot``, ``j2``, ``radius``, ``pole``)
-    describe a perturbed chief's frame and the J2 field (SPEC §4.1).
+    describe a perturbed chief's frame and the J2 field (docs/closed_loop.md).
 
     Parameters
     ----------
@@ -292,7 +292,7 @@ def j2_acceleration(
     radius: float,
     pole: ArrayLike | None = None,
 ) -> Array:
-    """Acceleration of the Earth's J2 zonal harmonic at position r, m/s² (SPEC §4.1).
+    """Acceleration of the Earth's J2 zonal harmonic at position r, m/s² (docs/closed_loop.md).
 
     a = −(3/2) J2 μ R²/|r|⁵ [(1 − 5Z²/|r|²) r + 2 Z k̂], Z = r · k̂, k̂ the Earth's pole; in ECI
     (k̂ = ẑ, the default) this is [x(1 − 5z²/|r|²), y(1 − 5z²/|r|²), z(3 − 5z²/|r|²)] (Vallado

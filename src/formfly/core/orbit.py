@@ -1,6 +1,6 @@
 """Two-body orbit geometry on plain arrays: elements ↔ ECI state, Kepler propagation, RM frame.
 
-SPEC §3–4; Wu et al. (2010) §2. Textbook reference for the element conversions and Kepler's
+Wu et al. (2010) §2. Textbook reference for the element conversions and Kepler's
 equation: Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed. (2013),
 Algorithms 2 (KepEqtnE), 9 (RV2COE) and 10 (COE2RV); Curtis, *Orbital Mechanics for
 Engineering Students*, §2 and §4 for the RM (Hill) frame.
@@ -217,7 +217,7 @@ def kepler_propagate(
 def radial_state(
     mu: float, a: float, e: float, mean_anomaly0: float, t: ArrayLike
 ) -> tuple[Array, Array, Array, Array]:
-    """Chief radius and orbit rate at times t (SPEC §3), from the true anomaly alone.
+    """Chief radius and orbit rate at times t, from the true anomaly alone.
 
     R = p / (1 + e cos ν), Ṙ = √(μ/p) e sin ν, ω_o = θ̇ = h / R², ω̇_o = −2 Ṙ ω_o / R.
 
@@ -236,7 +236,7 @@ def radial_state(
 
 
 def rm_matrix(r: ArrayLike, v: ArrayLike) -> Array:
-    """Direction-cosine matrix C_RM←ECI of the chief's RM (Hill) frame (SPEC §2).
+    """Direction-cosine matrix C_RM←ECI of the chief's RM (Hill) frame (README, "Conventions").
 
     Rows: x̂ = R/|R| (radial out), ŷ = ẑ × x̂, ẑ = h/|h| (orbit normal).
 
@@ -272,7 +272,7 @@ def orbit_rate(r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
 def rm_frame_motion(
     r: ArrayLike, v: ArrayLike, a: ArrayLike, jerk: ArrayLike
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
-    """Motion of the chief's RM frame for any chief acceleration (SPEC §4.1).
+    """Motion of the chief's RM frame for any chief acceleration (docs/closed_loop.md).
 
     The frame x̂ = r/R, ẑ = h/|h| turns at ω = [ω_x, 0, ω_z] (RM components) with
     ω_z = |h|/R² and ω_x = R (a · ẑ)/|h|: a Keplerian chief (a ∥ r) has ω_x = 0 and
@@ -332,11 +332,11 @@ def eci_to_rm(
     v: ArrayLike,
     a_chief: ArrayLike | None = None,
 ) -> tuple[Array, Array]:
-    """Relative state of a deputy in the chief's RM frame (SPEC §4, desired trajectory).
+    """Relative state of a deputy in the chief's RM frame (the desired trajectory's, among others).
 
     ρ = C (r − r_c), ρ̇ = C (v − v_c) − ω^RM × ρ, ω^RM = [ω_x, 0, ω_o]: the velocity is the
     derivative seen in the rotating frame. ω_x = R (a_c · ẑ)/|h| is zero for a Keplerian chief
-    (no ``a_chief``); pass the chief's acceleration for a perturbed one (SPEC §4.1).
+    (no ``a_chief``); pass the chief's acceleration for a perturbed one.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Measures of a thrust sequence: fuel and include angles (SPEC §5; Wu et al. 2010, Eq. 21).
+"""Measures of a thrust sequence: fuel and include angles (Wu et al. 2010, Eq. 21).
 
 Pure functions on node thrust accelerations a_k (m/s², shape (n, 3)).
 """
@@ -23,7 +23,7 @@ def node_weights(n: int, hold: str) -> Array:
 
 
 def delta_v(a: ArrayLike, dt: float, hold: str = "zoh") -> float:
-    """Δv = Σ_k w_k |a_k| Δt, m/s: the fuel the node thrusts command (SPEC §5)."""
+    """Δv = Σ_k w_k |a_k| Δt, m/s: the fuel the node thrusts command (Wu et al. 2010, Eq. 46)."""
     a = np.asarray(a, dtype=float)
     return float(node_weights(len(a), hold) @ np.linalg.norm(a, axis=1) * dt)
 

@@ -1,6 +1,6 @@
 """Exact discretization of the linearized relative dynamics along a reference, and its condensing.
 
-SPEC §5 item 4. The paper writes the dynamics as Ẋ = Φ(X) + B a (Wu et al. 2010, Eq. 44) and
+The paper writes the dynamics as Ẋ = Φ(X) + B a (Wu et al. 2010, Eq. 44) and
 says only that they "can be easily converted into discrete form". A convex program needs linear
 dynamics, so formfly linearizes the nonlinear relative dynamics (Eq. 1–4) about a reference
 trajectory x̄(t) flown with a reference thrust ā(t):
@@ -25,7 +25,7 @@ generation", IEEE Control Systems 42(5), 2022, §"Discretization". The reference
 single-shooting push of ā through the nonlinear dynamics (:func:`push`) with the same RK4 steps,
 so it is dynamically feasible and the discrete model has no defect terms.
 
-Only the terminal state is constrained (SPEC §5), so the program is *condensed*: the terminal
+Only the terminal state is constrained (Eq. 19–20), so the program is *condensed*: the terminal
 state is an affine map of the node thrusts, x_N = x̄_N + Ψ₀ δx₀ + Σ_k G_k δa_k, with Ψ_k the
 transition from t_k to t_N (:func:`condense`).
 

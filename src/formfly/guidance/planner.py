@@ -1,4 +1,4 @@
-"""The fuel-optimal relative-orbit plan (SPEC §5; Wu et al. 2010 §3.1), consistent with the
+"""The fuel-optimal relative-orbit plan (Wu et al. 2010 §3.1), consistent with the
 nonlinear dynamics.
 
 :class:`Planner` (and the one-call :func:`plan`) runs successive linearization: linearize the
@@ -52,7 +52,8 @@ from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
 
-#: A node is "on" (burning) when |a_k| exceeds this fraction of a_max (SPEC §5 threshold).
+#: A node is "on" (burning) when |a_k| exceeds this fraction of a_max (the plan summary's
+#: ``include_angle_threshold_mps2``).
 THRUST_ON_FRACTION = 1e-3
 #: The exact formulation aims this fraction inside the include-angle limit, so that solver
 #: tolerance on its bilinear constraint (≈1e-8 / sin θ rad) cannot count as a violation.
@@ -91,7 +92,7 @@ class Plan:
     hold : str
         ``zoh`` or ``foh``.
     summary : dict
-        The plan summary of CONTRACT.md (and more).
+        The plan summary (README, "The plan": files in ``--out``).
     message : str
         For an infeasible plan: which limit binds and the shortest feasible horizon.
     """
@@ -131,7 +132,7 @@ class Plan:
         return np.where(inside[..., None], out, 0.0)
 
     def node_table(self) -> Array:
-        """Rows k = 0 … N of CONTRACT's ``plan.csv``: t, x, v, a_k (as the hold applies it), σ_k."""
+        """Rows k = 0 … N of ``plan.csv``: t, x, v, a_k (as the hold applies it), σ_k."""
         n_nodes = len(self.t)
         a = np.zeros((n_nodes, 3))
         sigma = np.zeros(n_nodes)
@@ -148,7 +149,7 @@ def measure(
     scenario: Scenario,
     hold: str,
 ) -> dict[str, Any]:
-    """The plan summary's measured quantities (SPEC §5; CONTRACT plan summary)."""
+    """The plan summary's measured quantities (README, "The plan")."""
     g = scenario.guidance
     dt = g.Ts_s
     threshold = THRUST_ON_FRACTION * g.a_max_mps2

@@ -1,4 +1,4 @@
-"""The fuel-optimal second-order cone program of SPEC §5, built once and re-solved with new data.
+"""The fuel-optimal second-order cone program (Wu et al. 2010, §3.1), built once, re-solved.
 
 Formulation, scaling and solver choice are separate steps:
 
