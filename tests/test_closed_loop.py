@@ -270,8 +270,12 @@ def test_schedule_is_continuous(paper_schedule, frac):
         {"guidance.a_max_mps2": 0.005},  # short burns, long coasts, large turns between them
         {"attitude_seed": 104},  # random initial attitudes: the first burn far from −x_b
         {"attitude_seed": 117},
+        # near the shortest horizon, a burn planned after a coast too short for the body to
+        # turn through: these lost every rung at once before the reach trigger
+        {"guidance.N": 155, "attitude_seed": 19},
+        {"guidance.N": 160, "attitude_seed": 8},
     ],
-    ids=["N150", "amax5", "q104", "q117"],
+    ids=["N150", "amax5", "q104", "q117", "N155-q19", "N160-q8"],
 )
 def test_mpc_lands_off_the_paper_numbers(paper, overrides):
     """Perfect navigation, no dispersion: scenarios the first release missed by metres (and
@@ -281,7 +285,7 @@ def test_mpc_lands_off_the_paper_numbers(paper, overrides):
 
     overrides = dict(overrides)
     if "attitude_seed" in overrides:
-        overrides = {"deputy.q0": random_attitude(overrides.pop("attitude_seed")).tolist()}
+        overrides["deputy.q0"] = random_attitude(overrides.pop("attitude_seed")).tolist()
     run = simulate(paper.with_overrides(overrides))
     s = run.summary
     assert s["landed"], s["notes"]

@@ -169,6 +169,28 @@ def test_mpc_keeps_a_plan_that_still_lands(paper):
     assert new is not None and mpc.counts["replans"] == 1 and new.summary["k_start"] == k + 1
 
 
+def test_mpc_replans_a_plan_whose_burns_the_body_cannot_reach(paper):
+    """The reach trigger: on course, but with the body turned away from the plan's remaining
+    burns further than it can turn by then, the MPC re-plans, and the new plan's burns all lie
+    within reach of that axis; turned by less than one node's reach, it keeps the plan."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = 40
+    d = plan.a[k] / np.linalg.norm(plan.a[k])
+    side = _unit(np.cross(d, [0.0, 0.0, 1.0]))
+    step = mpc.cone_rate * paper.guidance.Ts_s  # one node's reach, rad
+    near = math.cos(0.5 * step) * d + math.sin(0.5 * step) * side
+    assert mpc.reachable(k, near)
+    assert mpc.update(k, plan.x_flown[k], near) is None and mpc.counts["replans"] == 0
+    away = -d  # the body pointing against the burn under way
+    assert not mpc.reachable(k + 1, away)
+    new = mpc.update(k + 1, plan.x_flown[k + 1], away)
+    assert new is not None and mpc.counts["replans_unreachable"] == 1
+    assert mpc.reachable(k + 1, away)  # the new plan is flyable from where the body points
+
+
 @pytest.fixture(scope="module")
 def gps_run(paper):
     scn = paper.with_overrides({"navigation.sensor": "relative-gps", "dynamics.j2": True})

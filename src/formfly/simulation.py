@@ -31,9 +31,12 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
 
 * **re-plan when it matters** (event trigger): at every node the active plan's remaining
   thrust is pushed from the estimated state through the model; the loop re-plans only when the
-  predicted terminal error leaves :data:`REPLAN_BAND` of the box. Re-planning every Ts moved
-  the fuel-optimal (degenerate) final burns between near-equal solutions faster than the body
-  could follow;
+  predicted terminal error leaves :data:`REPLAN_BAND` of the box, or when a remaining burn
+  lies beyond the body's reach from its axis now (:meth:`MpcGuidance.reachable`: a plan's
+  cones bound each node's distance from the axis it was planned from, not the path between
+  burns, and a reversal after a short coast was found out only when no rung could fly it).
+  Re-planning every Ts moved the fuel-optimal (degenerate) final burns between near-equal
+  solutions faster than the body could follow;
 * **plans the body can fly**: every re-plan starts within reach of the *current* body −x axis
   (cones that grow at the rate a slew from rest achieves, their axes moving towards where the
   plan wants to point once wider than 89°), with turns between nodes at most
@@ -79,7 +82,8 @@ from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
 from formfly.guidance.discretize import push
-from formfly.guidance.planner import Plan, Planner, PlanOptions
+from formfly.guidance.planner import REACH_TOLERANCE_RAD, Plan, Planner, PlanOptions
+from formfly.guidance.program import reach_angles
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.scenario import Scenario
 
@@ -548,6 +552,8 @@ class MpcGuidance:
         #: fuel nearly free its σ are slack, and the wu2010 turn limit with them.)
         self.trim_closest = planner(full_thrust, cones, objective="miss", **MPC_TRIM)
         self.trim_aim = planner(full_thrust, cones, **MPC_TRIM)
+        self.cone_rate = cones  #: growth of the reachable cones, rad/s
+        self.Ts = g.Ts_s  #: node spacing, s
         self.rung = 0
         self.require_margins = g.require_margins
         self.box = self.ladder[0].box
@@ -562,6 +568,7 @@ class MpcGuidance:
         self.u_max_mps2 = g.a_max_mps2
         self.counts: dict[str, Any] = {
             "replans": 0,
+            "replans_unreachable": 0,
             "replan_checks": 0,
             "replan_failures": 0,
             "replan_box_given_up": 0,
@@ -627,14 +634,20 @@ class MpcGuidance:
         return push(grid, x, self.active.a, self.active.hold, node)[-1] - self.desired_N
 
     def update(self, node: int, x: Array, axis: Array) -> Plan | None:
-        """At a node: keep the active plan, or re-plan from x (estimate) and the body axis."""
+        """At a node: keep the active plan (on course, its burns within the body's reach), or
+        re-plan from x (estimate) and the body axis."""
         self.calibration.observe(node, x)
         if not 0 < node < self.N - MPC_FINAL_NODES:
             return None
         self.counts["replan_checks"] += 1
         miss = self.predicted_miss(node, x)
-        if np.all(np.abs(miss) <= REPLAN_BAND * self.box):
+        on_course = np.all(np.abs(miss) <= REPLAN_BAND * self.box)
+        # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
+        # the thrust the body cannot point)
+        if on_course and (node >= self.trim_node or self.reachable(node, axis)):
             return None
+        if on_course:
+            self.counts["replans_unreachable"] += 1
         self.counts["replans"] += 1
         new = None
         for rung, planner in self._rungs(node):
@@ -655,6 +668,29 @@ class MpcGuidance:
             self.counts["replan_failed_nodes"].append(node)
         self.active = new
         return new
+
+    def reachable(self, node: int, axis: Array) -> bool:
+        """Whether every remaining burn of the active plan lies within reach of the body now.
+
+        Burns are the nodes above :data:`POINTING_THRESHOLD_FRACTION` of a_max (the ones the
+        body points at); node j is within reach from node k if it lies within
+        (j − k + 1) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate).
+
+        Parameters
+        ----------
+        node : int
+            The node now, k.
+        axis : (3,) array
+            Unit body −x axis now, RM.
+        """
+        a = self.active.a
+        norms = np.linalg.norm(a, axis=1)
+        on = (norms > POINTING_THRESHOLD_FRACTION * self.u_max_mps2) & (np.arange(len(a)) >= node)
+        if not on.any():
+            return True
+        cos = (a[on] @ axis) / norms[on]
+        reach = reach_angles(len(a), node, self.cone_rate * self.Ts)[on] + REACH_TOLERANCE_RAD
+        return bool(np.all(np.arccos(np.clip(cos, -1.0, 1.0)) <= np.minimum(reach, math.pi)))
 
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
