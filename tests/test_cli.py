@@ -196,3 +196,43 @@ def test_plan_text_output(capsys, tmp_path):
     )
     assert status == 0
     assert "plan: optimal" in out and "foh" in out and "in box            all axes" in out
+
+
+@pytest.mark.parametrize(
+    ("command", "N"),
+    [("plan", "100000"), ("run", "100000"), ("plan", "99999999999999999999999")],
+)
+def test_a_horizon_that_does_not_fit_in_memory_is_refused_before_building(command, N, tmp_path):
+    """The memory a plan needs grows as N²: a horizon that would not fit is refused with the
+    estimate and the largest N that fits (exit 2, one line), before anything is allocated —
+    it used to grow until killed, or to print a MemoryError traceback."""
+    done = subprocess.run(
+        [sys.executable, "-m", "formfly", command, "--set", f"guidance.N={N}",
+         "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, check=False, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr
+    assert lines[0].startswith(f"formfly: error: guidance.N = {N}: planning needs about ")
+    assert "available; N ≤ " in lines[0]
+
+
+def test_the_memory_estimate_bounds_a_measured_plan():
+    """The estimate (one program, N = 400, initial-attitude cones on) is an upper bound on the
+    peak resident memory of a plan measured in a fresh process, and not a wild one."""
+    from formfly.guidance.program import program_memory_bytes
+
+    code = (
+        "import resource, formfly\n"
+        "s = formfly.load_scenario('wu2010', {'guidance.N': 400,"
+        " 'guidance.respect_initial_attitude': True})\n"
+        "assert formfly.plan(s).status == 'optimal'\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+    )
+    peak = float(done.stdout.split()[-1])
+    estimate = program_memory_bytes(400, programs=1)
+    assert 0.4 * estimate < peak < estimate

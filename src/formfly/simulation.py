@@ -82,7 +82,13 @@ from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
 from formfly.guidance.discretize import push
-from formfly.guidance.planner import REACH_TOLERANCE_RAD, Plan, Planner, PlanOptions
+from formfly.guidance.planner import (
+    REACH_TOLERANCE_RAD,
+    Plan,
+    Planner,
+    PlanOptions,
+    check_memory,
+)
 from formfly.guidance.program import reach_angles
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.scenario import Scenario
@@ -823,6 +829,7 @@ def simulate(
     mode = mode or g.mode
     if mode not in ("mpc", "open-loop"):
         raise ValueError(f"mode must be 'mpc' or 'open-loop', not {mode!r}")
+    check_memory(scenario, programs=2 if mode == "mpc" else 1)
     formation = formation or Formation.from_scenario(scenario)
     dist = disturbances or Disturbances()
     T = att.T_s

@@ -45,10 +45,13 @@ from formfly.guidance.program import (
     ProgramData,
     ProgramSolution,
     Scaling,
+    available_memory_bytes,
+    largest_fitting_n,
+    program_memory_bytes,
     reach_angles,
     solve,
 )
-from formfly.scenario import Scenario
+from formfly.scenario import Scenario, ScenarioError
 
 Array = NDArray[np.float64]
 
@@ -609,8 +612,12 @@ class Planner:
         k_start: int = 0,
         formulation: str | None = None,
         respect: bool | None = None,
+        cached: bool = True,
     ) -> bool:
-        """Whether one linearization about the natural motion is feasible (no iterations)."""
+        """Whether one linearization about the natural motion is feasible (no iterations).
+
+        ``cached=False`` compiles a program used once and dropped (the horizon search's
+        probes, of other sizes: kept, they would add up in memory)."""
         form = formulation or self.formulation
         form = "wu2010" if form == "exact" else form
         respect = self.respect if respect is None else respect
@@ -622,7 +629,8 @@ class Planner:
         )
         data = self._data(tmap, None, form, d0, k_start, None, 0)
         shape = (self.n, self.hold, form, respect, "fuel")
-        return solve(shape, data, self.options.scaling, self.options.solvers).status == "optimal"
+        answer = solve(shape, data, self.options.scaling, self.options.solvers, cached=cached)
+        return answer.status == "optimal"
 
     def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:
         """One line: which limit binds, and the shortest feasible horizon at the given Ts."""
@@ -643,7 +651,10 @@ class Planner:
         if self.options.suggest_horizon and k_start == 0:
             n_min = shortest_feasible_horizon(self, x0, d0)
             if n_min is None:
-                text += f"; no horizon up to {HORIZON_SEARCH_MAX} steps is feasible"
+                limit = horizon_search_limit()
+                text += f"; no horizon up to N = {limit} is feasible" + (
+                    " (longer ones would not fit in memory)" if limit < HORIZON_SEARCH_MAX else ""
+                )
             else:
                 text += (
                     f"; shortest feasible horizon at Ts = {g.Ts_s:g} s: N = {n_min} "
@@ -673,6 +684,50 @@ def _history_row(
     }
 
 
+def _size(n_bytes: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n_bytes >= size:
+            return f"{n_bytes / size:.3g} {unit}"
+    return f"{n_bytes / 1e6:.2g} MB"
+
+
+def check_memory(scenario: Scenario, programs: int = 1) -> None:
+    """Refuse, before anything is allocated, a horizon whose programs would not fit in memory.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    programs : int
+        Programs of N nodes the caller compiles (``plan``: 1; the MPC: 2, its fuel and its
+        closest-approach programs).
+
+    Raises
+    ------
+    ScenarioError
+        On ``guidance.N``, with the estimate (:func:`program_memory_bytes`), the memory
+        available and the largest N that fits.
+    """
+    N = scenario.guidance.N
+    need = program_memory_bytes(N, programs)
+    # (a float estimate before anything of size N exists: any N gets an answer)
+    have = available_memory_bytes()
+    if have is not None and need > have:
+        raise ScenarioError(
+            "guidance.N",
+            N,
+            f"planning needs about {_size(need)} of memory (its optimization problem grows as "
+            f"N²), more than the {_size(have)} available; N ≤ {largest_fitting_n(have, programs)} "
+            "fits (a longer guidance.Ts_s keeps t_f with fewer nodes)",
+        )
+
+
+def horizon_search_limit() -> int:
+    """The longest horizon the search probes: :data:`HORIZON_SEARCH_MAX`, or less if a
+    program that long would not fit in the memory available now."""
+    have = available_memory_bytes()
+    return HORIZON_SEARCH_MAX if have is None else min(HORIZON_SEARCH_MAX, largest_fitting_n(have))
+
+
 def shortest_feasible_horizon(planner: Planner, x0: Array, d0: Array) -> int | None:
     """Smallest N at the scenario's Ts whose program is feasible: doubling, then bisection.
 
@@ -691,13 +746,14 @@ def shortest_feasible_horizon(planner: Planner, x0: Array, d0: Array) -> int | N
             options=planner.options,
             formation=planner.formation,
         )
-        return probe.feasible_once(x0, d0)
+        return probe.feasible_once(x0, d0, cached=False)
 
+    limit = horizon_search_limit()
     lo, hi = scn.guidance.N, scn.guidance.N
     while not ok(hi):
-        lo, hi = hi, hi * 2
-        if hi > HORIZON_SEARCH_MAX:
+        if hi >= limit:
             return None
+        lo, hi = hi, min(hi * 2, limit)
     while hi - lo > 1:
         mid = (lo + hi) // 2
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
@@ -741,6 +797,8 @@ def plan(
         ``plan.status`` is ``optimal``, ``infeasible`` (with ``plan.message``),
         ``not_converged`` (exact formulation), or the solver's word.
     """
+    # the plan's program, and on infeasibility the diagnosis's two (other formulation, no cones)
+    check_memory(scenario, programs=3 if (options or PlanOptions()).diagnose else 1)
     planner = Planner(
         scenario,
         t0=t0,

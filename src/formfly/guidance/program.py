@@ -32,6 +32,7 @@ Formulation, scaling and solver choice are separate steps:
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 from dataclasses import dataclass
@@ -64,6 +65,48 @@ SOLVERS = ("CLARABEL", "ECOS")
 SOLVER_OPTIONS: dict[str, dict[str, float]] = {
     "CLARABEL": {"tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
 }
+
+
+#: Memory of a program's first compilation, bytes per n² (n nodes). CVXPY's DPP map from the
+#: parameters to the solver's matrices grows as n² here, from the 6 × 3n parameter G (measured
+#: at n = 800: 0.73 GB with G a parameter, 7 MB with G a constant). Peak resident memory of
+#: ``formfly plan`` (``wu2010``, initial-attitude cones on) 0.67 GB at N = 400 and 2.2 GB at
+#: N = 800, of which 0.2 GB is the interpreter and its libraries; 3.2 kB n² bounds both.
+PROGRAM_BYTES_PER_NODE_SQUARED = 3.2e3
+#: The interpreter, numpy, CVXPY and matplotlib before any program, bytes.
+BASE_MEMORY_BYTES = 0.3e9
+
+
+def program_memory_bytes(n: float, programs: int = 1) -> float:
+    """Peak memory, bytes, of planning with ``programs`` compiled programs of n nodes.
+
+    An estimate from :data:`PROGRAM_BYTES_PER_NODE_SQUARED` (an upper bound on the measured
+    plans), in floating point so that any n, however large, gets an answer before anything is
+    allocated.
+    """
+    return BASE_MEMORY_BYTES + programs * PROGRAM_BYTES_PER_NODE_SQUARED * float(n) ** 2
+
+
+def available_memory_bytes() -> float | None:
+    """Memory available to a new process now, bytes (Linux ``MemAvailable``; otherwise the
+    physical memory; None if neither is known)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def largest_fitting_n(available: float, programs: int = 1) -> int:
+    """The largest n whose :func:`program_memory_bytes` fits in ``available`` bytes."""
+    room = max(available - BASE_MEMORY_BYTES, 0.0) / (programs * PROGRAM_BYTES_PER_NODE_SQUARED)
+    return int(math.sqrt(room))
 
 
 @dataclass(frozen=True)
@@ -323,6 +366,7 @@ def solve(
     data: ProgramData,
     scaling: Scaling | None = None,
     solvers: tuple[str, ...] = SOLVERS,
+    cached: bool = True,
 ) -> ProgramSolution:
     """Solve the program of a shape for one data set; on a numerical failure, the next solver.
 
@@ -333,6 +377,9 @@ def solve(
     scaling : Scaling, optional
     solvers : tuple of str
         Tried in order until one answers ``optimal`` or ``infeasible``.
+    cached : bool
+        Compile through :func:`get_program`'s cache (re-used by later solves of the shape), or
+        build a program for this solve alone.
 
     Returns
     -------
@@ -345,7 +392,7 @@ def solve(
     total = 0.0
     status, solver, program = "solver_error", solvers[0], None
     for solver in solvers:
-        program = get_program(*shape, solver)
+        program = get_program(*shape, solver) if cached else SocpProgram(*shape)
         program.set_data(data, scaling)
         t0 = time.perf_counter()
         try:
