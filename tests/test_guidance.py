@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from formfly import Formation
@@ -57,7 +59,8 @@ def test_constraint_residuals(paper, paper_plan):
     pred = np.einsum("kij,kj->ki", lin.Phi, dx[:-1]) + np.einsum("kij,kj->ki", lin.Gamma_minus, da)
     assert np.max(np.abs((dx[1:] - pred) * scale)) < 1e-8
     norms = np.linalg.norm(p.a, axis=1)
-    assert np.all(norms <= p.sigma * (1 + 1e-7) + 1e-12)
+    # to the solver's feasibility tolerance, 1e-7 in program units (thrust unit a_max here)
+    assert np.all(norms <= p.sigma + 1e-7 * A_MAX)
     assert np.all(p.sigma <= A_MAX * (1 + 1e-7))
     # the paper's relaxed direction-rate cone (Eq. 41), in units of a_max
     kappa = math.cos(paper.guidance.omega_max_rad_s * paper.guidance.Ts_s)
@@ -317,3 +320,80 @@ def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch):
     assert p.status == "optimal" and p.summary["solver"] == "ECOS"
     assert p.summary["solver_attempts"] == [["CLARABEL", "solver_error"], ["ECOS", "optimal"]]
     assert all(p.summary["in_box"])
+
+
+def _program_residuals(scn, p):
+    """In SI, from the plan itself: σ_k − |a_k| (≥ 0), |a_k| − a_max (≤ 0), and the linear
+    model's terminal error against the box (≤ 1)."""
+    norms = np.linalg.norm(p.a, axis=1)
+    box = np.r_[[scn.guidance.box_position_m] * 3, [scn.guidance.box_velocity_mps] * 3]
+    return p.sigma - norms, norms - scn.guidance.a_max_mps2, np.abs(p.x[-1] - p.desired[-1]) / box
+
+
+def _check_optimal_plan(scn, p):
+    sigma_gap, over, terminal = _program_residuals(scn, p)
+    a_max = scn.guidance.a_max_mps2
+    assert np.all(sigma_gap >= -1e-4 * a_max)
+    assert np.all(over <= 1e-4 * a_max)
+    assert np.all(terminal <= 1.0 + 1e-3)
+    assert p.summary["objective_mps"] >= p.summary["delta_v_mps"] - 1e-6
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"guidance.a_max_mps2": 1e-4, "guidance.Ts_s": 50.0},  # a long, saturated burn
+        {"guidance.a_max_mps2": 0.1},  # the first release: "optimal_inaccurate", exit 3
+        {"guidance.a_max_mps2": 1.0},
+        {"guidance.a_max_mps2": 10.0},
+        {"guidance.a_max_mps2": 1e6},  # the first release: "optimal", objective < Δv
+        {"guidance.Ts_s": 1000.0, "guidance.N": 10, "attitude.T_s": 0.5},
+    ],
+    ids=["amax1e-4-Ts50", "amax0.1", "amax1", "amax10", "amax1e6", "Ts1000"],
+)
+def test_plans_are_optimal_and_meet_their_constraints_whatever_the_thrust_level(paper, overrides):
+    """The program is scaled to the maneuver (thrust unit min(a_max, need)), so an a_max far
+    above what the maneuver needs plans as cleanly as the paper's, meeting its own constraints."""
+    scn = paper.with_overrides(overrides)
+    p = plan(scn, options=PlanOptions(suggest_horizon=False))
+    assert p.status == "optimal", p.summary["solver_attempts"]
+    _check_optimal_plan(scn, p)
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    st.floats(-4.0, 1.0),  # log10 a_max, m/s²
+    st.floats(math.log10(0.5), 3.0),  # log10 Ts, s
+    st.integers(10, 100),
+)
+def test_any_thrust_level_and_node_spacing_plans_or_is_infeasible(paper, log_a, log_ts, N):
+    """Over a_max 1e-4 to 10 m/s² and Ts 0.5 to 1000 s the answer is a plan that meets its
+    constraints, or infeasible: never a solver's numerical failure."""
+    Ts = 10.0**log_ts
+    scn = paper.with_overrides({
+        "guidance.a_max_mps2": 10.0**log_a, "guidance.Ts_s": Ts, "guidance.N": N,
+        "attitude.T_s": Ts / max(1, math.ceil(Ts / 0.5)),
+    })  # fmt: skip
+    p = plan(scn, options=PlanOptions(suggest_horizon=False, diagnose=False))
+    assert p.status in ("optimal", "infeasible"), p.summary["solver_attempts"]
+    if p.status == "optimal":
+        _check_optimal_plan(scn, p)
+
+
+def test_a_solver_answer_that_breaks_its_constraints_is_a_numerical_failure(
+    paper, monkeypatch, capsys, tmp_path
+):
+    """An answer failing the a-posteriori check is not a plan: with every solver failing it,
+    `plan` says so (numerical failure, not infeasibility) and exits 5, not 3."""
+    import formfly.guidance.program as program
+
+    monkeypatch.setattr(program, "constraints_hold", lambda *_: False)
+    p = plan(paper)
+    assert p.status == program.CONSTRAINTS_VIOLATED and p.a is None
+    assert p.summary["solver_attempts"] == [
+        ["CLARABEL", "constraints_violated"], ["ECOS", "constraints_violated"]
+    ]  # fmt: skip
+    status = main(["plan", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 5
+    assert err.count("\n") == 1 and "numerical failure, not a proof of infeasibility" in err

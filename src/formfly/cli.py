@@ -167,7 +167,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             f"formfly: {result.status}: {result.message or 'the solver did not return a plan'}",
             file=sys.stderr,
         )
-        return EXIT_INFEASIBLE
+        return EXIT_INFEASIBLE if result.status == "infeasible" else EXIT_NUMERICAL
     return EXIT_OK
 
 

@@ -560,6 +560,12 @@ class Planner:
         message = ""
         if status == "infeasible" and self.options.diagnose:
             message = self.diagnose_infeasible(run.x0, run.d0, run.k_start)
+        elif status != "infeasible":
+            tried = ", ".join(f"{s} {w}" for s, w in (solution.attempts if solution else []))
+            message = (
+                f"no solver returned a plan that meets its own constraints ({tried or status}): "
+                "a numerical failure, not a proof of infeasibility"
+            )
         summary = {"status": status, **base, "message": message, **run.times()}
         return Plan(
             status, self.grid.t, None, None, self.desired, None, None, self.hold, summary,

@@ -56,6 +56,13 @@ INITIAL_CONE_MAX = math.radians(89.0)
 MIN_CONE = math.radians(0.5)
 #: Weight of the fuel (per node, in a_max Δt) against the miss (in boxes) in ``miss``.
 MISS_FUEL_WEIGHT = 1e-3
+#: An answer whose constraint residuals exceed this (program units: 1e-5 of the thrust unit,
+#: 1 mm, 1 µm/s) is not a plan, whatever the solver's status (:func:`constraints_hold`) ...
+VIOLATION_TOL = 1e-5
+#: ... nor one whose fuel objective is below the Δv it commands by more than this, m/s.
+OBJECTIVE_TOL_MPS = 1e-6
+#: The status of an answer the solver called optimal that fails :func:`constraints_hold`.
+CONSTRAINTS_VIOLATED = "constraints_violated"
 #: Solvers tried in order; the first is the default, the next ones the fallback.
 SOLVERS = ("CLARABEL", "ECOS")
 #: Solver settings. In program units (100 m, 0.1 m/s, a_max) a feasibility tolerance of 1e-7 is
@@ -63,7 +70,12 @@ SOLVERS = ("CLARABEL", "ECOS")
 #: stalls at ~5e-8 on the terminal rows (a box 5e-5 of the drift it must cancel) and reports
 #: "almost solved" on feasible, well-posed plans.
 SOLVER_OPTIONS: dict[str, dict[str, float]] = {
-    "CLARABEL": {"tol_feas": 1e-7, "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
+    "CLARABEL": {
+        "tol_feas": 1e-7,
+        "tol_gap_abs": 1e-7,
+        "tol_gap_rel": 1e-7,
+        "equilibrate_enable": False,
+    },
 }
 
 
@@ -119,6 +131,24 @@ class Scaling:
     def state_weights(self) -> Array:
         """Diagonal P with P x in program units."""
         return np.r_[np.full(3, 1.0 / self.length_m), np.full(3, 1.0 / self.velocity_mps)]
+
+    def thrust_unit(self, data: ProgramData) -> float:
+        """The program's unit of acceleration, m/s²: a_max, or less when a_max far exceeds
+        what the maneuver needs.
+
+        The need is Δv_ref / Δt, where Δv_ref = Σ_k |a_k| Δt of the least-squares thrust that
+        cancels the terminal offset (G a = −offset): the acceleration of the whole maneuver
+        flown in one node, which no fuel-optimal plan exceeds by much. With a_max ≫ that, thrust
+        in units of a_max would be numbers of 1e-6 and less, under the solvers' tolerances
+        (measured at a_max = 1e6 m/s²: an "optimal" answer whose objective, 0.18 m/s, was
+        below the Δv it commanded, 0.82 m/s).
+        """
+        P = self.state_weights()
+        live = np.repeat(np.arange(data.G.shape[1] // 3) >= data.k_start, 3)
+        G = P[:, None] * data.G[:, live]
+        a_ls = np.linalg.lstsq(G, -P * data.offset, rcond=None)[0].reshape(-1, 3)
+        need = float(np.sum(np.linalg.norm(a_ls, axis=1)))  # Δv_ref / Δt, m/s²
+        return float(min(data.a_max, max(need, 1e-3 * data.a_max)))
 
 
 @dataclass
@@ -246,8 +276,10 @@ class SocpProgram:
         P = scaling.state_weights()
         live = np.arange(self.n) >= data.k_start
         cap = np.ones(self.n) if data.sigma_cap is None else np.asarray(data.sigma_cap, float)
-        self.sigma_max.value = np.where(live, cap, 0.0)
-        self.G.value = (P[:, None] * data.G) * data.a_max
+        unit = scaling.thrust_unit(data)
+        self.unit = unit
+        self.sigma_max.value = np.where(live, cap * (data.a_max / unit), 0.0)
+        self.G.value = (P[:, None] * data.G) * unit
         self.h.value = P * data.offset
         self.box.value = P * data.box
         if self.formulation == "wu2010":
@@ -406,12 +438,37 @@ def solve(
         except cp.error.SolverError:
             status = "solver_error"
         total += _solver_time(program.problem, time.perf_counter() - t0)
+        if status == cp.OPTIMAL and not constraints_hold(program, data):
+            status = CONSTRAINTS_VIOLATED  # the solver's word is not taken for it
         attempts.append((solver, status))
         if status in (cp.OPTIMAL, cp.INFEASIBLE):
             break
     if status != cp.OPTIMAL:
         return ProgramSolution(status, None, None, math.nan, solver, total, attempts)
-    a = np.asarray(program.a.value, dtype=float) * data.a_max
-    sigma = np.maximum(np.asarray(program.sigma.value, dtype=float), 0.0) * data.a_max
+    a, sigma = _thrusts(program)
     fuel = float(program.weights @ sigma) * data.dt
     return ProgramSolution("optimal", a, sigma, fuel, solver, total, attempts)
+
+
+def _thrusts(program: SocpProgram) -> tuple[Array, Array]:
+    """(a, σ) of the last solve, m/s²."""
+    a = np.asarray(program.a.value, dtype=float) * program.unit
+    sigma = np.maximum(np.asarray(program.sigma.value, dtype=float), 0.0) * program.unit
+    return a, sigma
+
+
+def constraints_hold(program: SocpProgram, data: ProgramData) -> bool:
+    """Whether the last solve's answer meets its own program, checked a posteriori.
+
+    Every constraint's residual in program units (thrust in the program's unit, 100 m,
+    0.1 m/s) is at most :data:`VIOLATION_TOL`, and the fuel objective Σ w_k σ_k Δt is not
+    below the Δv the thrusts command, Σ w_k |a_k| Δt, by more than :data:`OBJECTIVE_TOL_MPS`:
+    σ_k ≥ |a_k| is what makes the objective the fuel (Eq. 23–26).
+    """
+    if program.a.value is None or program.sigma.value is None:
+        return False
+    worst = max(float(np.max(c.violation(), initial=0.0)) for c in program.problem.constraints)
+    a, sigma = _thrusts(program)
+    fuel = float(program.weights @ sigma) * data.dt
+    dv = float(program.weights @ np.linalg.norm(a, axis=1)) * data.dt
+    return bool(np.isfinite(worst) and worst <= VIOLATION_TOL and fuel >= dv - OBJECTIVE_TOL_MPS)
