@@ -75,6 +75,7 @@ def test_describe_from_file(capsys, tmp_path, paper):
         (["describe", "--set", "deputy.colour=3"], "deputy.colour = 3: unknown key"),
         (["describe", "--set", "deputy.r0_m=[1, nan, 2]"], "deputy.r0_m[1] = NaN"),
         (["describe", "--set", "guidance.Ts_s=abc"], 'guidance.Ts_s = "abc"'),
+        (["describe", "--set", "guidance.Ts_s=0.001"], "guidance.Ts_s = 0.001: is shorter"),
         (["describe", "--set", "nonsense"], "--set"),
         (["describe", "no/such/file.toml"], "no/such/file.toml"),
         (["describe", "--bogus"], "unrecognized arguments"),
@@ -236,3 +237,37 @@ def test_the_memory_estimate_bounds_a_measured_plan():
     peak = float(done.stdout.split()[-1])
     estimate = program_memory_bytes(400, programs=1)
     assert 0.4 * estimate < peak < estimate
+
+
+def test_terminal_text_units_and_plurals():
+    """Positions past 1 m in m, not thousands of cm; "1 iteration"; fallbacks per rung."""
+    from formfly.report import fallbacks_text, in_box_text, plural, position_text
+
+    assert position_text([-8.492, 12.232, -21.825]) == "[-8.492, +12.232, -21.825] m"
+    assert position_text([0.0227, -0.0194, 0.0092]) == "[+2.270, -1.940, +0.920] cm"
+    assert plural(1, "iteration") == "1 iteration" and plural(2, "iteration") == "2 iterations"
+    assert fallbacks_text({"4": 2, "1": 39}) == "rung 1: 39, rung 4: 2"
+    assert fallbacks_text({}) == "none"
+    assert in_box_text([True, False, True, False, True, True]) == "NOT all axes: out on y, vx"
+
+
+def test_progress_is_a_few_lines_when_stderr_is_not_a_terminal(tmp_path):
+    """Piped to a log, `run` writes at most one progress line per 10 %, no carriage returns
+    (tqdm's bar wrote 16 KB of them)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "formfly", "run", "--out", str(tmp_path / "run")],
+        capture_output=True, text=True, check=False, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "\r" not in done.stderr
+    assert len(done.stderr.splitlines()) <= 10
+
+
+def test_a_resumed_study_says_so_on_stdout(capsys, tmp_path):
+    out = str(tmp_path / "amax")
+    assert main(["study", "amax", "--out", out]) == 0
+    first = capsys.readouterr().out
+    assert "resumed:" not in first
+    assert main(["study", "amax", "--out", out]) == 0
+    again = capsys.readouterr().out
+    assert "resumed: 13 of 13 points were already in" in again

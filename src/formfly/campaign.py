@@ -21,6 +21,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -68,6 +69,65 @@ def parse_cell(text: str) -> Any:
         return float(text)
     except ValueError:
         return text
+
+
+class _LineProgress:
+    """Progress for a log, not a terminal: one line on stderr per tenth of the total."""
+
+    def __init__(
+        self, total: int, desc: str, unit: str, initial: int = 0, delay: float = 0.0
+    ) -> None:
+        self.total, self.desc, self.unit, self.n, self.delay = total, desc, unit, initial, delay
+        self.start = time.perf_counter()
+        self._tenth = self._tenths()
+
+    def _tenths(self) -> int:
+        return (10 * self.n) // self.total if self.total else 10
+
+    def update(self, k: int = 1) -> None:
+        self.n += k
+        tenth = self._tenths()
+        elapsed = time.perf_counter() - self.start
+        if tenth > self._tenth and elapsed >= self.delay:
+            self._tenth = tenth
+            print(
+                f"{self.desc}: {10 * tenth} % ({self.n} of {self.total} {self.unit}s), "
+                f"{elapsed:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> _LineProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def progress_bar(
+    total: int,
+    desc: str,
+    unit: str,
+    *,
+    initial: int = 0,
+    enabled: bool = True,
+    delay: float = 0.0,
+    leave: bool = True,
+) -> Any:
+    """A tqdm bar on stderr when it is a terminal; otherwise one line per 10 % (a log would
+    otherwise fill with carriage-return updates); nothing when not ``enabled``. Nothing is
+    shown before ``delay`` seconds."""
+    if enabled and sys.stderr.isatty():
+        return tqdm(
+            total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
+            dynamic_ncols=True, delay=delay, leave=leave,
+        )  # fmt: skip
+    if enabled:
+        return _LineProgress(total, desc, unit, initial, delay)
+    return tqdm(total=total, disable=True)
 
 
 class Campaign:
@@ -175,15 +235,7 @@ class Campaign:
                 "already done",
                 file=sys.stderr,
             )
-        bar = tqdm(
-            total=len(self.points),
-            initial=len(done),
-            desc=desc,
-            unit="pt",
-            file=sys.stderr,
-            disable=not progress,
-            dynamic_ncols=True,
-        )
+        bar = progress_bar(len(self.points), desc, "pt", initial=len(done), enabled=progress)
         try:
             for point, row in self._results(todo, workers, scheduler):
                 row = {**flatten(row), "point": point["index"]}

@@ -172,8 +172,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from formfly.campaign import progress_bar
     from formfly.figures import run_figures
     from formfly.output import write_json, write_table
     from formfly.report import format_run, write_report_html
@@ -181,15 +180,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario = _load(args)
     out = _out_dir(args, scenario)
-    # a bar on stderr once the run has taken two seconds (tqdm's delay)
-    with tqdm(
-        total=1,
-        desc=f"formfly run {scenario.name}",
-        unit="step",
-        delay=2.0,
-        file=sys.stderr,
-        leave=False,
-    ) as bar:
+    # progress on stderr once the run has taken two seconds
+    with progress_bar(1, f"formfly run {scenario.name}", "step", delay=2.0, leave=False) as bar:
 
         def progress(step: int, total: int) -> None:
             bar.total = total
@@ -253,6 +245,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
             f"study {args.name}: {len(rows)} points ({summary['infeasible']} infeasible), "
             f"files in {out}"
         )
+    if campaign.resumed and not args.json:
+        print(_resumed_text(campaign.resumed, len(rows), out))
     if closed_loop and summary["missed"]:
         return EXIT_MISSED
     if closed_loop and summary["failed"]:
@@ -281,7 +275,16 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
             for m, v in summary["by_mode"].items()
         ]
         print(f"montecarlo: {args.runs} runs; " + "; ".join(parts) + f"; files in {out}")
+        if campaign.resumed:
+            print(_resumed_text(campaign.resumed, len(rows), out))
     return EXIT_OK
+
+
+def _resumed_text(resumed: int, total: int, out) -> str:
+    return (
+        f"  resumed: {resumed} of {total} points were already in {out}/results.csv and were "
+        "not run again"
+    )
 
 
 PLAN_CSV_HEADER = [

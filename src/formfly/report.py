@@ -12,11 +12,45 @@ def _vec(v: list[float] | None, scale: float = 1.0, fmt: str = "+.4f") -> str:
     return "[" + ", ".join(format(x * scale, fmt) for x in v) + "]"
 
 
+def position_text(v: list[float] | None) -> str:
+    """A position vector, m: in cm while every component is under 1 m, in m past it."""
+    if v is None:
+        return "-"
+    if max(abs(x) for x in v) < 1.0:
+        return f"{_vec(v, 100.0, '+.3f')} cm"
+    return f"{_vec(v, 1.0, '+.3f')} m"
+
+
+AXES = ("x", "y", "z", "vx", "vy", "vz")
+
+
+def axes_out(in_box: list[bool]) -> str:
+    """The RM axes outside the box, e.g. ``y, vx``."""
+    return ", ".join(a for a, ok in zip(AXES, in_box, strict=True) if not ok)
+
+
+def in_box_text(in_box: list[bool]) -> str:
+    """``all axes``, or ``NOT all axes: out on y, vx``."""
+    return "all axes" if all(in_box) else f"NOT all axes: out on {axes_out(in_box)}"
+
+
+def plural(n: int, word: str) -> str:
+    """``1 iteration``, ``2 iterations``."""
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def fallbacks_text(fallbacks: dict[str, int] | None) -> str:
+    """Re-plans answered per fallback rung, e.g. ``rung 1: 39, rung 4: 2`` (``none``)."""
+    if not fallbacks:
+        return "none"
+    return ", ".join(f"rung {r}: {n}" for r, n in sorted(fallbacks.items()))
+
+
 def format_plan(s: dict[str, Any], out: Path | None = None) -> str:
     """Plan summary as a short table."""
     lines = [
         f"plan: {s['status']}  ({s['formulation']}, {s['control_hold']}, N = {s['N']}, "
-        f"Ts = {s['Ts_s']:g} s; solver {s.get('solver')}, {s['iterations']} iterations)"
+        f"Ts = {s['Ts_s']:g} s; solver {s.get('solver')}, {plural(s['iterations'], 'iteration')})"
     ]
     if s.get("message"):
         lines.append(f"  {s['message']}")
@@ -28,11 +62,10 @@ def format_plan(s: dict[str, Any], out: Path | None = None) -> str:
             f"  include angle     max {s['include_angle_max_deg']:.3f} deg, limit "
             f"{s['include_angle_limit_deg']:.3f} deg, {s['include_angle_violations']} over "
             f"(burning: |a| > {s['include_angle_threshold_mps2']:.1e} m/s^2)",
-            f"  terminal error    r {_vec(s['terminal_position_error_m'], 100.0, '+.3f')} cm   "
+            f"  terminal error    r {position_text(s['terminal_position_error_m'])}   "
             f"v {_vec(s['terminal_velocity_error_mps'], 1e3, '+.4f')} mm/s  "
             f"(nonlinear, perfect pointing)",
-            f"  in box            {'all axes' if all(s['in_box']) else s['in_box']}   "
-            f"consistent: {s['consistent']}",
+            f"  in box            {in_box_text(s['in_box'])}   consistent: {s['consistent']}",
             f"  first burn        {s['first_burn_angle_from_initial_axis_deg']:.1f} deg from "
             f"the initial body -x axis",
         ]
@@ -48,12 +81,12 @@ def format_plan(s: dict[str, Any], out: Path | None = None) -> str:
 def format_run(s: dict[str, Any], out: Path | None = None) -> str:
     """Run summary as a short table."""
     p = s["plan"]
-    box = "all axes" if all(s["in_box"]) else f"NOT all axes {s['in_box']}"
+    box = in_box_text(s["in_box"])
     lines = [
         s["notes"][0] if s.get("notes") else ("landed" if s.get("landed") else "MISSED"),
         f"run: {s['guidance_mode']}  ({p['formulation']}, {p['control_hold']}, N = {p['N']}, "
         f"Ts = {p['Ts_s']:g} s; {s['integrator']})",
-        f"  terminal error    r {_vec(s['terminal_position_error_m'], 100.0, '+.3f')} cm   "
+        f"  terminal error    r {position_text(s['terminal_position_error_m'])}   "
         f"v {_vec(s['terminal_velocity_error_mps'], 1e3, '+.4f')} mm/s",
         f"  in box            {box}",
         f"  delta-v           {s['delta_v_mps']:.6f} m/s applied, first plan "
@@ -65,7 +98,7 @@ def format_run(s: dict[str, Any], out: Path | None = None) -> str:
         f"  re-plans          {s['replans']}"
         + (f" of {s['replan_checks']} checks" if "replan_checks" in s else "")
         + f" ({s['replan_failures']} failed, {s.get('replan_box_given_up', 0)} gave the box "
-        f"up; fallbacks {s.get('replan_fallbacks') or 'none'})",
+        f"up; fallbacks {fallbacks_text(s.get('replan_fallbacks'))})",
         f"  model             {s.get('dynamics', 'two-body')}"
         + (", drag in the plant" if s.get("drag_in_plant") else "")
         + f"; navigation {s.get('navigation_sensor', 'truth')}"

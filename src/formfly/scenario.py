@@ -497,6 +497,11 @@ def _check_physics(model: _ScenarioFile) -> None:
     """Checks that involve more than one key: perigee above the Earth's surface, and rates that
     nest (the attitude period divides Ts, the integration step divides the attitude period)."""
     T, Ts = model.attitude.T_s, model.guidance.Ts_s
+    if Ts < T:
+        raise ScenarioError(
+            "guidance.Ts_s", Ts, f"is shorter than the attitude period attitude.T_s = {T}, "
+            "of which it must be a whole multiple"
+        )  # fmt: skip
     if not _divides(Ts, T):
         raise ScenarioError(
             "attitude.T_s", T, f"must divide guidance.Ts_s = {Ts} a whole number of times"
