@@ -271,3 +271,78 @@ def test_a_resumed_study_says_so_on_stdout(capsys, tmp_path):
     assert main(["study", "amax", "--out", out]) == 0
     again = capsys.readouterr().out
     assert "resumed: 13 of 13 points were already in" in again
+
+
+def test_a_failed_run_leaves_no_file_of_an_earlier_one(capsys, tmp_path, monkeypatch):
+    """A refused run (exit 3) in a folder that held a landed run leaves only its own summary:
+    no stale "inside the box" report, figures or trajectory. The default folder names the
+    mode, so an open-loop run does not overwrite the mpc one."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--set", 'guidance.mode="open-loop"']) == 4  # the paper's open loop misses
+    folder = tmp_path / "out" / "run-wu2010-open-loop"
+    assert (folder / "report.html").exists() and (folder / "trajectory.csv").exists()
+    assert main(["run", "--set", 'guidance.mode="open-loop"', "--set", "guidance.N=60"]) == 3
+    assert sorted(p.name for p in folder.iterdir()) == ["summary.json"]
+    assert json.loads((folder / "summary.json").read_text())["status"] == "infeasible"
+    assert not (tmp_path / "out" / "run-wu2010").exists()
+    capsys.readouterr()
+
+
+def _interrupt(argv, when, timeout=120):
+    """Start ``formfly ARGV``, send Ctrl-C (SIGINT) once ``when()`` holds; (status, stderr)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "formfly", *argv],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    start = time.monotonic()
+    while not when() and time.monotonic() - start < timeout and proc.poll() is None:
+        time.sleep(0.1)
+    assert proc.poll() is None, "finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err
+
+
+def test_ctrl_c_in_a_campaign_keeps_the_finished_points_and_resumes(tmp_path):
+    """Ctrl-C mid-campaign (two worker processes): one line saying what was kept and how to
+    resume, exit 130, no traceback; the same command then flies only what is missing."""
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "--runs", "4", "--workers", "2", "--set", 'montecarlo.modes=["mpc"]',
+            "--set", 'navigation.sensor="truth"', "--out", str(out)]  # fmt: skip
+    results = out / "results.csv"
+
+    def one_row():
+        return results.exists() and len(results.read_text().splitlines()) >= 2
+
+    status, err = _interrupt(argv, one_row)
+    assert status == 130 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        f"formfly: interrupted; the points finished so far are in {out}/results.csv; "
+        "the same command resumes from them"
+    )
+    kept = len(results.read_text().splitlines()) - 1
+    assert 1 <= kept < 4
+    again = subprocess.run(
+        [sys.executable, "-m", "formfly", *argv, "--json"],
+        capture_output=True, text=True, check=True, timeout=300,
+    )  # fmt: skip
+    assert json.loads(again.stdout)["resumed"] == kept
+    assert len(results.read_text().splitlines()) - 1 == 4
+
+
+def test_ctrl_c_in_a_run_says_nothing_was_written(tmp_path):
+    import time
+
+    out = tmp_path / "run"
+    start = time.monotonic()
+    argv = ["run", "--set", 'navigation.sensor="relative-gps"', "--set", "dynamics.j2=true",
+            "--out", str(out)]  # fmt: skip
+    status, err = _interrupt(argv, lambda: time.monotonic() - start > 5.0)
+    assert status == 130 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        f"formfly: interrupted; nothing of this run was written in {out}"
+    )
+    assert not (out / "summary.json").exists()

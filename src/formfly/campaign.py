@@ -20,6 +20,7 @@ import csv
 import json
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -69,6 +70,11 @@ def parse_cell(text: str) -> Any:
         return float(text)
     except ValueError:
         return text
+
+
+def _ignore_interrupts() -> None:
+    """Process-pool initializer: Ctrl-C is the parent's to handle (one line, exit 130)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class _LineProgress:
@@ -266,12 +272,21 @@ class Campaign:
             for point in todo:
                 yield point, self.evaluate(self.context, point)
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            # the workers leave Ctrl-C to this process, which stops them: the points they
+            # were flying are lost, every finished one is already in the file
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupts)
+            try:
                 pending = {pool.submit(self.evaluate, self.context, p): p for p in todo}
                 while pending:
                     finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in finished:
                         yield pending.pop(fut), fut.result()
+            except BaseException:
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    process.terminate()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
 
     def _dask(self, todo: list[dict], scheduler: str) -> Iterator[tuple[dict, dict]]:
         from dask.distributed import Client, as_completed

@@ -2,7 +2,8 @@
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
 traceback); 3 no feasible plan; 4 the run was flown but ended outside the terminal box (``run``;
-``study robustness``: some feasible point did); 5 a numerical failure no solver resolved.
+``study robustness``: some feasible point did); 5 a numerical failure no solver resolved;
+130 interrupted (one line: what was kept, how to resume).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
 EXIT_MISSED = 4  #: the run was flown but ended outside the terminal box
 EXIT_NUMERICAL = 5  #: a numerical failure that no solver resolved
+EXIT_INTERRUPTED = 130  #: Ctrl-C (128 + SIGINT, the shells' convention)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -127,11 +129,22 @@ def _out_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _out_dir(args: argparse.Namespace, scenario: Scenario, label: str | None = None):
-    """``--out``, or ``out/<command>-<name>`` (``label`` in place of the command)."""
-    from formfly.output import prepare_out
+def _out_dir(
+    args: argparse.Namespace,
+    scenario: Scenario,
+    label: str | None = None,
+    suffix: str | None = None,
+    writes: list[str] | None = None,
+):
+    """``--out``, or ``out/<command>-<name>[-<suffix>]`` (``label`` in place of the command);
+    the files of ``writes`` (names or patterns) left there by an earlier run are removed."""
+    from formfly.output import prepare_out, remove_outputs
 
-    return prepare_out(args.out or f"out/{label or args.command}-{scenario.name}")
+    default = f"out/{label or args.command}-{scenario.name}" + (f"-{suffix}" if suffix else "")
+    out = prepare_out(args.out or default)
+    remove_outputs(out, writes or [])
+    args.out_path = out  # for the interrupt's message
+    return out
 
 
 def _load(args: argparse.Namespace) -> Scenario:
@@ -155,7 +168,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from formfly.report import format_plan
 
     scenario = _load(args)
-    out = _out_dir(args, scenario)
+    out = _out_dir(args, scenario, writes=PLAN_FILES)
     result = plan(scenario)
     write_json(out / "summary.json", result.summary)
     if result.a is not None:
@@ -173,13 +186,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from formfly.campaign import progress_bar
-    from formfly.figures import run_figures
+    from formfly.figures import RUN_FIGURES, run_figures
     from formfly.output import write_json, write_table
     from formfly.report import format_run, write_report_html
     from formfly.simulation import TRAJECTORY_COLUMNS, InfeasiblePlan, simulate
 
     scenario = _load(args)
-    out = _out_dir(args, scenario)
+    run_files = [*RUN_FILES, *(f"{name}.png" for name in RUN_FIGURES)]
+    out = _out_dir(args, scenario, suffix=scenario.guidance.mode, writes=run_files)
     # progress on stderr once the run has taken two seconds
     with progress_bar(1, f"formfly run {scenario.name}", "step", delay=2.0, leave=False) as bar:
 
@@ -287,6 +301,11 @@ def _resumed_text(resumed: int, total: int, out) -> str:
     )
 
 
+#: What ``plan`` writes in its folder (figures: ``plan_*.png``), removed before it writes anew.
+PLAN_FILES = ["summary.json", "plan.csv", "plan_*.png"]
+#: What ``run`` writes besides its figures (``figures.RUN_FIGURES``).
+RUN_FILES = ["summary.json", "trajectory.csv", "report.html"]
+
 PLAN_CSV_HEADER = [
     "t_s",
     "x_m",
@@ -319,6 +338,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"formfly: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"formfly: interrupted; {_kept(args)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _kept(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves behind, and how to go on."""
+    out = getattr(args, "out_path", None)
+    if out is None:
+        return "nothing was written"
+    if args.command in ("study", "montecarlo"):
+        return (
+            f"the points finished so far are in {out}/results.csv; the same command resumes "
+            "from them"
+        )
+    return f"nothing of this {args.command} was written in {out}"
 
 
 def run() -> NoReturn:
@@ -326,6 +361,9 @@ def run() -> NoReturn:
     try:
         status = main()
         sys.stdout.flush()
+    except KeyboardInterrupt:  # between commands' own handling (argument parsing, imports)
+        print("formfly: interrupted; nothing was written", file=sys.stderr)
+        status = EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `formfly describe --json | head`: the reader left, not an error
         sys.stdout = None  # type: ignore[assignment]  # nothing more can be written
         status = EXIT_OK

@@ -46,6 +46,16 @@ def prepare_out(path: str | Path) -> Path:
     return out
 
 
+def remove_outputs(out: Path, patterns: list[str]) -> None:
+    """Delete what a command writes (file names or glob patterns) from an earlier run in
+    ``out``, before it writes anew: a run that fails half-way leaves no file of another run
+    beside its own summary (a stale report saying "inside the box", a stale trajectory)."""
+    for pattern in patterns:
+        for path in out.glob(pattern):
+            if path.is_file():
+                path.unlink()
+
+
 def write_json(path: Path, summary: dict[str, Any]) -> None:
     path.write_text(dumps(summary) + "\n", encoding="utf-8")
 

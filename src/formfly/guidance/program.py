@@ -467,7 +467,10 @@ def constraints_hold(program: SocpProgram, data: ProgramData) -> bool:
     """
     if program.a.value is None or program.sigma.value is None:
         return False
-    worst = max(float(np.max(c.violation(), initial=0.0)) for c in program.problem.constraints)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        # CVXPY's SOC residual divides by |x|, zero on a coasting node (a harmless warning)
+        warnings.simplefilter("ignore")
+        worst = max(float(np.max(c.violation(), initial=0.0)) for c in program.problem.constraints)
     a, sigma = _thrusts(program)
     fuel = float(program.weights @ sigma) * data.dt
     dv = float(program.weights @ np.linalg.norm(a, axis=1)) * data.dt
