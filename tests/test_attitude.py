@@ -1,4 +1,4 @@
-"""Quaternion algebra identities of SPEC §2, by hypothesis, and agreement with SciPy."""
+"""Quaternion algebra identities (README, "Conventions"), by hypothesis, and against SciPy."""
 
 import numpy as np
 from hypothesis import given
@@ -88,3 +88,31 @@ def test_batched_shapes():
     assert att.attitude_matrix(q).shape == (5, 2, 3, 3)
     assert att.xi_matrix(q).shape == (5, 2, 4, 3)
     assert att.quat_product(q, q).shape == (5, 2, 4)
+
+
+@given(unit_quaternions(), vectors.filter(lambda v: np.linalg.norm(v) > 0.1), st.floats(-3.0, 3.0))
+def test_rotated_turns_the_body_about_an_rm_axis(q, axis, angle):
+    """rotated(q, n, φ) is the body turned by φ about n (RM): its −x axis turns by SciPy's
+    rotation about n, the turn about n by −φ undoes it, and it stays on q's hemisphere."""
+    n = axis / np.linalg.norm(axis)
+    q2 = att.rotated(q, n, angle)
+    turn = Rotation.from_rotvec(n * angle)
+    assert np.allclose(att.body_minus_x_axis(q2), turn.apply(att.body_minus_x_axis(q)), atol=1e-12)
+    back = att.rotated(q2, n, -angle)
+    assert np.allclose(back, q, atol=1e-12) or np.allclose(back, -q, atol=1e-12)
+    assert q2 @ q >= 0.0
+
+
+def test_the_light_parts_do_not_load_the_planner():
+    """``import formfly.core.orbit`` (or formfly itself) leaves CVXPY unloaded until a plan is
+    asked for (it took 1.2–1.5 s of every import)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, formfly, formfly.core.orbit, formfly.scenario\n"
+        "assert 'cvxpy' not in sys.modules, 'cvxpy loaded'\n"
+        "formfly.plan\n"
+        "assert 'cvxpy' in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from formfly.attitude.pointing import rotated
 from formfly.campaign import Campaign
+from formfly.core.attitude import rotated
 from formfly.scenario import Scenario, apply_overrides, scenario_from_dict
 
 #: Run-summary keys written per run, after ``run``, ``seed`` and ``point``.

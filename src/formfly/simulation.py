@@ -74,10 +74,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formfly.attitude import PointingSchedule, SlidingModeController
-from formfly.attitude.pointing import rotated
 from formfly.constants import J2_EARTH, R_EARTH
 from formfly.core.atmosphere import drag_acceleration
-from formfly.core.attitude import attitude_matrix, body_minus_x_axis
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation

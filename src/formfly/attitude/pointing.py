@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formfly.core.attitude import attitude_matrix, body_minus_x_axis, quat_product
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
 from formfly.geometry import Formation, KeplerOrbit
 
 Array = NDArray[np.float64]
@@ -63,18 +63,6 @@ def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
     q_prev = np.asarray(q_prev, dtype=float)
     axis, angle = _slew(body_minus_x_axis(q_prev), d)
     return rotated(q_prev, axis, angle)
-
-
-def rotated(q: Array, axis: Array, angle: float) -> Array:
-    """The attitude q̄ turned by ``angle`` about ``axis`` (RM components), as q̄ ⊗ r̄.
-
-    A body turned by the rotation R (about n by φ, in RM) has C_RM←BF' = R C_RM←BF, so
-    M' = M Rᵀ = M(q̄) M(r̄) = M(q̄ ⊗ r̄) with r̄ = [n sin(φ/2); cos(φ/2)].
-    """
-    half = 0.5 * angle
-    r = np.r_[axis * math.sin(half), math.cos(half)]
-    out = quat_product(q, r)
-    return out if out @ q >= 0.0 else -out
 
 
 def _slew(d_from: Array, d_to: Array) -> tuple[Array, float]:

@@ -14,6 +14,8 @@ vector ``(..., 3)``, and the results broadcast accordingly. All angles in rad, r
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
@@ -222,3 +224,17 @@ def body_minus_x_axis(q: ArrayLike) -> Array:
     Mᵀ(q̄) [−1, 0, 0]ᵀ = −(first row of M(q̄)) (Wu et al. 2010, Eq. 9).
     """
     return -attitude_matrix(q)[..., 0, :]
+
+
+def rotated(q: ArrayLike, axis: ArrayLike, angle: float) -> Array:
+    """The attitude q̄ turned by ``angle`` (rad) about the unit ``axis`` (RM components),
+    as q̄ ⊗ r̄ (scalar last), on q̄'s hemisphere.
+
+    A body turned by the rotation R (about n by φ, in RM) has C_RM←BF' = R C_RM←BF, so
+    M' = M Rᵀ = M(q̄) M(r̄) = M(q̄ ⊗ r̄) with r̄ = [n sin(φ/2); cos(φ/2)].
+    """
+    q = np.asarray(q, dtype=float)
+    half = 0.5 * angle
+    r = np.r_[np.asarray(axis, dtype=float) * math.sin(half), math.cos(half)]
+    out = quat_product(q, r)
+    return out if out @ q >= 0.0 else -out
