@@ -319,7 +319,8 @@ class GuidanceSpec:
     control_hold: str = "zoh"
     #: First burns within reach of the initial body −x axis (ω_max per Ts of turning).
     respect_initial_attitude: bool = False
-    #: Closed loop: ``mpc`` (re-plan every Ts) or ``open-loop`` (fly the initial plan).
+    #: Closed loop: ``mpc`` (checked every Ts, re-planned when off course or out of reach) or
+    #: ``open-loop`` (fly the initial plan).
     mode: str = "mpc"
     #: ``mpc``: refuse (exit 3) a first plan that exists only without the loop's margins;
     #: false flies it anyway, on the first rung of the ladder that answers.
