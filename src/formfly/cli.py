@@ -186,13 +186,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from formfly.campaign import progress_bar
-    from formfly.figures import RUN_FIGURES, run_figures
+    from formfly.figures import RUN_FIGURES, plan_figures, run_figures
     from formfly.output import write_json, write_table
     from formfly.report import format_run, write_report_html
     from formfly.simulation import TRAJECTORY_COLUMNS, InfeasiblePlan, simulate
 
     scenario = _load(args)
-    run_files = [*RUN_FILES, *(f"{name}.png" for name in RUN_FIGURES)]
+    run_files = [*RUN_FILES, "plan_*.png", *(f"{name}.png" for name in RUN_FIGURES)]
     out = _out_dir(args, scenario, suffix=scenario.guidance.mode, writes=run_files)
     # progress on stderr once the run has taken two seconds
     with progress_bar(1, f"formfly run {scenario.name}", "step", delay=2.0, leave=False) as bar:
@@ -213,8 +213,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             return EXIT_INFEASIBLE if status == "infeasible" else EXIT_NUMERICAL
     write_json(out / "summary.json", result.summary)
     write_table(out / "trajectory.csv", TRAJECTORY_COLUMNS, result.trajectory)
-    figures = run_figures(result, out)
-    write_report_html(out / "report.html", result.summary, figures)
+    figures = run_figures(result, out) + plan_figures(result.first_plan, out)
+    g = scenario.guidance
+    write_report_html(
+        out / "report.html", result.summary, figures, (g.box_position_m, g.box_velocity_mps)
+    )
     _emit(result.summary, args.json, format_run(result.summary, out))
     return EXIT_OK if result.landed else EXIT_MISSED
 

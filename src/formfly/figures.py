@@ -25,7 +25,7 @@ DPI = 130
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")  # legends placed beside the axes
     plt.close(fig)
     return path
 
@@ -216,15 +216,21 @@ def _tracking(run, path: Path, which: str) -> Path:
         ax.plot(t, err[:, i] * scale, label=f"$\\delta {name}$")
         zoom.plot(t[tail], err[tail, i] * scale, label=f"$\\delta {name}$")
     zoom.axhspan(-box, box, color="C2", alpha=0.12, label="terminal box")
-    zoom.set_ylim(-8 * box, 8 * box)
+    # scaled to the data and the box together: linear inside the box, logarithmic beyond, so
+    # that an open-loop miss of metres and a landing inside centimetres both show, box drawn
+    reach = max(float(np.max(np.abs(err[tail]))) * scale, box)
+    zoom.set_yscale("symlog", linthresh=box, linscale=2.0)
+    zoom.set_ylim(-1.5 * reach, 1.5 * reach)
     for a in (ax, zoom):
         a.set_xlabel("t, s")
         a.grid(alpha=0.3)
     quantity = "position" if which == "r" else "velocity"
-    ax.set_ylabel(f"{quantity} error, {unit}")
+    for a in (ax, zoom):
+        a.set_ylabel(f"{quantity} error (RM), {unit}")
     ax.set_title(f"Relative {quantity} tracking error (actual - desired)")
-    zoom.set_title("last 10 % of the maneuver")
-    zoom.legend(fontsize=8, loc="upper left")
+    zoom.set_title("last 10 %: linear inside the box, log beyond")
+    ax.legend(fontsize=8, loc="best")
+    zoom.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))  # beside, not on, data
     return _save(fig, path)
 
 
@@ -268,8 +274,8 @@ def run_thrust_components(run, path: Path) -> Path:
         run.t,
         _run_xyz(run, "a") * 1e3,
         ["$a_x$", "$a_y$", "$a_z$"],
-        "thrust acceleration, mm/s$^2$",
-        "Implemented thrust acceleration (along the actual body -x axis)",
+        "thrust acceleration (RM), mm/s$^2$",
+        "Implemented thrust acceleration, RM frame components (along the actual body -x axis)",
         path,
         step=True,
     )
@@ -382,12 +388,14 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
     name = study.name
     dv = lambda rs: [r["delta_v_mps"] for r in rs]  # noqa: E731
 
-    def mark_bad(xs):
+    def mark_bad(xs, color="C3", label="infeasible", row=0):
+        # along the x axis (x in data, y in axes units), whatever the curves' range; one row
+        # per series, so that points infeasible in several series do not hide each other
         if xs:
-            y0 = ax.get_ylim()[0]
             ax.plot(
-                xs, [y0] * len(xs), "x", color="C3", ms=8, mew=2, label="infeasible", clip_on=False
-            )
+                xs, [0.03 + 0.05 * row] * len(xs), "x", color=color, ms=7, mew=2, label=label,
+                clip_on=False, transform=ax.get_xaxis_transform(),
+            )  # fmt: skip
 
     if name == "amax":
         x = [r["guidance.a_max_mps2"] * 1e3 for r in ok]
@@ -400,8 +408,15 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
             sel = sorted([r for r in ok if r["guidance.Ts_s"] == ts], key=lambda r: r["N"])
             xkey = (lambda r: r["N"]) if name == "steps" else (lambda r: r["N"] * r["Ts_s"])
             ax.plot([xkey(r) for r in sel], dv(sel), "o-", color=f"C{i}", label=f"Ts = {ts:g} s")
-        xkey = (lambda r: r["guidance.N"]) if name == "steps" else (lambda r: r["maneuver_time_s"])
-        mark_bad([xkey(r) for r in bad])
+            xbad = (
+                (lambda r: r["guidance.N"]) if name == "steps" else (lambda r: r["maneuver_time_s"])
+            )
+            mark_bad(
+                [xbad(r) for r in bad if r["guidance.Ts_s"] == ts],
+                color=f"C{i}",
+                label=f"infeasible, Ts = {ts:g} s",
+                row=i,
+            )
         ax.set_xlabel("number of steps N" if name == "steps" else "maneuver time N Ts, s")
     elif name == "include-angle":
         x = [r["guidance.N"] for r in ok]
@@ -432,7 +447,10 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
         ax.set_ylabel("delta-v, m/s")
     ax.set_title(f"{study.title} — {len(bad)} of {len(rows)} infeasible")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    if name in ("steps", "maneuver-time"):  # many series: the legend beside the axes
+        ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
+    else:
+        ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
 

@@ -115,38 +115,208 @@ def format_run(s: dict[str, Any], out: Path | None = None) -> str:
     return "\n".join(lines)
 
 
-def write_report_html(path: Path, summary: dict[str, Any], figures: list[Path]) -> Path:
-    """One self-contained page: the summary table and the figures (linked, same folder)."""
+#: Captions of the run figures, by file stem (the paper's figure numbers where it has one).
+FIGURE_CAPTIONS = {
+    "fig03_trajectory_3d": "Fig. 3 — the flown relative trajectory in the RM frame (chief at the "
+    "origin), with the desired one.",
+    "fig04_position_error": "Fig. 4 — position error against the desired state, RM axes; the "
+    "zoom on the last 10 % of the maneuver shows the terminal box.",
+    "fig05_velocity_error": "Fig. 5 — velocity error against the desired state, RM axes, with the "
+    "zoom and the box.",
+    "fig06_target_quaternion": "Fig. 6 — the target attitude q̄_e (BF relative to RM, scalar "
+    "last) the pointing computes from the active plan.",
+    "fig07_target_angular_velocity": "Fig. 7 — the target angular velocity ω_e, body frame.",
+    "fig08_thrust_components": "Fig. 8 — the applied thrust acceleration, RM components.",
+    "fig09_thrust_magnitude": "Fig. 9 — the thrust magnitude, against a_max.",
+    "fig10_include_angle": "Fig. 10 — the include angle between consecutive thrust directions, "
+    "against its limit ω_max Ts.",
+    "attitude_tracking": "Attitude tracking: the error angle between the body and its target, and "
+    "the body rate against ω_max.",
+    "plan_trajectory_3d": "The first plan: its relative trajectory in the RM frame, the thrust "
+    "flown through the nonlinear dynamics with perfect pointing.",
+    "plan_thrust_components": "The first plan: node thrust accelerations, RM components.",
+    "plan_thrust_magnitude": "The first plan: thrust magnitude |a_k| and slack σ_k, against a_max.",
+    "plan_include_angle": "The first plan: include angle between consecutive burning nodes, "
+    "against the limit it was planned with.",
+}
+
+
+def _cell(value: str) -> str:
     import html
 
-    def rows(d: dict[str, Any], prefix: str = "") -> list[str]:
-        out = []
-        for k, v in d.items():
-            if isinstance(v, dict) and k != "replan_fallbacks":
-                out += rows(v, f"{prefix}{k}.")
-            elif k not in ("history",):
-                out.append(
-                    f"<tr><th>{html.escape(prefix + k)}</th><td>{html.escape(str(v))}</td></tr>"
-                )
-        return out
+    return html.escape(value)
 
-    verdict = "inside" if all(summary["in_box"]) else "outside"
-    body = [
-        "<!doctype html><html><head><meta charset='utf-8'><title>formfly run</title>",
-        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}"
-        "table{border-collapse:collapse;font-size:13px}"
-        "th,td{border:1px solid #ccc;padding:2px 6px;text-align:left}"
-        "img{max-width:100%;margin:1em 0;border:1px solid #eee}</style></head><body>",
-        f"<h1>formfly run — {html.escape(summary['plan'].get('formulation', ''))}, "
-        f"{html.escape(summary['guidance_mode'])}</h1>",
-        f"<p>Terminal state <b>{verdict}</b> the box. Wu et al., Aerosp. Sci. Technol. 14 (2010), "
-        "Fig. 3–10 as reproduced by formfly.</p>",
-        "<table>",
-        *rows(summary),
-        "</table>",
+
+def report_rows(s: dict[str, Any], box: tuple[float, float] | None = None) -> list[tuple[str, str]]:
+    """The report's table of key figures: (quantity, value with its unit), sensible digits.
+
+    ``box``: the terminal box's half-widths (m, m/s), shown beside the errors.
+    """
+    p = s["plan"]
+    box_r, box_v = box if box is not None else (None, None)
+    rows = [
+        (
+            "scenario",
+            f"{p.get('formulation')}, {p.get('control_hold')}, N = {p.get('N')}, "
+            f"Ts = {p.get('Ts_s'):g} s, t_f = {p.get('N') * p.get('Ts_s'):g} s",
+        ),
+        (
+            "closed loop",
+            f"{s['guidance_mode']}; model {s.get('dynamics', 'two-body')}"
+            + (", drag in the plant" if s.get("drag_in_plant") else "")
+            + f"; navigation {s.get('navigation_sensor', 'truth')}",
+        ),
+        (
+            "terminal position error (x, y, z)",
+            position_text(s["terminal_position_error_m"])
+            + (f" — box ±{box_r * 100:g} cm" if box_r else ""),
+        ),
+        (
+            "terminal velocity error (vx, vy, vz)",
+            f"{_vec(s['terminal_velocity_error_mps'], 1e3, '+.3f')} mm/s"
+            + (f" — box ±{box_v * 1e3:g} mm/s" if box_v else ""),
+        ),
+        (
+            "worst axis, in boxes",
+            f"{s['terminal_error_in_boxes']:.2f} ({in_box_text(s['in_box'])})",
+        ),
+        (
+            "Δv applied",
+            f"{s['delta_v_mps']:.4f} m/s — first plan {p['delta_v_mps']:.4f} m/s "
+            f"({(s['delta_v_plan_ratio'] - 1) * 100:+.1f} %)",
+        ),
+        (
+            "body rate, largest",
+            f"{s['max_body_rate_deg_s']:.3f} °/s — ω_max {s['omega_max_deg_s']:g} °/s",
+        ),
+        (
+            "pointing error while thrusting",
+            f"mean {s['mean_pointing_error_deg']:.2f}°, largest {s['max_pointing_error_deg']:.1f}°",
+        ),
     ]
+    if s["guidance_mode"] == "mpc":
+        rows.append(
+            (
+                "re-plans",
+                f"{s['replans']} of {s.get('replan_checks', 0)} checks; "
+                f"{s['replan_failures']} failed, {s.get('replan_box_given_up', 0)} gave the "
+                f"box up; fallbacks {fallbacks_text(s.get('replan_fallbacks'))}",
+            )
+        )
+        if s.get("thrust_scale_estimate") is not None:
+            rows.append(("thrust scale estimated in flight", f"{s['thrust_scale_estimate']:.4f}"))
+    if s.get("navigation_sensor") == "relative-gps":
+        rows.append(
+            (
+                "filter's terminal velocity error",
+                f"{_vec(s['navigation_terminal_velocity_error_mps'], 1e3, '+.3f')} mm/s",
+            )
+        )
+    rows.append(("wall time", f"{s['wall_time_s']:.1f} s"))
+    return rows
+
+
+def write_report_html(
+    path: Path,
+    summary: dict[str, Any],
+    figures: list[Path],
+    box: tuple[float, float] | None = None,
+) -> Path:
+    """One self-contained page a GNC engineer can send on: the verdict, the key figures with
+    their units, and every figure with its caption (images in the same folder)."""
+    s = summary
+    verdict = s["notes"][0] if s.get("notes") else ("landed" if s.get("landed") else "MISSED")
+    colour = "#1a7f37" if s.get("landed") else "#b42318"
+    title = f"formfly run — {s['guidance_mode']}, {s['plan'].get('formulation', '')}"
+    table = "\n".join(
+        f"<tr><th scope='row'>{_cell(k)}</th><td>{_cell(v)}</td></tr>"
+        for k, v in report_rows(s, box)
+    )
+    notes = "".join(f"<li>{_cell(n)}</li>" for n in s.get("notes", [])[1:])
+    body = [
+        "<!doctype html>",
+        "<html lang='en'><head><meta charset='utf-8'>",
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+        f"<title>{_cell(title)}</title>",
+        "<style>body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;"
+        "padding:0 1em;color:#1f2328}h1{font-size:1.5em}"
+        ".verdict{font-size:1.2em;font-weight:600;padding:.6em 1em;border-left:6px solid "
+        f"{colour};background:#f6f8fa}}"
+        "table{border-collapse:collapse;margin:1em 0}th,td{border-bottom:1px solid #d0d7de;"
+        "padding:4px 10px;text-align:left;vertical-align:top}th{font-weight:500;color:#57606a}"
+        "figure{margin:2em 0}img{max-width:100%;border:1px solid #eaeef2}"
+        "figcaption{color:#57606a;font-size:.95em}</style></head><body>",
+        f"<h1>{_cell(title)}</h1>",
+        f"<p class='verdict' id='verdict'>{_cell(verdict)}</p>",
+        "<p>Wu, Cao, Xing, Zheng and Zhang, Aerospace Science and Technology 14 (2010): "
+        "fuel-optimal formation initialization with a body-fixed thruster, flown in closed "
+        "loop by formfly. Errors are against the desired state at t_f, in the chief's RM frame "
+        "(x radial, y along-track, z cross-track).</p>",
+        f"<table id='key-figures'>{table}</table>",
+    ]
+    if notes:
+        body.append(f"<ul class='notes'>{notes}</ul>")
     for fig in figures:
-        body.append(f"<h3>{html.escape(fig.stem)}</h3><img src='{html.escape(fig.name)}'>")
-    body.append("</body></html>")
+        caption = FIGURE_CAPTIONS.get(fig.stem, fig.stem.replace("_", " "))
+        body.append(
+            f"<figure><img src='{_cell(fig.name)}' alt='{_cell(caption)}'>"
+            f"<figcaption>{_cell(caption)}</figcaption></figure>"
+        )
+    body.append(
+        "<p><small>Every number above is in summary.json; the trajectory row by row "
+        "in trajectory.csv.</small></p></body></html>"
+    )
     path.write_text("\n".join(body), encoding="utf-8")
     return path
+
+
+#: Chromium's flags for a headless page on a machine without network or display.
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+]  # fmt: skip
+
+
+def render_in_browser(
+    page_path: Path, screenshot: Path, chromium: str, width: int = 1200, height: int = 900
+) -> dict[str, Any]:
+    """Open a report in headless Chromium (Playwright), take a screenshot, say what it saw.
+
+    Parameters
+    ----------
+    page_path : Path
+        The ``report.html`` to open.
+    screenshot : Path
+        Where to write the PNG of the first screen.
+    chromium : str
+        The browser's executable (e.g. Debian's ``/usr/bin/chromium``).
+
+    Returns
+    -------
+    dict
+        ``console_errors`` (console messages of type error and uncaught page errors),
+        ``images``, ``images_loaded`` (all decoded with a size), ``verdict`` (its text).
+    """
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": width, "height": height})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(Path(page_path).resolve().as_uri())
+            page.wait_for_load_state("load")
+            seen = {
+                "console_errors": errors,
+                "images": page.evaluate("document.images.length"),
+                "images_loaded": page.evaluate(
+                    "Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)"
+                ),
+                "verdict": page.inner_text("#verdict"),
+            }
+            page.screenshot(path=str(screenshot))
+        finally:
+            browser.close()
+    return seen
