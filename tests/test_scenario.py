@@ -202,3 +202,23 @@ def _tomlable(table):
         return True
     except (TypeError, ValueError):
         return False
+
+
+def test_docs_list_every_scenario_key_as_the_code_validates_it():
+    """docs/scenario.md's table is the one generated from the validation models (every key,
+    its type and bounds, default and meaning), so it cannot drift; every key has a meaning."""
+    from pathlib import Path
+
+    from formfly.scenario import KEYS_BEGIN, KEYS_END, key_reference, key_reference_markdown
+
+    doc = (Path(__file__).parents[1] / "docs" / "scenario.md").read_text(encoding="utf-8")
+    table = doc.split(KEYS_BEGIN, 1)[1].split(KEYS_END, 1)[0].strip()
+    assert table == key_reference_markdown().strip(), (
+        "regenerate: python -c \"from formfly.scenario import update_key_reference; "
+        "update_key_reference('docs/scenario.md')\""
+    )
+    rows = key_reference()
+    assert all(r["meaning"] for r in rows)
+    keys = {r["key"] for r in rows}
+    for key in ("guidance.N", "guidance.require_margins", "navigation.sensor", "montecarlo.modes"):
+        assert key in keys

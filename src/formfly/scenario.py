@@ -71,7 +71,12 @@ def _show(value: Any, limit: int = 80) -> str:
 # ---------------------------------------------------------------------------------------------
 
 _STRICT = ConfigDict(
-    extra="forbid", strict=True, allow_inf_nan=False, frozen=True, validate_default=True
+    extra="forbid",
+    strict=True,
+    allow_inf_nan=False,
+    frozen=True,
+    validate_default=True,
+    use_attribute_docstrings=True,  # each key's docstring is its reference (docs/scenario.md)
 )
 Positive = Annotated[float, Field(gt=0.0)]
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -97,24 +102,41 @@ def _finite_numbers(value: Any, shape_name: str) -> Array:
 class _Orbit(BaseModel):
     model_config = _STRICT
     a_km: Positive
+    """Semi-major axis, km."""
     e: Annotated[float, Field(ge=0.0, lt=1.0)]
+    """Eccentricity, 0 ≤ e < 1 (perigee above the Earth's surface)."""
     i_deg: Annotated[float, Field(ge=0.0, le=180.0)]
+    """Inclination, deg."""
     raan_deg: float
+    """Right ascension of the ascending node, deg."""
     argp_deg: float
+    """Argument of perigee, deg."""
     mean_anomaly_deg: float
+    """Mean anomaly at t = 0, deg."""
 
 
 class _Deputy(BaseModel):
     model_config = _STRICT
     mass_kg: Positive = 200.0
+    """Deputy mass, kg (the paper's 200 kg; constant in the plan, decreasing in the plant)."""
     inertia_kgm2: Any = Field(default_factory=lambda: [37.25, 18.32, 38.95])
+    """Deputy inertia, kg m²: 3 principal moments or a symmetric 3 × 3 matrix (positive definite,
+    triangle inequality).
+    """
     isp_s: Positive = 400.0
+    """Specific impulse of the thruster, s (propellant use)."""
     r0_m: Vector3
+    """Initial relative position, RM frame (x radial, y along-track, z cross-track), m. Required."""
     v0_mps: Vector3
+    """Initial relative velocity, derivative seen in RM, m/s. Required."""
     q0: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(
         default_factory=lambda: [0.0, -0.8165, -0.4082, 0.4082]
     )
+    """Initial attitude q̄₀, BF relative to RM, scalar last; normalized within 1e-3 of unit norm,
+    refused beyond.
+    """
     w0_radps: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Initial body rate relative to inertial space, body axes, rad/s."""
 
     @field_validator("inertia_kgm2")
     @classmethod
@@ -147,26 +169,57 @@ class _Deputy(BaseModel):
 class _Guidance(BaseModel):
     model_config = _STRICT
     a_max_mps2: Positive = 0.002
+    """Thrust acceleration bound a_max (|a_k| ≤ σ_k ≤ a_max, Eq. 23–26), m/s²."""
     omega_max_deg_s: Positive = 0.8
+    """Largest turn rate of the thrust direction ω_max, deg/s: the include-angle limit ω_max Ts
+    between nodes (Eq. 29–41).
+    """
     Ts_s: Positive = 5.0
+    """Guidance step Ts between nodes, s; a whole multiple of attitude.T_s."""
     N: Annotated[int, Field(ge=2)] = 200
+    """Number of steps; the maneuver lasts t_f = N Ts. Refused (exit 2) if its program would not
+    fit in memory.
+    """
     box_position_m: Positive = 0.05
+    """Terminal box half-width δ on each position axis, m."""
     box_velocity_mps: Positive = 0.0004
+    """Terminal box half-width ξ on each velocity axis, m/s."""
     relaxation: Literal["wu2010", "none", "exact"] = "wu2010"
+    """Direction-rate limit: "wu2010" (the paper's SOC relaxation, Eq. 41), "none" (no limit: the
+    fuel lower bound), "exact" (successive convexification to the include-angle limit itself).
+    """
     control_hold: Literal["zoh", "foh"] = "zoh"
+    """Thrust between nodes: "zoh" (held, the paper's) or "foh" (linear)."""
     respect_initial_attitude: bool = False
+    """Plan: keep node k within (k + 1) ω_max Ts of the initial body −x axis, so the plan can be
+    flown from t = 0 (the closed loop always does).
+    """
     mode: Literal["mpc", "open-loop"] = "mpc"
+    """Closed loop: "mpc" (checked every Ts, re-planned when off course or out of the body's
+    reach) or "open-loop" (the paper's: the first plan flown).
+    """
     require_margins: bool = True
+    """mpc: refuse (exit 3) a first plan that exists only without the loop's margins (10 % of
+    a_max, 20 % of ω_max, aim at 25 % of the box); false flies it anyway.
+    """
 
 
 class _Attitude(BaseModel):
     model_config = _STRICT
     k: Positive = 0.06
+    """Sliding-mode gain k of the sliding surface s = ω̃ + k q̃ (Eq. 47–50), 1/s."""
     G: Any = 0.02
+    """Sliding-mode gain matrix G: a scalar (G I), 3 diagonal entries, or a 3 × 3 positive-
+    definite matrix.
+    """
     epsilon: Any = 0.008
+    """Boundary-layer width ε of the saturation (scalar or one per axis)."""
     T_s: Positive = 0.5
+    """Attitude control period T, s (the torque is held for T); divides guidance.Ts_s."""
     rate_limit: bool = False
+    """Cap the sliding surface's approach rate so the body stays under ω_max (off in the paper)."""
     torque_max_Nm: Positive | None = None
+    """Per-axis torque bound, N m (absent: unlimited, as in the paper)."""
 
     @field_validator("G")
     @classmethod
@@ -203,59 +256,107 @@ class _MonteCarlo(BaseModel):
 
     model_config = _STRICT
     nav_position_sigma_m: NonNegative = 0.0
+    """Extra white error on the relative position guidance sees at each node, on top of the
+    navigation estimate, m (1σ).
+    """
     nav_velocity_sigma_mps: NonNegative = 0.0
+    """The same on the relative velocity, m/s (1σ)."""
     nav_attitude_sigma_deg: NonNegative = 0.01
+    """Attitude-knowledge error per axis at every attitude step, deg (1σ)."""
     nav_rate_sigma_deg_s: NonNegative = 0.001
+    """Body-rate knowledge error per axis at every attitude step, deg/s (1σ)."""
     thrust_magnitude_sigma: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.01
+    """Actual thrust = commanded × (1 + σ N(0, 1)), one draw per run."""
     thrust_misalignment_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
+    """Thruster axis tilted off body −x by N(0, σ) about each transverse axis, per run, deg."""
     initial_attitude_sigma_deg: Annotated[float, Field(ge=0.0, le=30.0)] = 2.0
+    """True initial attitude = q̄₀ turned by N(0, σ) per axis, deg."""
     initial_rate_sigma_deg_s: NonNegative = 0.01
+    """True initial rate = ω₀ + N(0, σ) per axis, deg/s."""
     j2: bool = True
+    """J2 in the guidance model and the plant (sets dynamics.j2)."""
     drag: bool = True
+    """Differential drag in the plant (sets dynamics.drag)."""
     ballistic_sigma_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.2
+    """Each spacecraft's ballistic coefficient × (1 + σ N(0, 1)), per run (floored at 5 %)."""
     sensor: Literal["truth", "relative-gps"] = "relative-gps"
+    """Navigation sensor flown (navigation.sensor), unless the scenario sets navigation.sensor
+    itself.
+    """
     modes: Annotated[list[Literal["mpc", "open-loop"]], Field(min_length=1)] = Field(
         default_factory=lambda: ["mpc", "open-loop"]
     )
+    """Guidance modes flown on each draw."""
 
 
 class _Simulation(BaseModel):
     model_config = _STRICT
     step_s: Positive | None = None
+    """Fixed RK4 step of the plant, s; divides attitude.T_s (absent: T / 5)."""
 
 
 class _Dynamics(BaseModel):
     model_config = _STRICT
     j2: bool = False
+    """J2 in the dynamics model (planner, plant, navigation, desired trajectory); false is the
+    paper's two-body model.
+    """
     drag: bool = False
+    """Differential drag in the plant only (exponential atmosphere): the guidance does not model
+    it.
+    """
     chief_ballistic_m2_kg: Positive = 0.01
+    """Chief ballistic coefficient C_D A / m, m²/kg (with dynamics.drag)."""
     deputy_ballistic_m2_kg: Positive = 0.01
+    """Deputy ballistic coefficient C_D A / m, m²/kg (with dynamics.drag)."""
 
 
 class _Navigation(BaseModel):
     model_config = _STRICT
     sensor: Literal["truth", "relative-gps"] = "truth"
+    """"truth": perfect knowledge (the paper's assumption); "relative-gps": relative position and
+    velocity fixes through the EKF.
+    """
     rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
+    """Fix rate of the relative-GPS sensor, Hz."""
     position_sigma_m: Positive = 0.02
+    """1σ white noise per axis of a position fix, m (carrier-phase differential GPS)."""
     velocity_sigma_mps: Positive = 0.0005
+    """1σ white noise per axis of a velocity fix, m/s."""
     process_noise_m2ps3: NonNegative = 3e-11
+    """Spectral density of the white acceleration the filter's model lacks (drag, solar pressure),
+    per axis, m²/s³.
+    """
     thrust_sigma_fraction: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.003
+    """The filter's 1σ model of the thrust magnitude error, as a fraction of the thrust."""
     thrust_sigma_deg: Annotated[float, Field(ge=0.0, le=10.0)] = 0.1
+    """The filter's 1σ model of the thrust direction error, deg."""
     bias_time_s: Positive = 120.0
+    """Time constant of the filter's thrust-error state, s."""
 
 
 class _ScenarioFile(BaseModel):
     model_config = _STRICT
     name: Annotated[str, Field(min_length=1)] = "scenario"
+    """Scenario name, used in output folder names."""
     chief: _Orbit
+    """The chief's orbit: classical elements at t = 0. Required."""
     target: _Orbit
+    """The deputy's desired natural orbit, classical elements at t = 0. Required."""
     deputy: _Deputy
+    """The deputy spacecraft."""
     guidance: _Guidance = Field(default_factory=_Guidance)
+    """The plan and the closed loop's guidance."""
     attitude: _Attitude = Field(default_factory=_Attitude)
+    """The sliding-mode attitude tracker."""
     simulation: _Simulation = Field(default_factory=_Simulation)
+    """The plant's integrator."""
     dynamics: _Dynamics = Field(default_factory=_Dynamics)
+    """The dynamics model and the plant's perturbations."""
     navigation: _Navigation = Field(default_factory=_Navigation)
+    """Relative navigation."""
     montecarlo: _MonteCarlo = Field(default_factory=_MonteCarlo)
+    """Monte Carlo dispersions (1σ)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,3 +781,112 @@ def load_scenario(
             overrides = dict(parse_override(item) for item in overrides)
         raw = apply_overrides(raw, overrides)
     return scenario_from_dict(raw, source=source)
+
+
+# ---------------------------------------------------------------------------------------------
+# The reference of every key, generated from the models above (docs/scenario.md)
+# ---------------------------------------------------------------------------------------------
+def _bounds(metadata: list) -> str:
+    text = ""
+    for meta in metadata:
+        for inner in getattr(meta, "metadata", [meta]):  # a FieldInfo inside an Annotated
+            for attr, sign in (("gt", ">"), ("ge", "≥"), ("lt", "<"), ("le", "≤")):
+                if getattr(inner, attr, None) is not None:
+                    text += f", {sign} {getattr(inner, attr):g}"
+    return text
+
+
+def _type_words(ann: Any, metadata: list) -> str:
+    """A key's type and bounds, in words: 'number, > 0', 'integer, ≥ 2', 'one of …'."""
+    import types
+    import typing
+
+    origin, args = typing.get_origin(ann), typing.get_args(ann)
+    if origin is typing.Annotated:
+        return _type_words(args[0], [*metadata, *args[1:]])
+    if origin is Literal:
+        return "one of " + ", ".join(json.dumps(a) for a in args)
+    if origin in (typing.Union, types.UnionType):
+        kinds = [a for a in args if a is not type(None)]
+        return _type_words(kinds[0], metadata) + (" or absent" if len(kinds) < len(args) else "")
+    if origin is list:
+        lengths = [getattr(m, "max_length", None) for m in metadata if getattr(m, "max_length", 0)]
+        inner = _type_words(args[0], [])
+        count = f"{lengths[0]} " if lengths else ""
+        plural = {"number": "numbers"}.get(inner, inner)
+        return f"list of {count}{plural}" + ("" if lengths else ", at least one")
+    names = {float: "number", int: "integer", bool: "true or false", str: "string"}
+    if ann is Any:
+        return "number or list"
+    return names.get(ann, getattr(ann, "__name__", str(ann))) + _bounds(metadata)
+
+
+def _type_text(field: Any) -> str:
+    return _type_words(field.annotation, list(field.metadata))
+
+
+def _default_text(field: Any) -> str:
+    from pydantic_core import PydanticUndefined
+
+    if field.default_factory is not None:
+        value = field.default_factory()
+    elif field.default is PydanticUndefined:
+        return "required"
+    else:
+        value = field.default
+    if value is None:
+        return "absent"
+    return json.dumps(value)
+
+
+def key_reference() -> list[dict[str, str]]:
+    """Every scenario key: ``key``, ``type``, ``default``, ``meaning`` (its docstring), in the
+    order of the file format; generated from the validation models, so it cannot drift."""
+    rows = []
+    for section, info in _ScenarioFile.model_fields.items():
+        model = info.annotation
+        if isinstance(model, type) and issubclass(model, BaseModel):
+            rows.append(
+                {"key": f"[{section}]", "type": "table", "default": "", "meaning": info.description}
+            )  # fmt: skip
+            for key, sub in model.model_fields.items():
+                rows.append({
+                    "key": f"{section}.{key}", "type": _type_text(sub),
+                    "default": _default_text(sub), "meaning": sub.description or "",
+                })  # fmt: skip
+        else:
+            rows.append({
+                "key": section, "type": _type_text(info), "default": _default_text(info),
+                "meaning": info.description or "",
+            })  # fmt: skip
+    for row in rows:
+        row["meaning"] = " ".join((row["meaning"] or "").split())
+    return rows
+
+
+def key_reference_markdown() -> str:
+    """:func:`key_reference` as a Markdown table (the body of docs/scenario.md)."""
+    lines = ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
+    for r in key_reference():
+        key = f"**`{r['key']}`**" if r["type"] == "table" else f"`{r['key']}`"
+        plain = r["default"] in ("", "required", "absent")
+        default = r["default"] if plain else f"`{r['default']}`"
+        meaning = r["meaning"].replace("|", "\\|")
+        lines.append(f"| {key} | {r['type']} | {default} | {meaning} |")
+    return "\n".join(lines) + "\n"
+
+
+KEYS_BEGIN = "<!-- scenario-keys: generated by formfly.scenario.update_key_reference -->"
+KEYS_END = "<!-- end of scenario-keys -->"
+
+
+def update_key_reference(path: str | Path) -> bool:
+    """Rewrite the table between :data:`KEYS_BEGIN` and :data:`KEYS_END` in ``path``
+    (docs/scenario.md) from :func:`key_reference_markdown`; whether it changed."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    head, rest = text.split(KEYS_BEGIN, 1)
+    _, tail = rest.split(KEYS_END, 1)
+    new = f"{head}{KEYS_BEGIN}\n{key_reference_markdown()}{KEYS_END}{tail}"
+    path.write_text(new, encoding="utf-8")
+    return new != text
