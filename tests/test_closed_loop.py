@@ -249,7 +249,7 @@ def test_run_command_writes_contract_files(capsys, tmp_path):
     for n in range(3, 11):
         assert list(tmp_path.glob(f"fig{n:02d}_*.png")), n
     html = (tmp_path / "report.html").read_text()
-    assert "fig03_trajectory_3d.png" in html and "inside" in html
+    assert "fig03_trajectory_3d.png" in html and "landed: terminal error" in html
 
 
 @settings(max_examples=10)
