@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from formfly.core.thrust import include_angles
-from formfly.guidance.planner import Plan
+from formfly.guidance.planner import THRUST_ON_FRACTION, Plan
 
 DPI = 130
 
@@ -301,7 +301,7 @@ def run_include_angle(run, path: Path) -> Path:
     g = run.scenario.guidance
     per_node = round(g.Ts_s / run.scenario.attitude.T_s)
     a = _run_xyz(run, "a")[:-1:per_node]
-    theta = np.degrees(include_angles(a, 1e-3 * g.a_max_mps2))
+    theta = np.degrees(include_angles(a, THRUST_ON_FRACTION * g.a_max_mps2))
     t = run.t[:-1:per_node][1:]
     limit = math.degrees(g.omega_max_rad_s * g.Ts_s)
     fig, ax = plt.subplots(figsize=(7.0, 3.8))

@@ -47,7 +47,7 @@ import numpy as np
 
 from formfly.campaign import Campaign
 from formfly.core.attitude import rotated
-from formfly.scenario import Scenario, apply_overrides, scenario_from_dict
+from formfly.scenario import GuidanceSpec, Scenario, apply_overrides, scenario_from_dict
 
 #: Run-summary keys written per run, after ``run``, ``seed`` and ``point``.
 ROW_KEYS = [
@@ -156,10 +156,10 @@ def build_montecarlo(scenario: Scenario, out: Path, runs: int, seed: int) -> Cam
     return Campaign(out, identity, points, header, evaluate_run, {"scenario": scenario.raw})
 
 
-def miss_split(rows: list[dict[str, Any]], guidance: Any) -> dict[str, int]:
+def miss_split(rows: list[dict[str, Any]], guidance: GuidanceSpec) -> dict[str, int]:
     """Misses told apart: ``navigation`` when the loop's own estimate ended inside the box
     (x̂ − x_d within it: the loop believed it had landed), ``control`` otherwise."""
-    box = [guidance.box_position_m] * 3 + [guidance.box_velocity_mps] * 3
+    box = guidance.box.tolist()
     nav = control = 0
     for r in rows:
         if r.get("in_box_all"):

@@ -432,6 +432,12 @@ class GuidanceSpec:
         """Maneuver time t_f = N Ts, s."""
         return self.N * self.Ts_s
 
+    @property
+    def box(self) -> Array:
+        """The terminal box's half-widths (δ, δ, δ, ξ, ξ, ξ), m and m/s: the one source for
+        planner, closed loop, Monte Carlo and report."""
+        return np.r_[np.full(3, self.box_position_m), np.full(3, self.box_velocity_mps)]
+
 
 @dataclass(frozen=True)
 class AttitudeSpec:

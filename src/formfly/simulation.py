@@ -925,7 +925,7 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
     """The run summary (README, "The closed loop"), with the verdict first in ``notes``."""
     g, att = scenario.guidance, scenario.attitude
     err_f = traj[-1, 1:7] - desired[-1]
-    box = np.r_[[g.box_position_m] * 3, [g.box_velocity_mps] * 3]
+    box = g.box
     in_box = (np.abs(err_f) <= box).tolist()
     landed = all(in_box)
     plan_dv = first.summary["delta_v_mps"]

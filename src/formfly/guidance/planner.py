@@ -42,6 +42,7 @@ from formfly.guidance.discretize import (
     push,
 )
 from formfly.guidance.program import (
+    SOLVERS,
     ProgramData,
     ProgramSolution,
     Scaling,
@@ -201,7 +202,7 @@ class PlanOptions:
     #: at the box's corner, where fuel-optimal plans end) cannot carry the flown state past it.
     box_fraction: float = 0.999
     scaling: Scaling = field(default_factory=Scaling)
-    solvers: tuple[str, ...] = ("CLARABEL", "ECOS")
+    solvers: tuple[str, ...] = SOLVERS
     #: ``fuel`` (the paper's) or ``miss``: the closest approach to the box when it is out of
     #: reach (the closed loop's last resort); its plans are judged on consistency alone.
     objective: str = "fuel"
@@ -226,8 +227,7 @@ class PlanOptions:
 
 
 def _box(scenario: Scenario) -> Array:
-    g = scenario.guidance
-    return np.r_[np.full(3, g.box_position_m), np.full(3, g.box_velocity_mps)]
+    return scenario.guidance.box
 
 
 @dataclass
