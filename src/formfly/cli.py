@@ -164,6 +164,7 @@ def _cmd_describe(args: argparse.Namespace) -> int:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from formfly.figures import plan_figures
     from formfly.guidance import plan
+    from formfly.guidance.planner import NODE_TABLE_COLUMNS
     from formfly.output import write_json, write_table
     from formfly.report import format_plan
 
@@ -172,7 +173,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     result = plan(scenario)
     write_json(out / "summary.json", result.summary)
     if result.a is not None:
-        write_table(out / "plan.csv", PLAN_CSV_HEADER, result.node_table())
+        write_table(out / "plan.csv", NODE_TABLE_COLUMNS, result.node_table())
         plan_figures(result, out)
     _emit(result.summary, args.json, format_plan(result.summary, out))
     if result.status != "optimal":
@@ -309,19 +310,6 @@ PLAN_FILES = ["summary.json", "plan.csv", "plan_*.png"]
 #: What ``run`` writes besides its figures (``figures.RUN_FIGURES``).
 RUN_FILES = ["summary.json", "trajectory.csv", "report.html"]
 
-PLAN_CSV_HEADER = [
-    "t_s",
-    "x_m",
-    "y_m",
-    "z_m",
-    "vx_mps",
-    "vy_mps",
-    "vz_mps",
-    "ax_mps2",
-    "ay_mps2",
-    "az_mps2",
-    "sigma_mps2",
-]
 
 _COMMANDS = {
     "describe": _cmd_describe,

@@ -71,6 +71,11 @@ EXACT_OBJECTIVE_TOL = 1e-6
 REACH_TOLERANCE_RAD = 1e-3
 #: Longest horizon the infeasibility diagnosis searches, steps.
 HORIZON_SEARCH_MAX = 4000
+#: The columns of :meth:`Plan.node_table` (``plan.csv``).
+NODE_TABLE_COLUMNS = [
+    "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+    "ax_mps2", "ay_mps2", "az_mps2", "sigma_mps2",
+]  # fmt: skip
 
 
 @dataclass
@@ -136,7 +141,8 @@ class Plan:
         return np.where(inside[..., None], out, 0.0)
 
     def node_table(self) -> Array:
-        """Rows k = 0 … N of ``plan.csv``: t, x, v, a_k (as the hold applies it), σ_k."""
+        """Rows k = 0 … N of ``plan.csv`` (columns :data:`NODE_TABLE_COLUMNS`): t, x, v, a_k
+        (as the hold applies it), σ_k."""
         n_nodes = len(self.t)
         a = np.zeros((n_nodes, 3))
         sigma = np.zeros(n_nodes)

@@ -42,6 +42,8 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
+from formfly.core.thrust import node_weights
+
 Array = NDArray[np.float64]
 
 FORMULATIONS = ("wu2010", "none", "exact")
@@ -213,9 +215,7 @@ class SocpProgram:
         self.G = cp.Parameter((6, 3 * n), name="G_scaled")
         self.h = cp.Parameter(6, name="offset_scaled")
         self.box = cp.Parameter(6, nonneg=True, name="box_scaled")
-        weights = np.ones(n)
-        if hold == "foh":
-            weights[[0, -1]] = 0.5
+        weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
         self.weights = weights
         # σ̃ ≤ 1 on live nodes, 0 on nodes already flown (a re-plan mid-maneuver)
         self.sigma_max = cp.Parameter(n, nonneg=True, name="sigma_max")
