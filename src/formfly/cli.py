@@ -344,6 +344,8 @@ def _kept(args: argparse.Namespace) -> str:
             f"the points finished so far are in {out}/results.csv; the same command resumes "
             "from them"
         )
+    if (out / "summary.json").exists():  # interrupted while writing its files
+        return f"this {args.command}'s files in {out} are incomplete; run it again"
     return f"nothing of this {args.command} was written in {out}"
 
 
