@@ -18,7 +18,7 @@ settings.load_profile("formfly")
 
 @pytest.fixture(scope="session")
 def paper() -> formfly.Scenario:
-    """The shipped paper scenario (SPEC §8)."""
+    """The shipped paper scenario (Wu et al. 2010, §4 and Table 1)."""
     return formfly.load_scenario("wu2010")
 
 

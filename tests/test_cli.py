@@ -1,4 +1,4 @@
-"""The command line: describe, and bad input as CONTRACT says (exit 2, one line, no traceback)."""
+"""The command line: describe, and bad input as the README says (exit 2, one line, no traceback)."""
 
 import json
 import math
@@ -131,7 +131,7 @@ def test_console_script_subprocess():
     assert good.returncode == 0 and json.loads(good.stdout)["name"] == "wu2010"
 
 
-CONTRACT_PLAN_KEYS = [
+PLAN_SUMMARY_KEYS = [
     "status",
     "delta_v_mps",
     "objective_mps",
@@ -158,7 +158,7 @@ def test_plan_command_writes_contract_files(capsys, tmp_path):
     assert status == 0, err
     summary = json.loads(out)
     assert summary == json.loads((tmp_path / "summary.json").read_text())
-    for key in CONTRACT_PLAN_KEYS:
+    for key in PLAN_SUMMARY_KEYS:
         assert key in summary, key
     assert summary["status"] == "optimal" and summary["control_hold"] == "zoh"
     rows = list(csv.reader((tmp_path / "plan.csv").open()))

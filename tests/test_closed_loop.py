@@ -1,4 +1,4 @@
-"""Pointing, the sliding-mode tracker and the closed loop (SPEC §6–7)."""
+"""Pointing, the sliding-mode tracker and the closed loop (README, "The closed loop")."""
 
 import json
 import math
@@ -166,7 +166,7 @@ def test_open_loop_miss_is_reported(paper):
     run = simulate(paper, mode="open-loop")
     s = run.summary
     miss = np.abs(np.array(s["terminal_position_error_m"]))
-    assert not all(s["in_box"]) and miss.max() > 1.0  # SPEC §7: tens of metres
+    assert not all(s["in_box"]) and miss.max() > 1.0  # the paper's open loop: tens of metres
     assert not s["landed"] and s["notes"][0].startswith("MISSED the terminal box")
     # the reported peak rate is the trajectory's (sampled at every RK4 stage, so ≥ the rows')
     rows_peak = run.column("body_rate_deg_s").max()

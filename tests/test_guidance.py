@@ -1,5 +1,5 @@
-"""The fuel-optimal plan (SPEC §5): residuals, ordering, solvers, scaling, consistency against an
-independent ECI propagation, formulations, infeasibility."""
+"""The fuel-optimal plan (Wu et al. 2010, §3.1): residuals, ordering, solvers, scaling,
+consistency against an independent ECI propagation, formulations, infeasibility."""
 
 import math
 
@@ -162,7 +162,7 @@ def test_consistency_against_independent_eci_propagation(paper, hold):
 
 def test_first_linearization_alone_is_not_enough(paper):
     """Linearized once (about the natural motion), the plan misses its own prediction by
-    millimetres — the reason for the successive linearization (SPEC §5)."""
+    millimetres — the reason for the successive linearization (Wu et al. 2010, §3.1)."""
     p = plan(paper, options=PlanOptions(max_iterations=1))
     gap = np.abs(np.array(p.summary["consistency_position_m"]))
     assert gap.max() > 1e-3
@@ -232,7 +232,8 @@ def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, 
 def test_respect_initial_attitude(paper, paper_plan, formulation):
     from formfly.core.attitude import body_minus_x_axis
 
-    assert paper_plan.summary["first_burn_angle_from_initial_axis_deg"] > 20.0  # SPEC §7: ~30°
+    # the paper's first burn is ~32° off the initial axis
+    assert paper_plan.summary["first_burn_angle_from_initial_axis_deg"] > 20.0
     p = plan(paper, formulation=formulation, respect_initial_attitude=True)
     assert p.status == "optimal"
     d0 = body_minus_x_axis(paper.deputy.q0)

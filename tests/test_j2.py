@@ -1,4 +1,5 @@
-"""The μ + J2 dynamics model (SPEC §4.1) against Basilisk, finite differences and itself."""
+"""The μ + J2 dynamics model (docs/closed_loop.md, "One dynamics model for everything") against
+Basilisk, finite differences and itself."""
 
 import math
 

@@ -1,4 +1,5 @@
-"""Orbit geometry against Basilisk's orbitalMotion and against its own inverses (SPEC §3)."""
+"""Orbit geometry against Basilisk's orbitalMotion and against its own inverses (README,
+"Conventions")."""
 
 import numpy as np
 from Basilisk.utilities import orbitalMotion

@@ -1,4 +1,4 @@
-"""Scenario loading, overrides and validation (CONTRACT.md "Scenario files")."""
+"""Scenario loading, overrides and validation (docs/scenario.md)."""
 
 import math
 import tomllib
@@ -214,7 +214,7 @@ def test_docs_list_every_scenario_key_as_the_code_validates_it():
     doc = (Path(__file__).parents[1] / "docs" / "scenario.md").read_text(encoding="utf-8")
     table = doc.split(KEYS_BEGIN, 1)[1].split(KEYS_END, 1)[0].strip()
     assert table == key_reference_markdown().strip(), (
-        "regenerate: python -c \"from formfly.scenario import update_key_reference; "
+        'regenerate: python -c "from formfly.scenario import update_key_reference; '
         "update_key_reference('docs/scenario.md')\""
     )
     rows = key_reference()
