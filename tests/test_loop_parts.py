@@ -180,7 +180,7 @@ def test_mpc_replans_a_plan_whose_burns_the_body_cannot_reach(paper):
     k = 40
     d = plan.a[k] / np.linalg.norm(plan.a[k])
     side = _unit(np.cross(d, [0.0, 0.0, 1.0]))
-    step = mpc.cone_rate * paper.guidance.Ts_s  # one node's reach, rad
+    step = mpc.ladder[0].theta_cone  # one node's reach, rad
     near = math.cos(0.5 * step) * d + math.sin(0.5 * step) * side
     assert mpc.reachable(k, near)
     assert mpc.update(k, plan.x_flown[k], near) is None and mpc.counts["replans"] == 0

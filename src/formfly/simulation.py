@@ -81,14 +81,7 @@ from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
 from formfly.guidance.discretize import push
-from formfly.guidance.planner import (
-    REACH_TOLERANCE_RAD,
-    Plan,
-    Planner,
-    PlanOptions,
-    check_memory,
-)
-from formfly.guidance.program import reach_angles
+from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.scenario import Scenario
 
@@ -557,8 +550,6 @@ class MpcGuidance:
         #: fuel nearly free its σ are slack, and the wu2010 turn limit with them.)
         self.trim_closest = planner(full_thrust, cones, objective="miss", **MPC_TRIM)
         self.trim_aim = planner(full_thrust, cones, **MPC_TRIM)
-        self.cone_rate = cones  #: growth of the reachable cones, rad/s
-        self.Ts = g.Ts_s  #: node spacing, s
         self.rung = 0
         self.require_margins = g.require_margins
         self.box = self.ladder[0].box
@@ -679,7 +670,8 @@ class MpcGuidance:
 
         Burns are the nodes above :data:`POINTING_THRESHOLD_FRACTION` of a_max (the ones the
         body points at); node j is within reach from node k if it lies within
-        (j − k + 1) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate).
+        (j − k + 1) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate), as
+        :meth:`Planner.unreachable_nodes` checks every plan it makes.
 
         Parameters
         ----------
@@ -689,13 +681,9 @@ class MpcGuidance:
             Unit body −x axis now, RM.
         """
         a = self.active.a
-        norms = np.linalg.norm(a, axis=1)
-        on = (norms > POINTING_THRESHOLD_FRACTION * self.u_max_mps2) & (np.arange(len(a)) >= node)
-        if not on.any():
-            return True
-        cos = (a[on] @ axis) / norms[on]
-        reach = reach_angles(len(a), node, self.cone_rate * self.Ts)[on] + REACH_TOLERANCE_RAD
-        return bool(np.all(np.arccos(np.clip(cos, -1.0, 1.0)) <= np.minimum(reach, math.pi)))
+        pointed = np.linalg.norm(a, axis=1) > POINTING_THRESHOLD_FRACTION * self.u_max_mps2
+        # the planner's own a-posteriori reach check, on the burns the body points at
+        return self.ladder[0].unreachable_nodes(np.where(pointed[:, None], a, 0.0), axis, node) == 0
 
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
