@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 from pathlib import Path
 from typing import Any
 
@@ -141,12 +142,6 @@ FIGURE_CAPTIONS = {
 }
 
 
-def _cell(value: str) -> str:
-    import html
-
-    return html.escape(value)
-
-
 def report_rows(s: dict[str, Any], box: tuple[float, float] | None = None) -> list[tuple[str, str]]:
     """The report's table of key figures: (quantity, value with its unit), sensible digits.
 
@@ -229,15 +224,15 @@ def write_report_html(
     colour = "#1a7f37" if s.get("landed") else "#b42318"
     title = f"formfly run — {s['guidance_mode']}, {s['plan'].get('formulation', '')}"
     table = "\n".join(
-        f"<tr><th scope='row'>{_cell(k)}</th><td>{_cell(v)}</td></tr>"
+        f"<tr><th scope='row'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
         for k, v in report_rows(s, box)
     )
-    notes = "".join(f"<li>{_cell(n)}</li>" for n in s.get("notes", [])[1:])
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in s.get("notes", [])[1:])
     body = [
         "<!doctype html>",
         "<html lang='en'><head><meta charset='utf-8'>",
         "<meta name='viewport' content='width=device-width, initial-scale=1'>",
-        f"<title>{_cell(title)}</title>",
+        f"<title>{html.escape(title)}</title>",
         "<style>body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;"
         "padding:0 1em;color:#1f2328}h1{font-size:1.5em}"
         ".verdict{font-size:1.2em;font-weight:600;padding:.6em 1em;border-left:6px solid "
@@ -246,8 +241,8 @@ def write_report_html(
         "padding:4px 10px;text-align:left;vertical-align:top}th{font-weight:500;color:#57606a}"
         "figure{margin:2em 0}img{max-width:100%;border:1px solid #eaeef2}"
         "figcaption{color:#57606a;font-size:.95em}</style></head><body>",
-        f"<h1>{_cell(title)}</h1>",
-        f"<p class='verdict' id='verdict'>{_cell(verdict)}</p>",
+        f"<h1>{html.escape(title)}</h1>",
+        f"<p class='verdict' id='verdict'>{html.escape(verdict)}</p>",
         "<p>Wu, Cao, Xing, Zheng and Zhang, Aerospace Science and Technology 14 (2010): "
         "fuel-optimal formation initialization with a body-fixed thruster, flown in closed "
         "loop by formfly. Errors are against the desired state at t_f, in the chief's RM frame "
@@ -259,8 +254,8 @@ def write_report_html(
     for fig in figures:
         caption = FIGURE_CAPTIONS.get(fig.stem, fig.stem.replace("_", " "))
         body.append(
-            f"<figure><img src='{_cell(fig.name)}' alt='{_cell(caption)}'>"
-            f"<figcaption>{_cell(caption)}</figcaption></figure>"
+            f"<figure><img src='{html.escape(fig.name)}' alt='{html.escape(caption)}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         )
     body.append(
         "<p><small>Every number above is in summary.json; the trajectory row by row "
