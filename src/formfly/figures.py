@@ -221,12 +221,11 @@ def _tracking(run, path: Path, which: str) -> Path:
     reach = max(float(np.max(np.abs(err[tail]))) * scale, box)
     zoom.set_yscale("symlog", linthresh=box, linscale=2.0)
     zoom.set_ylim(-1.5 * reach, 1.5 * reach)
-    for a in (ax, zoom):
-        a.set_xlabel("t, s")
-        a.grid(alpha=0.3)
     quantity = "position" if which == "r" else "velocity"
     for a in (ax, zoom):
+        a.set_xlabel("t, s")
         a.set_ylabel(f"{quantity} error (RM), {unit}")
+        a.grid(alpha=0.3)
     ax.set_title(f"Relative {quantity} tracking error (actual - desired)")
     zoom.set_title("last 10 %: linear inside the box, log beyond")
     ax.legend(fontsize=8, loc="best")
