@@ -3,6 +3,7 @@
 import csv
 import itertools
 import json
+import math
 import os
 import signal
 import subprocess
@@ -35,10 +36,10 @@ def test_study_with_default_grid(name, tmp_path, capsys, paper):
     out, _ = capsys.readouterr()
     assert status == 0
     rows = json.loads(out)
-    expected = int(np.prod([len(v) for _, v in STUDIES[name].axes]))
+    expected = int(np.prod([len(a.values) for a in STUDIES[name].axes]))
     assert len(rows) == expected == len(read_rows(tmp_path / "results.csv"))
     header = next(csv.reader((tmp_path / "results.csv").open()))
-    assert header[: len(STUDIES[name].axes)] == [k for k, _ in STUDIES[name].axes]
+    assert header[: len(STUDIES[name].axes)] == [a.key for a in STUDIES[name].axes]
     assert (tmp_path / f"study_{name.replace('-', '_')}.png").stat().st_size > 10_000
     statuses = {r["status"] for r in rows}
     assert statuses <= {"optimal", "infeasible"}
@@ -251,3 +252,34 @@ def test_out_folder_of_another_campaign_is_refused(tmp_path, capsys):
     )
     _, err = capsys.readouterr()
     assert status == 2 and "holds a different campaign" in err
+
+
+def test_a_new_study_is_one_entry(tmp_path, capsys, paper, monkeypatch):
+    """A study registered as one StudyDef (a derived axis, its figure) runs through the CLI
+    with nothing else changed: the axis's overrides reach the plan, the figure is drawn."""
+    import formfly.studies as studies
+
+    def omega_of_ratio(raw, values):
+        return {"guidance.omega_max_deg_s": raw["guidance"]["omega_max_deg_s"] * values["ratio"]}
+
+    entry = studies.StudyDef(
+        "slew-rate",
+        (studies.Axis("ratio", (0.5, 1.0), derive=omega_of_ratio),),
+        "Fuel against the slew-rate bound",
+        studies.evaluate_point,
+        tuple(studies.ROW_KEYS),
+        figure=studies.StudyFigure(
+            x=lambda r: r["ratio"],
+            xlabel=lambda scn: "omega_max / scenario's",
+            curves=(studies.Curve("delta_v_mps", "delta-v"),),
+        ),
+    )
+    monkeypatch.setitem(studies.STUDIES, "slew-rate", entry)
+    status = main(["study", "slew-rate", "--out", str(tmp_path), "--workers", "1", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert status == 0 and [r["ratio"] for r in rows] == [0.5, 1.0]
+    # the include-angle limit is omega_max Ts: the derived override is what was planned
+    base = math.degrees(paper.guidance.omega_max_rad_s) * paper.guidance.Ts_s
+    limits = [r["include_angle_limit_deg"] for r in rows]
+    assert limits == pytest.approx([0.5 * base, base], rel=1e-12)
+    assert (tmp_path / "study_slew_rate.png").stat().st_size > 10_000

@@ -142,8 +142,8 @@ def test_infeasible_study_points_sit_on_the_axis_per_series(paper, monkeypatch):
     rows = [
         {"status": "optimal", "guidance.Ts_s": 5.0, "guidance.N": 200, "N": 200, "Ts_s": 5.0,
          "delta_v_mps": 0.68},
-        {"status": "infeasible", "guidance.Ts_s": 5.0, "guidance.N": 100},
-        {"status": "infeasible", "guidance.Ts_s": 8.0, "guidance.N": 100},
+        {"status": "infeasible", "guidance.Ts_s": 5.0, "guidance.N": 100, "N": 100, "Ts_s": 5.0},
+        {"status": "infeasible", "guidance.Ts_s": 8.0, "guidance.N": 100, "N": 100, "Ts_s": 8.0},
     ]  # fmt: skip
     figs = _captured(monkeypatch)
     figures.study_plot(STUDIES["steps"], rows, paper, "unused.png")

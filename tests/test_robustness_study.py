@@ -17,7 +17,7 @@ from formfly.scenario import apply_overrides
 from formfly.studies import (
     CLOSED_LOOP,
     STUDIES,
-    STUDY_NAMES,
+    study_names,
     build_study,
     random_attitude,
     shooting_velocity,
@@ -62,7 +62,7 @@ def changed_keys(base, raw):
 
 
 def test_default_family_varies_one_thing_at_a_time(paper, tmp_path):
-    assert "robustness" in STUDY_NAMES and "robustness" not in STUDIES
+    assert "robustness" in study_names() and "robustness" not in STUDIES
     campaign = build_study("robustness", paper, tmp_path / "never-run")
     points = campaign.points
     assert len(points) == 27 and [p["index"] for p in points] == list(range(27))
@@ -267,9 +267,10 @@ def _fake(statuses):
     ],
 )
 def test_exit_status_follows_the_rows(statuses, expected, first, tmp_path, capsys, monkeypatch):
-    import formfly.studies
+    import dataclasses
 
-    monkeypatch.setattr(formfly.studies, "evaluate_flight", _fake(statuses))
+    fake = dataclasses.replace(CLOSED_LOOP["robustness"], evaluate=_fake(statuses))
+    monkeypatch.setitem(CLOSED_LOOP, "robustness", fake)
     status, text, _ = study(capsys, tmp_path, *family(shooting_angle_deg=[0, 90, 180]))
     assert status == expected
     assert text.splitlines()[0].startswith(f"robustness: {first}, ")

@@ -69,14 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("run", help="plan and closed-loop simulation (paper Fig. 3-10)")
     _scenario_args(p)
     _out_arg(p)
-    from formfly.studies import STUDY_NAMES
+    from formfly.studies import study_names
 
     p = commands.add_parser(
         "study",
         help="a parameter study of the paper (Fig. 11-16), or robustness: closed-loop runs "
         "over a family of scenarios",
     )
-    p.add_argument("name", choices=STUDY_NAMES, help="which study")
+    p.add_argument("name", choices=study_names(), help="which study")
     _scenario_args(p)
     _out_arg(p)
     _executor_args(p)
@@ -226,10 +226,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_study(args: argparse.Namespace) -> int:
     from formfly.output import write_json
     from formfly.studies import (
-        CLOSED_LOOP,
         build_study,
         format_robustness,
         robustness_summary,
+        study_definition,
         study_figure,
     )
 
@@ -249,7 +249,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         "figure": figure.name,
         "results": "results.csv",
     }
-    closed_loop = args.name in CLOSED_LOOP
+    closed_loop = study_definition(args.name).family
     if closed_loop:
         summary.update(robustness_summary(rows, scenario))
         summary["other_status"] = summary["failed"]

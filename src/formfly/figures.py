@@ -374,79 +374,60 @@ def run_figures(run, out: Path) -> list[Path]:
 # --- studies (Fig. 11–16) and Monte Carlo ------------------------------------------------------
 
 
-def _feasible(rows, key="delta_v_mps"):
-    ok = [r for r in rows if r.get("status") == "optimal" and r.get(key) is not None]
-    bad = [r for r in rows if r.get("status") != "optimal"]
-    return ok, bad
-
-
 def study_plot(study, rows, scenario, path: Path) -> Path:
-    """One figure per study; infeasible points as red crosses at the bottom of the axes."""
-    fig, ax = plt.subplots(figsize=(7.0, 4.2))
-    ok, bad = _feasible(rows)
-    name = study.name
-    dv = lambda rs: [r["delta_v_mps"] for r in rs]  # noqa: E731
+    """A grid study's figure as its :class:`~formfly.studies.StudyFigure` describes it.
 
-    def mark_bad(xs, color="C3", label="infeasible", row=0):
-        # along the x axis (x in data, y in axes units), whatever the curves' range; one row
-        # per series, so that points infeasible in several series do not hide each other
-        if xs:
+    Each curve against ``figure.x`` over the feasible rows (one set per ``figure.series``
+    value); infeasible points as crosses along the x axis, one row of crosses per series.
+    """
+    spec = study.figure
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    twin = ax.twinx() if any(c.twin for c in spec.curves) else None
+    series = [None] if spec.series is None else sorted({r[spec.series] for r in rows})
+    n_bad = 0
+    for i, value in enumerate(series):
+        sel = [r for r in rows if spec.series is None or r[spec.series] == value]
+        ok = sorted(
+            (r for r in sel if r.get("status") == "optimal" and r.get("delta_v_mps") is not None),
+            key=spec.x,
+        )
+        bad = [r for r in sel if r.get("status") != "optimal"]
+        n_bad += len(bad)
+        name = "" if value is None else spec.series_label(value)
+        for j, curve in enumerate(spec.curves):
+            color = f"C{i}" if spec.series is not None else f"C{j}"
+            style = {"ms": 4} if curve.style.startswith("s") else {}
+            (twin if curve.twin else ax).plot(
+                [spec.x(r) for r in ok],
+                [curve.scale * (r.get(curve.key) or 0.0) for r in ok],
+                curve.style,
+                color=color,
+                label=name or curve.label,
+                **style,
+            )
+        if bad:
+            # along the x axis (x in data, y in axes units), whatever the curves' range; one row
+            # per series, so that points infeasible in several series do not hide each other
             ax.plot(
-                xs, [0.03 + 0.05 * row] * len(xs), "x", color=color, ms=7, mew=2, label=label,
+                [spec.x(r) for r in bad], [0.03 + 0.05 * i] * len(bad), "x",
+                color=f"C{i}" if spec.series is not None else "C3", ms=7, mew=2,
+                label=f"infeasible, {name}" if name else "infeasible",
                 clip_on=False, transform=ax.get_xaxis_transform(),
             )  # fmt: skip
-
-    if name == "amax":
-        x = [r["guidance.a_max_mps2"] * 1e3 for r in ok]
-        ax.plot(x, dv(ok), "o-", label="delta-v (actual)")
-        ax.plot(x, [r["objective_mps"] for r in ok], "s--", ms=4, label="objective")
-        mark_bad([r["guidance.a_max_mps2"] * 1e3 for r in bad])
-        ax.set_xlabel("thrust acceleration bound a_max, mm/s$^2$")
-    elif name in ("steps", "maneuver-time"):
-        for i, ts in enumerate(sorted({r["guidance.Ts_s"] for r in rows})):
-            sel = sorted([r for r in ok if r["guidance.Ts_s"] == ts], key=lambda r: r["N"])
-            xkey = (lambda r: r["N"]) if name == "steps" else (lambda r: r["N"] * r["Ts_s"])
-            ax.plot([xkey(r) for r in sel], dv(sel), "o-", color=f"C{i}", label=f"Ts = {ts:g} s")
-            xbad = (
-                (lambda r: r["guidance.N"]) if name == "steps" else (lambda r: r["maneuver_time_s"])
-            )
-            mark_bad(
-                [xbad(r) for r in bad if r["guidance.Ts_s"] == ts],
-                color=f"C{i}",
-                label=f"infeasible, Ts = {ts:g} s",
-                row=i,
-            )
-        ax.set_xlabel("number of steps N" if name == "steps" else "maneuver time N Ts, s")
-    elif name == "include-angle":
-        x = [r["guidance.N"] for r in ok]
-        ax.plot(x, [r["include_angle_max_deg"] for r in ok], "o-", label="max include angle")
-        lim = math.degrees(scenario.guidance.omega_max_rad_s * scenario.guidance.Ts_s)
-        ax.axhline(lim, color="C3", lw=1.0, label=r"limit $\omega_{max} T_s$")
-        ax.set_ylabel("include angle, deg")
-        share = ax.twinx()
-        share.plot(
-            x,
-            [100 * (r.get("include_angle_share_over") or 0.0) for r in ok],
-            "s--",
-            color="C1",
-            ms=4,
-            label="share over the limit",
-        )
-        share.set_ylabel("pairs over the limit, %")
-        share.set_ylim(bottom=0)
-        share.legend(loc="upper right", fontsize=8)
-        mark_bad([r["guidance.N"] for r in bad])
-        ax.set_xlabel(f"number of steps N (Ts = {scenario.guidance.Ts_s:g} s)")
-    elif name == "shooting-angle":
-        ax.plot([r["shooting_angle_deg"] for r in ok], dv(ok), "o-", label="delta-v")
-        mark_bad([r["shooting_angle_deg"] for r in bad])
-        ax.set_xlabel("shooting angle, deg")
-        ax.set_xlim(0, 360)
-    if name != "include-angle":
-        ax.set_ylabel("delta-v, m/s")
-    ax.set_title(f"{study.title} — {len(bad)} of {len(rows)} infeasible")
+    if spec.limit is not None:
+        level, label = spec.limit(scenario)
+        ax.axhline(level, color="C3", lw=1.0, label=label)
+    ax.set_xlabel(spec.xlabel(scenario))
+    ax.set_ylabel(spec.ylabel)
+    if spec.xlim is not None:
+        ax.set_xlim(*spec.xlim)
+    if twin is not None:
+        twin.set_ylabel(spec.twin_ylabel)
+        twin.set_ylim(bottom=0)
+        twin.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{study.title} — {n_bad} of {len(rows)} infeasible")
     ax.grid(alpha=0.3)
-    if name in ("steps", "maneuver-time"):  # many series: the legend beside the axes
+    if len(series) > 1:  # many series: the legend beside the axes
         ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
     else:
         ax.legend(loc="best", fontsize=8)

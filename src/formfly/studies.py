@@ -42,6 +42,7 @@ import itertools
 import math
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,33 +55,141 @@ from formfly.scenario import Scenario, ScenarioError, apply_overrides, scenario_
 
 
 @dataclass(frozen=True)
+class Axis:
+    """One axis of a study: a scenario key, or a study parameter that derives scenario keys."""
+
+    key: str  #: the ``--grid`` key and the results column
+    values: tuple[float, ...]  #: the default grid (or family) values
+    #: a study parameter's scenario overrides (file units) from the base scenario as written
+    #: and the point's values; ``None``: ``key`` is itself a scenario key
+    derive: Callable[[dict, dict[str, Any]], dict[str, Any]] | None = None
+    integer: bool = False  #: whole numbers only (``--grid`` checks)
+    minimum: float | None = None  #: the smallest value ``--grid`` takes
+    #: what a family's point on this axis varies (the ``varies`` column); default ``key``
+    varies: str | None = None
+    #: extra values a point records beside the axis value (e.g. the drawn ``deputy.q0``)
+    record: Callable[[Any], dict[str, Any]] | None = None
+    #: the results columns of ``record`` (a list is flattened to ``name_0``, ``name_1`` …)
+    record_columns: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One curve of a grid study's figure: ``scale * row[key]`` against the figure's x."""
+
+    key: str
+    label: str
+    style: str = "o-"
+    scale: float = 1.0
+    twin: bool = False  #: on a second y axis (right)
+
+
+@dataclass(frozen=True)
+class StudyFigure:
+    """How a grid study is drawn (:func:`formfly.figures.study_plot` reads it)."""
+
+    x: Callable[[dict[str, Any]], float]  #: x of a row (feasible or not)
+    xlabel: Callable[[Scenario], str]
+    curves: tuple[Curve, ...]
+    ylabel: str = "delta-v, m/s"
+    twin_ylabel: str = ""
+    #: one curve per value of this column (its label from ``series_label``); None: one set
+    series: str | None = None
+    series_label: Callable[[float], str] = str
+    #: a horizontal limit line: (value, label) for a scenario; None: none
+    limit: Callable[[Scenario], tuple[float, str]] | None = None
+    xlim: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
 class StudyDef:
+    """One study, whole: its axes, how a point is evaluated, its columns and its figure.
+
+    A new study is one entry in :data:`STUDIES` or :data:`CLOSED_LOOP`; nothing else in the
+    package branches on study names.
+    """
+
     name: str
-    axes: tuple[tuple[str, tuple[float, ...]], ...]  #: (key, default values), outer first
+    axes: tuple[Axis, ...]  #: outer first
     title: str
+    #: one point → one row (top level, so that process pools and Dask can ship it)
+    evaluate: Callable[[dict, dict], dict[str, Any]]
+    row_keys: tuple[str, ...]  #: the evaluation's columns, after the varying ones
     #: ``False``: a grid (every combination of the axes), one plan per point; ``True``: a family
     #: (each axis varied alone from the scenario), one closed-loop run per point.
     family: bool = False
+    figure: StudyFigure | None = None  #: a grid study's figure (families share theirs)
+
+    def axis(self, key: str) -> Axis:
+        return next(a for a in self.axes if a.key == key)
+
+    def overrides(self, raw: dict, values: dict[str, Any]) -> dict[str, Any]:
+        """Scenario overrides (file units) of the point ``values``: each axis's own."""
+        values = dict(values)
+        out: dict[str, Any] = {}
+        for axis in self.axes:
+            if axis.key not in values:
+                continue
+            value = values.pop(axis.key)
+            for key in axis.record(value) if axis.record else ():
+                values.pop(key, None)  # the row's copy of what the axis derives
+            out.update(
+                axis.derive(raw, {**values, axis.key: value}) if axis.derive else {axis.key: value}
+            )
+        out.update(values)
+        return out
+
+    def columns(self, keys: list[str]) -> list[str]:
+        """The varying columns of ``keys`` (axes), each followed by what its axis records."""
+        cols: list[str] = []
+        for key in keys:
+            cols += [key, *self.axis(key).record_columns]
+        return cols
 
 
-_A_MAX = tuple(float(v) for v in np.round(np.linspace(1e-3, 4e-3, 13), 8))
-_PHI = tuple(float(a) for a in range(0, 360, 10))
-_T_F = (500.0, 600.0, 700.0, 800.0, 1000.0, 1200.0, 1500.0)
-STUDIES: dict[str, StudyDef] = {
-    "amax": StudyDef("amax", (("guidance.a_max_mps2", _A_MAX),),
-                     "Fuel against the thrust bound (Fig. 11)"),
-    "steps": StudyDef("steps", (("guidance.Ts_s", (3.0, 4.0, 5.0, 6.0, 8.0)),
-                                ("guidance.N", (100, 150, 200, 250))),
-                      "Fuel over the step size and number of steps (Fig. 12)"),
-    "maneuver-time": StudyDef("maneuver-time",
-                              (("maneuver_time_s", _T_F), ("guidance.Ts_s", (4.0, 5.0, 10.0))),
-                              "Fuel against the maneuver time N Ts (Fig. 13)"),
-    "include-angle": StudyDef("include-angle", (("guidance.N", tuple(range(130, 301, 10))),),
-                              "Include-angle statistics against N (Fig. 14-15)"),
-    "shooting-angle": StudyDef("shooting-angle",
-                               (("shooting_angle_deg", _PHI),),
-                               "Fuel against the shooting angle (Fig. 16)"),
-}  # fmt: skip
+def _steps_of_maneuver_time(raw: dict, values: dict[str, Any]) -> dict[str, Any]:
+    """N = t_f / Ts, which must be whole."""
+    ts = values.get("guidance.Ts_s", raw.get("guidance", {}).get("Ts_s"))
+    n = values["maneuver_time_s"] / ts
+    if abs(n - round(n)) > 1e-9:
+        raise ScenarioError(
+            "--grid",
+            f"maneuver_time_s={values['maneuver_time_s']}",
+            f"not a whole number of steps of Ts = {ts} s",
+        )
+    return {"guidance.N": round(n)}
+
+
+def _velocity_of_shooting_angle(raw: dict, values: dict[str, Any]) -> dict[str, Any]:
+    scn = scenario_from_dict(raw)
+    v0 = shooting_velocity(scn, Formation.from_scenario(scn), values["shooting_angle_deg"])
+    return {"deputy.v0_mps": [float(v) for v in v0]}
+
+
+def _attitude_of_seed(raw: dict, values: dict[str, Any]) -> dict[str, Any]:
+    return {"deputy.q0": [float(v) for v in random_attitude(values["attitude_seed"])]}
+
+
+def _steps_axis(values: tuple[int, ...]) -> Axis:
+    return Axis("guidance.N", values, integer=True, minimum=1)
+
+
+def _shooting_axis(values: tuple[float, ...]) -> Axis:
+    return Axis("shooting_angle_deg", values, derive=_velocity_of_shooting_angle)
+
+
+def _dv(label: str = "delta-v") -> Curve:
+    return Curve("delta_v_mps", label)
+
+
+def _ts_label(ts: float) -> str:
+    return f"Ts = {ts:g} s"
+
+
+def _include_angle_limit(scn: Scenario) -> tuple[float, str]:
+    g = scn.guidance
+    return math.degrees(g.omega_max_rad_s * g.Ts_s), r"limit $\omega_{max} T_s$"
+
 
 #: Plan summary keys written per point, after the varying columns and ``point``.
 ROW_KEYS = [
@@ -95,25 +204,6 @@ ROW_KEYS = [
 #: Columns that measure time, not physics (excluded when comparing campaigns).
 TIMING_KEYS = ("solve_time_s", "plan_time_s", "wall_time_s")
 
-#: Closed-loop studies: families of scenarios, each axis varied alone (one run per point).
-CLOSED_LOOP: dict[str, StudyDef] = {
-    "robustness": StudyDef(
-        "robustness",
-        (
-            ("guidance.N", (150, 200, 300)),
-            ("guidance.a_max_mps2", (0.002, 0.005)),
-            ("attitude_seed", tuple(range(10))),
-            ("shooting_angle_deg", tuple(float(a) for a in range(0, 360, 30))),
-        ),
-        "Closed-loop landing over a family of scenarios",
-        family=True,
-    ),
-}
-#: Every study name ``formfly study`` takes: the paper's plan studies, then the closed-loop ones.
-STUDY_NAMES = [*STUDIES, *CLOSED_LOOP]
-#: What a family's axis varies, for the ``varies`` column: the axis itself, except that
-#: ``attitude_seed`` varies ``deputy.q0`` (written as ``deputy.q0_0 … deputy.q0_3``).
-VARIES = {"attitude_seed": "deputy.q0"}
 #: Run-summary keys written per point of a closed-loop study, after the varying columns,
 #: ``point`` and ``varies`` (the scenario key of the point's axis).
 FLIGHT_ROW_KEYS = [
@@ -138,7 +228,7 @@ def parse_grid(text: str, study: StudyDef) -> tuple[str, tuple[float, ...]]:
     """
     key, sep, values = text.partition("=")
     key = key.strip()
-    known = [k for k, _ in study.axes]
+    known = [a.key for a in study.axes]
     if not sep or key not in known:
         raise ScenarioError(
             "--grid", text, f"expected KEY=VALUES with KEY one of {', '.join(known)}"
@@ -165,13 +255,12 @@ def parse_grid(text: str, study: StudyDef) -> tuple[str, tuple[float, ...]]:
         raise ScenarioError(
             "--grid", text, "values must be a TOML list of numbers or start:stop:count"
         ) from None
-    if key == "guidance.N":
-        if not all(float(v).is_integer() for v in grid):
-            raise ScenarioError("--grid", text, "guidance.N takes whole numbers")
-        grid = tuple(int(v) for v in grid)
-    if key == "attitude_seed":
-        if not all(float(v).is_integer() and v >= 0 for v in grid):
-            raise ScenarioError("--grid", text, "attitude_seed takes whole numbers >= 0")
+    axis = study.axis(key)
+    if axis.integer:
+        low = axis.minimum
+        if not all(float(v).is_integer() and (low is None or v >= low) for v in grid):
+            at_least = "" if low is None else f" >= {low:g}"
+            raise ScenarioError("--grid", text, f"{key} takes whole numbers{at_least}")
         grid = tuple(int(v) for v in grid)
     return key, grid
 
@@ -202,23 +291,6 @@ def shooting_velocity(scenario: Scenario, formation: Formation, angle_deg: float
     y_s = np.cross(z_s, x_s)
     phi = math.radians(angle_deg)
     return v_d0 + np.linalg.norm(v_e) * (math.cos(phi) * y_s + math.sin(phi) * x_s)
-
-
-def _overrides(raw: dict, point: dict) -> dict[str, Any]:
-    """Scenario overrides of one point (file units)."""
-    values = dict(point["values"])
-    out: dict[str, Any] = {}
-    if "maneuver_time_s" in values:
-        out["guidance.N"] = round(values.pop("maneuver_time_s") / values["guidance.Ts_s"])
-    if "shooting_angle_deg" in values:
-        scn = scenario_from_dict(raw)
-        v0 = shooting_velocity(scn, Formation.from_scenario(scn), values.pop("shooting_angle_deg"))
-        out["deputy.v0_mps"] = [float(v) for v in v0]
-    if "attitude_seed" in values:
-        values.pop("deputy.q0", None)  # the row's copy of what the seed draws
-        out["deputy.q0"] = [float(v) for v in random_attitude(values.pop("attitude_seed"))]
-    out.update(values)
-    return out
 
 
 def evaluate_point(context: dict, point: dict) -> dict[str, Any]:
@@ -346,84 +418,164 @@ def evaluate_flight(context: dict, point: dict) -> dict[str, Any]:
     }
 
 
-def _family_points(study: StudyDef, axes: dict, scenario: Scenario) -> list[dict]:
-    """Each axis varied alone from the scenario, in the order of ``study.axes``."""
+_A_MAX = tuple(float(v) for v in np.round(np.linspace(1e-3, 4e-3, 13), 8))
+_PHI = tuple(float(a) for a in range(0, 360, 10))
+_T_F = (500.0, 600.0, 700.0, 800.0, 1000.0, 1200.0, 1500.0)
+_TS = Axis("guidance.Ts_s", (4.0, 5.0, 10.0))
+
+#: The paper's plan studies (Fig. 11–16): grids, one plan per point.
+STUDIES: dict[str, StudyDef] = {
+    s.name: s
+    for s in (
+        StudyDef(
+            "amax", (Axis("guidance.a_max_mps2", _A_MAX),),
+            "Fuel against the thrust bound (Fig. 11)", evaluate_point, tuple(ROW_KEYS),
+            figure=StudyFigure(
+                x=lambda r: r["guidance.a_max_mps2"] * 1e3,
+                xlabel=lambda scn: "thrust acceleration bound a_max, mm/s$^2$",
+                curves=(_dv("delta-v (actual)"), Curve("objective_mps", "objective", "s--")),
+            ),
+        ),
+        StudyDef(
+            "steps",
+            (Axis("guidance.Ts_s", (3.0, 4.0, 5.0, 6.0, 8.0)), _steps_axis((100, 150, 200, 250))),
+            "Fuel over the step size and number of steps (Fig. 12)", evaluate_point,
+            tuple(ROW_KEYS),
+            figure=StudyFigure(
+                x=lambda r: r["N"], xlabel=lambda scn: "number of steps N", curves=(_dv(),),
+                series="guidance.Ts_s", series_label=_ts_label,
+            ),
+        ),
+        StudyDef(
+            "maneuver-time",
+            (Axis("maneuver_time_s", _T_F, derive=_steps_of_maneuver_time), _TS),
+            "Fuel against the maneuver time N Ts (Fig. 13)", evaluate_point, tuple(ROW_KEYS),
+            figure=StudyFigure(
+                x=lambda r: r["N"] * r["Ts_s"], xlabel=lambda scn: "maneuver time N Ts, s",
+                curves=(_dv(),), series="guidance.Ts_s", series_label=_ts_label,
+            ),
+        ),
+        StudyDef(
+            "include-angle", (_steps_axis(tuple(range(130, 301, 10))),),
+            "Include-angle statistics against N (Fig. 14-15)", evaluate_point, tuple(ROW_KEYS),
+            figure=StudyFigure(
+                x=lambda r: r["N"],
+                xlabel=lambda scn: f"number of steps N (Ts = {scn.guidance.Ts_s:g} s)",
+                curves=(
+                    Curve("include_angle_max_deg", "max include angle"),
+                    Curve("include_angle_share_over", "share over the limit", "s--", 100.0,
+                          twin=True),
+                ),
+                ylabel="include angle, deg", twin_ylabel="pairs over the limit, %",
+                limit=_include_angle_limit,
+            ),
+        ),
+        StudyDef(
+            "shooting-angle", (_shooting_axis(_PHI),),
+            "Fuel against the shooting angle (Fig. 16)", evaluate_point, tuple(ROW_KEYS),
+            figure=StudyFigure(
+                x=lambda r: r["shooting_angle_deg"], xlabel=lambda scn: "shooting angle, deg",
+                curves=(_dv(),), xlim=(0.0, 360.0),
+            ),
+        ),
+    )
+}  # fmt: skip
+
+#: Closed-loop studies: families of scenarios, each axis varied alone (one run per point).
+CLOSED_LOOP: dict[str, StudyDef] = {
+    "robustness": StudyDef(
+        "robustness",
+        (
+            _steps_axis((150, 200, 300)),
+            Axis("guidance.a_max_mps2", (0.002, 0.005)),
+            Axis(
+                "attitude_seed", tuple(range(10)), derive=_attitude_of_seed, integer=True,
+                minimum=0, varies="deputy.q0",
+                record=lambda seed: {"deputy.q0": [float(v) for v in random_attitude(seed)]},
+                record_columns=tuple(f"deputy.q0_{i}" for i in range(4)),
+            ),
+            _shooting_axis(tuple(float(a) for a in range(0, 360, 30))),
+        ),
+        "Closed-loop landing over a family of scenarios",
+        evaluate_flight,
+        tuple(FLIGHT_ROW_KEYS),
+        family=True,
+    ),
+}  # fmt: skip
+
+
+def _point(study: StudyDef, scenario: Scenario, index: int, values: dict[str, Any]) -> dict:
+    """One validated point: its values (with what its axes record) and its overrides."""
+    for key in list(values):
+        axis = study.axis(key)
+        if axis.record:
+            values.update(axis.record(values[key]))
+    point: dict[str, Any] = {"index": index, "values": values}
+    point["overrides"] = study.overrides(scenario.raw, values)
+    scenario.with_overrides(point["overrides"])  # every point is validated before any runs
+    return point
+
+
+def _points(study: StudyDef, axes: dict, scenario: Scenario) -> list[dict]:
+    """A grid's every combination, or a family's axes each varied alone, in axis order."""
+    keys = [a.key for a in study.axes]
+    if not study.family:
+        combos = itertools.product(*(axes[k] for k in keys))
+        return [
+            _point(study, scenario, i, dict(zip(keys, c, strict=True)))
+            for i, c in enumerate(combos)
+        ]
     points = []
-    for key, _ in study.axes:
-        for value in axes[key]:
-            values: dict[str, Any] = {key: value}
-            if key == "attitude_seed":
-                values["deputy.q0"] = [float(v) for v in random_attitude(value)]
-            point = {"index": len(points), "values": values, "varies": VARIES.get(key, key)}
-            point["overrides"] = _overrides(scenario.raw, point)
-            scenario.with_overrides(point["overrides"])  # every point is validated before any runs
+    for axis in study.axes:
+        for value in axes[axis.key]:
+            point = _point(study, scenario, len(points), {axis.key: value})
+            point["varies"] = axis.varies or axis.key
             points.append(point)
     return points
 
 
-def _build_family(study: StudyDef, scenario: Scenario, out: Path, axes: dict) -> Campaign:
-    keys = [k for k, _ in study.axes]
-    varying = []
-    for key in keys:
-        varying.append(key)
-        if key == "attitude_seed":
-            varying += [f"deputy.q0_{i}" for i in range(4)]
-    header = [*varying, "point", "varies", *FLIGHT_ROW_KEYS]
-    identity = {
-        "kind": f"study:{study.name}",
-        "scenario": scenario.raw,
-        "grid": {k: list(axes[k]) for k in keys},
-    }
-    points = _family_points(study, axes, scenario)
-    return Campaign(out, identity, points, header, evaluate_flight, {"scenario": scenario.raw})
+def study_names() -> list[str]:
+    """Every study ``formfly study`` takes: the paper's plan studies, then the closed-loop ones."""
+    return [*STUDIES, *CLOSED_LOOP]
+
+
+def study_definition(name: str) -> StudyDef:
+    """The study called ``name``, from :data:`STUDIES` or :data:`CLOSED_LOOP`."""
+    known = {**STUDIES, **CLOSED_LOOP}
+    if name not in known:
+        raise ScenarioError("study", name, f"unknown study (known: {', '.join(known)})")
+    return known[name]
 
 
 def build_study(
     name: str, scenario: Scenario, out: Path, grids: list[str] | None = None
 ) -> Campaign:
     """The campaign of study ``name`` on ``scenario``, with optional ``--grid`` overrides."""
-    known = {**STUDIES, **CLOSED_LOOP}
-    if name not in known:
-        raise ScenarioError("study", name, f"unknown study (known: {', '.join(known)})")
-    study = known[name]
-    axes = dict(study.axes)
+    study = study_definition(name)
+    axes = {a.key: a.values for a in study.axes}
     for text in grids or []:
         key, values = parse_grid(text, study)
         axes[key] = values
-    if study.family:
-        return _build_family(study, scenario, out, axes)
-    keys = [k for k, _ in study.axes]
-    points = []
-    for index, combo in enumerate(itertools.product(*(axes[k] for k in keys))):
-        values = dict(zip(keys, combo, strict=True))
-        point = {"index": index, "values": values}
-        if "maneuver_time_s" in values:
-            n = values["maneuver_time_s"] / values["guidance.Ts_s"]
-            if abs(n - round(n)) > 1e-9:
-                raise ScenarioError(
-                    "--grid",
-                    f"maneuver_time_s={values['maneuver_time_s']}",
-                    f"not a whole number of steps of Ts = {values['guidance.Ts_s']} s",
-                )
-        point["overrides"] = _overrides(scenario.raw, point)
-        scenario.with_overrides(point["overrides"])  # every point is validated before any runs
-        points.append(point)
-    header = [*keys, "point", *ROW_KEYS]
+    keys = [a.key for a in study.axes]
+    fixed = ["point", "varies"] if study.family else ["point"]
+    header = [*study.columns(keys), *fixed, *study.row_keys]
     identity = {
         "kind": f"study:{name}",
         "scenario": scenario.raw,
         "grid": {k: list(axes[k]) for k in keys},
     }
-    return Campaign(out, identity, points, header, evaluate_point, {"scenario": scenario.raw})
+    points = _points(study, axes, scenario)
+    return Campaign(out, identity, points, header, study.evaluate, {"scenario": scenario.raw})
 
 
 def study_figure(name: str, rows: list[dict[str, Any]], scenario: Scenario, path: Path) -> Path:
-    """The study's figure in the paper's form; infeasible points drawn as red crosses."""
+    """The study's figure in the paper's form; infeasible points marked along the x axis."""
     from formfly.figures import robustness_plot, study_plot
 
-    if name in CLOSED_LOOP:
+    study = study_definition(name)
+    if study.family:
         return robustness_plot(rows, scenario, path)
-    return study_plot(STUDIES[name], rows, scenario, path)
+    return study_plot(study, rows, scenario, path)
 
 
 def point_label(row: dict[str, Any]) -> str:
