@@ -17,10 +17,10 @@ from formfly.scenario import apply_overrides
 from formfly.studies import (
     CLOSED_LOOP,
     STUDIES,
-    study_names,
     build_study,
     random_attitude,
     shooting_velocity,
+    study_names,
 )
 
 CHEAP = ["--set", "guidance.N=90", "--set", "guidance.Ts_s=10.0"]

@@ -421,16 +421,20 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
     ax.set_ylabel(spec.ylabel)
     if spec.xlim is not None:
         ax.set_xlim(*spec.xlim)
-    if twin is not None:
-        twin.set_ylabel(spec.twin_ylabel)
-        twin.set_ylim(bottom=0)
-        twin.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{study.title} — {n_bad} of {len(rows)} infeasible")
     ax.grid(alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    legend_ax = ax
+    if twin is not None:  # one legend for both y axes, drawn on the upper one
+        twin.set_ylabel(spec.twin_ylabel)
+        twin.set_ylim(bottom=0)
+        more, more_labels = twin.get_legend_handles_labels()
+        handles, labels, legend_ax = handles + more, labels + more_labels, twin
     if len(series) > 1:  # many series: the legend beside the axes
-        ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
+        kw = {"loc": "center left", "bbox_to_anchor": (1.02 + 0.1 * (twin is not None), 0.5)}
     else:
-        ax.legend(loc="best", fontsize=8)
+        kw = {"loc": "best"}
+    legend_ax.legend(handles, labels, fontsize=8, **kw)
     return _save(fig, path)
 
 
