@@ -5,8 +5,10 @@ The reference is what one writes first: per-interval ``solve_ivp`` calls for the
 Python loop over the nodes (states as variables, one constraint per node). It runs the same
 successive linearization (same number of iterations) and must reach the same objective.
 
-formfly: vectorized RK4 discretization, condensed program built once with CVXPY Parameters and
-re-solved; a re-plan re-uses the last linearization.
+formfly: vectorized RK4 discretization, condensed program built once and re-solved with new
+numbers — assembled directly in the solver's conic form (``backend = "direct"``, the default)
+or through CVXPY Parameters (``backend = "cvxpy"``, the reference formulation); a re-plan
+re-uses the last linearization. Both backends are timed in the same run.
 
 Run: ``python benchmarks/bench_guidance.py``.
 """
@@ -120,38 +122,55 @@ class ReferencePlanner:
 
 
 def main() -> None:
-    scn = load_scenario("wu2010")
-    print("formfly guidance benchmark, paper scenario (N = 200, wu2010, zoh), medians")
+    from formfly.guidance import PlanOptions
     from formfly.guidance.program import get_program
 
-    get_program.cache_clear()
-    _, t_cold = timed(lambda: plan(scn), repeat=1)  # includes canonicalizing the program once
-    print(f"first plan of a session (CVXPY canonicalization included): {t_cold * 1e3:.0f} ms")
-    ours, t_ours = timed(lambda: plan(scn), repeat=15)
-    iters = ours.summary["iterations"]
-    ref = ReferencePlanner(scn)
-    (_, obj_ref, lin), t_ref = timed(lambda: ref.plan(iterations=iters), repeat=3)
-    rel = abs(obj_ref - ours.summary["objective_mps"]) / obj_ref
+    scn = load_scenario("wu2010")
+    print("formfly guidance benchmark, paper scenario (N = 200, wu2010, zoh), medians")
+    ours = {}
+    for backend in ("direct", "cvxpy"):
+        options = PlanOptions(backend=backend)
+        get_program.cache_clear()
+        _, t_cold = timed(lambda o=options: plan(scn, options=o), repeat=1)
+        ours[backend], t_warm = timed(lambda o=options: plan(scn, options=o), repeat=15)
+        planner = Planner(scn, options=options)
+        planner.plan()
+        rng = np.random.default_rng(0)
+        x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+        starts = iter([x0 + rng.normal(scale=[1, 1, 1, 0.005, 0.005, 0.005]) for _ in range(15)])
+        re, t_re = timed(lambda p=planner, s=starts: p.replan(next(s)), repeat=15)
+        o = ours[backend].summary
+        print(
+            f"backend {backend:6s}: first plan of a session {t_cold * 1e3:6.0f} ms   "
+            f"warm plan ({o['iterations']} linearizations) {t_warm * 1e3:6.1f} ms "
+            f"(solver {o['solve_time_s'] * 1e3:.1f} ms)   re-plan {t_re * 1e3:5.1f} ms "
+            f"(consistent={re.summary['consistent']})   objective {o['objective_mps']:.9f} m/s"
+        )
+        ours[backend] = (ours[backend], t_warm, t_re)
+    (direct, t_d, re_d), (cvx, t_c, re_c) = ours["direct"], ours["cvxpy"]
+    rel = abs(direct.summary["objective_mps"] - cvx.summary["objective_mps"])
     print(
-        f"whole plan ({iters} linearizations): formfly {t_ours * 1e3:7.1f} ms "
-        f"(solver {ours.summary['solve_time_s'] * 1e3:.1f} ms, {ours.summary['solver']})   "
-        f"reference {t_ref * 1e3:8.0f} ms   speed-up x{t_ref / t_ours:.0f}   "
-        f"objective agreement {rel:.1e}"
+        f"direct against cvxpy: warm plan x{t_c / t_d:.1f}, re-plan x{re_c / re_d:.1f}, "
+        f"objectives agree to {rel / cvx.summary['objective_mps']:.1e}"
     )
 
-    planner = Planner(scn)
-    planner.plan()
+    iters = direct.summary["iterations"]
+    ref = ReferencePlanner(scn)
+    (_, obj_ref, lin), t_ref = timed(lambda: ref.plan(iterations=iters), repeat=3)
+    rel = abs(obj_ref - direct.summary["objective_mps"]) / obj_ref
+    print(
+        f"whole plan ({iters} linearizations): formfly {t_d * 1e3:7.1f} ms   "
+        f"reference {t_ref * 1e3:8.0f} ms   speed-up x{t_ref / t_d:.0f}   "
+        f"objective agreement {rel:.1e}"
+    )
     rng = np.random.default_rng(0)
-    starts = [ref.x0 + rng.normal(scale=[1, 1, 1, 0.005, 0.005, 0.005]) for _ in range(15)]
-    it = iter(starts)
-    re, t_re = timed(lambda: planner.replan(next(it)), repeat=15)
-    it_ref = iter(starts[:3])
+    starts = [ref.x0 + rng.normal(scale=[1, 1, 1, 0.005, 0.005, 0.005]) for _ in range(3)]
+    it_ref = iter(starts)
     _, t_re_ref = timed(lambda: ref.solve(*lin, next(it_ref)), repeat=3)
     print(
-        f"re-plan from a new start, same grid: formfly {t_re * 1e3:6.1f} ms "
-        f"({re.summary['solver']}, consistent={re.summary['consistent']})   "
+        f"re-plan from a new start, same grid: formfly {re_d * 1e3:6.1f} ms   "
         f"reference (rebuild + solve, discretization reused) {t_re_ref * 1e3:7.0f} ms   "
-        f"speed-up x{t_re_ref / t_re:.0f}"
+        f"speed-up x{t_re_ref / re_d:.0f}"
     )
 
 

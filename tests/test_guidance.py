@@ -305,19 +305,33 @@ def test_push_agrees_with_reference_integrator(paper):
     assert lin.Phi.shape == (40, 6, 6)
 
 
-def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch):
-    """A solver error on Clarabel is retried with ECOS on the same scaled problem."""
+@pytest.mark.parametrize("backend", ["direct", "cvxpy"])
+def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch, backend):
+    """A solver error on Clarabel is retried with ECOS on the same scaled problem, whether the
+    program reaches the solvers directly or through CVXPY."""
     import cvxpy
 
-    real_solve = cvxpy.Problem.solve
+    from formfly.guidance.program import ConicProgram
 
-    def flaky(self, *args, solver=None, **kwargs):
-        if solver == "CLARABEL":
-            raise cvxpy.error.SolverError("simulated numerical failure")
-        return real_solve(self, *args, solver=solver, **kwargs)
+    if backend == "cvxpy":
+        real_solve = cvxpy.Problem.solve
 
-    monkeypatch.setattr(cvxpy.Problem, "solve", flaky)
-    p = plan(paper)
+        def flaky(self, *args, solver=None, **kwargs):
+            if solver == "CLARABEL":
+                raise cvxpy.error.SolverError("simulated numerical failure")
+            return real_solve(self, *args, solver=solver, **kwargs)
+
+        monkeypatch.setattr(cvxpy.Problem, "solve", flaky)
+    else:
+        real_run = ConicProgram.run
+        monkeypatch.setattr(
+            ConicProgram,
+            "run",
+            lambda self, solver: (
+                ("solver_error", None) if solver == "CLARABEL" else real_run(self, solver)
+            ),
+        )
+    p = plan(paper, options=PlanOptions(backend=backend))
     assert p.status == "optimal" and p.summary["solver"] == "ECOS"
     assert p.summary["solver_attempts"] == [["CLARABEL", "solver_error"], ["ECOS", "optimal"]]
     assert all(p.summary["in_box"])

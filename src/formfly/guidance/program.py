@@ -5,9 +5,11 @@ Formulation, scaling and solver choice are separate steps:
 1. **Scaling** (:class:`Scaling`): thrust in units of a_max, the terminal position in units of
    ``length_m`` (100 m) and velocity in ``velocity_mps`` (0.1 m/s). Interior-point solvers then
    see numbers of order one whatever the scenario; ECOS and QOCO reach ``optimal`` only so.
-2. **Formulation** (:class:`SocpProgram`): a CVXPY problem whose data enter as
-   :class:`cvxpy.Parameter` (DPP), so that it is canonicalized once per shape and every later
-   solve only maps new numbers into the solver's matrices:
+2. **Formulation**, written twice: :class:`ConicProgram` assembles it directly in the conic
+   form the solvers take (its sparsity pattern built once per shape; memory linear in n; the
+   default), and :class:`SocpProgram` is the same program as a CVXPY problem whose data enter
+   as :class:`cvxpy.Parameter` (DPP), the readable reference (its compilation grows as n²).
+   Both get their numbers from :func:`scaled_numbers`, and a test holds them equal:
 
    * variables ã_k = a_k / a_max (3 per node), σ̃_k = σ_k / a_max;
    * |ã_k| ≤ σ̃_k ≤ 1                                                    (Eq. 23–26)
@@ -25,8 +27,8 @@ Formulation, scaling and solver choice are separate steps:
    * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
 
 3. **Solver** (:func:`solve`): Clarabel first; on anything but a clean ``optimal`` or
-   ``infeasible`` the same scaled problem goes to a second conic solver (ECOS). The answer says
-   which solver answered.
+   ``infeasible`` the same scaled problem goes to a second conic solver (ECOS), called
+   directly on the same (A, b, q) or through CVXPY. The answer says which solver answered.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from functools import lru_cache
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from formfly.core.thrust import node_weights
@@ -81,24 +84,33 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
 }
 
 
-#: Memory of a program's first compilation, bytes per n² (n nodes). CVXPY's DPP map from the
-#: parameters to the solver's matrices grows as n² here, from the 6 × 3n parameter G (measured
-#: at n = 800: 0.73 GB with G a parameter, 7 MB with G a constant). Peak resident memory of
-#: ``formfly plan`` (``wu2010``, initial-attitude cones on) 0.67 GB at N = 400 and 2.2 GB at
-#: N = 800, of which 0.2 GB is the interpreter and its libraries; 3.2 kB n² bounds both.
-PROGRAM_BYTES_PER_NODE_SQUARED = 3.2e3
+#: Memory of planning through the direct program (:class:`ConicProgram`), bytes per node and
+#: program: its coefficients (about 60 per node), the solver's factorization and the planner's
+#: per-node arrays. Measured peak resident memory of a plan (``wu2010``, initial-attitude cones
+#: on) above the interpreter's: 0.16 GB at N = 6400 and 0.62 GB at N = 25 600, i.e. 24 kB per
+#: node; 40 kB bounds it with room.
+PROGRAM_BYTES_PER_NODE = 40e3
+#: The same through CVXPY (``backend = "cvxpy"``), bytes per n²: CVXPY's DPP map from the
+#: parameters to the solver's matrices grows as n² (its restructuring of the cone rows builds
+#: index arrays of variables × parameters entries). Measured peak of a plan: 0.67 GB at
+#: N = 400 and 2.2 GB at N = 800; 3.2 kB n² bounds both.
+CVXPY_BYTES_PER_NODE_SQUARED = 3.2e3
 #: The interpreter, numpy, CVXPY and matplotlib before any program, bytes.
 BASE_MEMORY_BYTES = 0.3e9
 
 
-def program_memory_bytes(n: float, programs: int = 1) -> float:
-    """Peak memory, bytes, of planning with ``programs`` compiled programs of n nodes.
+def program_memory_bytes(n: float, programs: int = 1, backend: str = "direct") -> float:
+    """Peak memory, bytes, of planning with ``programs`` programs of n nodes.
 
-    An estimate from :data:`PROGRAM_BYTES_PER_NODE_SQUARED` (an upper bound on the measured
-    plans), in floating point so that any n, however large, gets an answer before anything is
-    allocated.
+    An estimate from :data:`PROGRAM_BYTES_PER_NODE` (or, through CVXPY,
+    :data:`CVXPY_BYTES_PER_NODE_SQUARED`), upper bounds on the measured plans, in floating
+    point so that any n, however large, gets an answer before anything is allocated.
     """
-    return BASE_MEMORY_BYTES + programs * PROGRAM_BYTES_PER_NODE_SQUARED * float(n) ** 2
+    n = float(n)
+    per_program = (
+        CVXPY_BYTES_PER_NODE_SQUARED * n**2 if backend == "cvxpy" else (PROGRAM_BYTES_PER_NODE * n)
+    )
+    return BASE_MEMORY_BYTES + programs * per_program
 
 
 def available_memory_bytes() -> float | None:
@@ -117,10 +129,12 @@ def available_memory_bytes() -> float | None:
         return None
 
 
-def largest_fitting_n(available: float, programs: int = 1) -> int:
+def largest_fitting_n(available: float, programs: int = 1, backend: str = "direct") -> int:
     """The largest n whose :func:`program_memory_bytes` fits in ``available`` bytes."""
-    room = max(available - BASE_MEMORY_BYTES, 0.0) / (programs * PROGRAM_BYTES_PER_NODE_SQUARED)
-    return int(math.sqrt(room))
+    room = max(available - BASE_MEMORY_BYTES, 0.0) / programs
+    if backend == "cvxpy":
+        return int(math.sqrt(room / CVXPY_BYTES_PER_NODE_SQUARED))
+    return int(room / PROGRAM_BYTES_PER_NODE)
 
 
 @dataclass(frozen=True)
@@ -212,6 +226,7 @@ class SocpProgram:
         u = cp.Variable(3 * n, name="a_scaled")
         a = cp.reshape(u, (n, 3), order="C")
         sigma = cp.Variable(n, name="sigma_scaled")
+        self.miss = self.nu = None  # the miss objective's and the exact cones' variables
         self.G = cp.Parameter((6, 3 * n), name="G_scaled")
         self.h = cp.Parameter(6, name="offset_scaled")
         self.box = cp.Parameter(6, nonneg=True, name="box_scaled")
@@ -224,7 +239,7 @@ class SocpProgram:
             objective = weights @ sigma
         else:
             # the closest approach: the terminal error in units of the box, fuel as tie-break
-            miss = cp.Variable(nonneg=True, name="miss_in_boxes")
+            miss = self.miss = cp.Variable(nonneg=True, name="miss_in_boxes")
             terminal = cp.abs(self.G @ u + self.h) <= self.box * miss
             objective = miss + MISS_FUEL_WEIGHT * (weights @ sigma) / n
         cons = [cp.SOC(sigma, a, axis=1), sigma <= self.sigma_max, terminal]
@@ -245,7 +260,7 @@ class SocpProgram:
             # A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the
             # limit feasible; its price grows every pass, so ν → 0 (an exact penalty).
             self.penalty = cp.Parameter(nonneg=True, name="buffer_price")
-            nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
+            nu = self.nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
             objective = objective + self.penalty * cp.sum(nu)
             self.frames = []
             for nodes in (a[1:], a[:-1]):
@@ -273,36 +288,365 @@ class SocpProgram:
 
     def set_data(self, data: ProgramData, scaling: Scaling) -> None:
         """Scale the numbers of one solve into the parameters."""
-        P = scaling.state_weights()
-        live = np.arange(self.n) >= data.k_start
-        cap = np.ones(self.n) if data.sigma_cap is None else np.asarray(data.sigma_cap, float)
-        unit = scaling.thrust_unit(data)
-        self.unit = unit
-        self.sigma_max.value = np.where(live, cap * (data.a_max / unit), 0.0)
-        self.G.value = (P[:, None] * data.G) * unit
-        self.h.value = P * data.offset
-        self.box.value = P * data.box
+        v = scaled_numbers(self.n, self.formulation, self.respect_initial_attitude, data, scaling)
+        self.unit = v.unit
+        self.sigma_max.value, self.G.value, self.h.value, self.box.value = (
+            v.sigma_max, v.G, v.h, v.box
+        )  # fmt: skip
         if self.formulation == "wu2010":
-            kappa = math.cos(data.theta_max)
-            c = math.sqrt(1.0 - kappa / 2.0) / math.sqrt(2.0)
-            self.c_pair.value = c
-            self.w_pair.value = np.where(np.arange(1, self.n) - 1 < data.k_start, 1.0 - c, 0.0)
+            self.c_pair.value, self.w_pair.value = v.c_pair, v.w_pair
         elif self.formulation == "exact":
-            # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
-            axes = np.asarray(data.directions, dtype=float)
-            t = math.tan(data.theta_max)
-            for (U, F, H), u in zip(self.frames, (axes[:-1], axes[1:]), strict=True):
-                f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
-                U.value, F.value, H.value = u * t, f, g
-            self.penalty.value = data.penalty
+            for (U, F, H), values in zip(self.frames, v.frames, strict=True):
+                U.value, F.value, H.value = values
+            self.penalty.value = v.penalty
         if self.respect_initial_attitude:
-            growth = data.theta_max if data.theta_cone is None else data.theta_cone
-            half = reach_angles(self.n, data.k_start, growth, data.cone_cap)
-            axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
-            cone = live & constrained
-            self.D0.value = np.where(cone[:, None], axes, 0.0)
-            self.C0.value = np.where(cone, np.cos(radius), 1.0)[:, None]
-            self.W0.value = (~cone).astype(float)
+            self.D0.value, self.C0.value, self.W0.value = v.D0, v.C0[:, None], v.W0
+
+    def values(self) -> tuple[Array, Array] | None:
+        """(ã, σ̃) of the last solve, program units (None: no answer)."""
+        if self.a.value is None or self.sigma.value is None:
+            return None
+        return np.asarray(self.a.value, dtype=float), np.asarray(self.sigma.value, dtype=float)
+
+    def max_violation(self) -> float:
+        """The largest constraint residual of the last answer, program units."""
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            # CVXPY's SOC residual divides by |x|, zero on a coasting node (a harmless warning)
+            warnings.simplefilter("ignore")
+            return max(float(np.max(c.violation(), initial=0.0)) for c in self.problem.constraints)
+
+    def run(self, solver: str) -> tuple[str, float | None]:
+        """Solve with ``solver`` through CVXPY: (CVXPY status, solver time in s or None)."""
+        try:
+            with warnings.catch_warnings():
+                # cvxpy warns on inaccurate solutions; the status says so and is reported
+                warnings.simplefilter("ignore")
+                self.problem.solve(
+                    solver=solver, warm_start=False, **SOLVER_OPTIONS.get(solver, {})
+                )
+        except cp.error.SolverError:
+            return "solver_error", None
+        stats = self.problem.solver_stats
+        return str(self.problem.status), None if stats is None else stats.solve_time
+
+
+@dataclass
+class ScaledNumbers:
+    """The numbers of one solve in program units, for either formulation of the program."""
+
+    unit: float  #: the program's unit of acceleration, m/s² (:meth:`Scaling.thrust_unit`)
+    sigma_max: Array  #: (n,) caps on σ̃ (0 on flown nodes)
+    G: Array  #: (6, 3n) scaled terminal map
+    h: Array  #: (6,) scaled terminal offset
+    box: Array  #: (6,) scaled box half-widths
+    c_pair: float = 0.0  #: wu2010: √(1 − κ/2)/√2
+    w_pair: Array | None = None  #: wu2010: (n − 1,) 1 − c on pairs whose earlier node is flown
+    #: exact: for node k about û_{k−1}, then node k−1 about û_k: (U tan θ, F, H), each (n−1, 3)
+    frames: tuple[tuple[Array, Array, Array], ...] = ()
+    penalty: float = 0.0  #: exact: the cone buffer's price
+    D0: Array | None = None  #: initial-attitude cones: (n, 3) axes (zero rows: no cone)
+    C0: Array | None = None  #: (n,) cosines of their radii (1: no cone)
+    W0: Array | None = None  #: (n,) 1 where a node has no cone (then |ã_k| ≤ σ̃_k alone)
+
+
+def scaled_numbers(
+    n: int, formulation: str, respect_initial_attitude: bool, data: ProgramData, scaling: Scaling
+) -> ScaledNumbers:
+    """Scale the numbers of one solve (SI, :class:`ProgramData`) into program units."""
+    P = scaling.state_weights()
+    live = np.arange(n) >= data.k_start
+    cap = np.ones(n) if data.sigma_cap is None else np.asarray(data.sigma_cap, float)
+    unit = scaling.thrust_unit(data)
+    v = ScaledNumbers(
+        unit=unit,
+        sigma_max=np.where(live, cap * (data.a_max / unit), 0.0),
+        G=(P[:, None] * data.G) * unit,
+        h=P * data.offset,
+        box=P * data.box,
+    )
+    if formulation == "wu2010":
+        kappa = math.cos(data.theta_max)
+        v.c_pair = math.sqrt(1.0 - kappa / 2.0) / math.sqrt(2.0)
+        v.w_pair = np.where(np.arange(1, n) - 1 < data.k_start, 1.0 - v.c_pair, 0.0)
+    elif formulation == "exact":
+        # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
+        axes = np.asarray(data.directions, dtype=float)
+        t = math.tan(data.theta_max)
+        frames = []
+        for u in (axes[:-1], axes[1:]):
+            f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
+            frames.append((u * t, f, g))
+        v.frames, v.penalty = tuple(frames), data.penalty
+    if respect_initial_attitude:
+        growth = data.theta_max if data.theta_cone is None else data.theta_cone
+        half = reach_angles(n, data.k_start, growth, data.cone_cap)
+        axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
+        cone = live & constrained
+        v.D0 = np.where(cone[:, None], axes, 0.0)
+        v.C0 = np.where(cone, np.cos(radius), 1.0)
+        v.W0 = (~cone).astype(float)
+    return v
+
+
+class ConicProgram:
+    """The same program as :class:`SocpProgram`, assembled directly in conic form.
+
+    min qᵀx  s.t.  b − A x ∈ K,  K = R₊^l × SOC(4)ⁿ × …, the standard form of Clarabel and
+    ECOS. The sparsity pattern (row and column of every coefficient, the cones) is built once
+    per shape from index arithmetic; a solve fills in the coefficients (:func:`scaled_numbers`,
+    the very numbers the CVXPY parameters get) and hands (A, b, q) to the solver. Memory grows
+    as n: CVXPY's parametrized map (kept as the readable reference, and tested equal) grows as
+    n² (its restructuring of the cone rows makes index arrays of (variables × parameters)).
+
+    Variables x = [ã (3n, node-major), σ̃ (n), miss (``miss`` objective), ν (n − 1, ``exact``)].
+    Rows, in order: the linear inequalities (σ̃ ≤ σ̃_max; the terminal box, both signs; miss ≥ 0;
+    ν ≥ 0), then the cones (|ã_k| ≤ σ̃_k; the wu2010 pairs or the exact cones; the
+    initial-attitude cones).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        hold: str,
+        formulation: str,
+        respect_initial_attitude: bool,
+        objective: str = "fuel",
+    ):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, not {formulation!r}")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, not {objective!r}")
+        self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
+        self.respect_initial_attitude = respect_initial_attitude
+        self.weights = node_weights(n, hold)
+        k = np.arange(n)
+        self.i_a = np.arange(3 * n).reshape(n, 3)  # column of ã_k,i
+        self.i_sigma = 3 * n + k
+        nvar = 4 * n
+        self.i_miss = None
+        if objective == "miss":
+            self.i_miss, nvar = nvar, nvar + 1
+        self.i_nu = None
+        if formulation == "exact":
+            self.i_nu, nvar = np.arange(nvar, nvar + n - 1), nvar + n - 1
+        self.nvar = nvar
+        # (block name, first row, rows) and the coefficient pattern, filled block by block
+        self._rows: list[Array] = []
+        self._cols: list[Array] = []
+        self._blocks: dict[str, tuple[int, int]] = {}  # name: (first row, first coefficient)
+        self.m = self._nnz = 0
+        self._linear(n)
+        self.nonneg = self.m
+        self.soc_dims: list[int] = []
+        self._cones(n)
+        self.rows = np.concatenate(self._rows)
+        self.cols = np.concatenate(self._cols)
+        self.b = np.zeros(self.m)
+        self.q = np.zeros(self.nvar)
+        self.coef = np.zeros(len(self.rows))
+        self.x: Array | None = None
+        self.unit = 1.0
+
+    # --- the pattern ---------------------------------------------------------------------------
+
+    def _add(self, name: str, rows: Array, cols: Array, height: int) -> None:
+        """A block of ``height`` rows; ``rows`` relative to its first row."""
+        self._blocks[name] = (self.m, self._nnz)
+        self._rows.append(np.asarray(rows, dtype=np.int64).ravel() + self.m)
+        self._cols.append(np.asarray(cols, dtype=np.int64).ravel())
+        self._nnz += self._rows[-1].size
+        self.m += height
+
+    def _linear(self, n: int) -> None:
+        k = np.arange(n)
+        self._add("sigma_max", k, self.i_sigma, n)  # σ̃_k + s = σ̃_max
+        # terminal: ±(G̃ u) (+ ... miss) + s = box ∓ h, 6 rows each, every column of u
+        cols = np.arange(3 * n)
+        for sign in ("plus", "minus"):
+            rows = np.repeat(np.arange(6), 3 * n)
+            c = np.tile(cols, 6)
+            if self.i_miss is not None:
+                rows = np.r_[rows, np.arange(6)]
+                c = np.r_[c, np.full(6, self.i_miss)]
+            self._add(f"terminal_{sign}", rows, c, 6)
+        if self.i_miss is not None:
+            self._add("miss_nonneg", [0], [self.i_miss], 1)
+        if self.i_nu is not None:
+            self._add("nu_nonneg", np.arange(n - 1), self.i_nu, n - 1)
+
+    def _cones(self, n: int) -> None:
+        # |ã_k| ≤ σ̃_k: rows [σ̃_k, ã_k] of cone k
+        rows = np.arange(4 * n).reshape(n, 4)
+        self._add("thrust", rows, np.c_[self.i_sigma, self.i_a], 4 * n)
+        self.soc_dims += [4] * n
+        if self.formulation == "wu2010" and n > 1:
+            # t = c(σ̃_k + σ̃_{k+1}) + w σ̃_{k+1}; z = [√3/2 (ã_{k+1} − ã_k); ½ (ã_{k+1} + ã_k)]
+            base = 7 * np.arange(n - 1)[:, None]
+            t_rows = np.repeat(base, 2, axis=1)
+            t_cols = np.c_[self.i_sigma[:-1], self.i_sigma[1:]]
+            z_rows = base + 1 + np.r_[0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5][None, :]
+            a0, a1 = self.i_a[:-1], self.i_a[1:]
+            z_cols = np.c_[a1, a0, a1, a0]
+            self._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1))
+            self.soc_dims += [7] * (n - 1)
+        elif self.formulation == "exact" and n > 1:
+            # along = U·node + ν; across = [F·node, H·node]: for node k+1, then for node k
+            base = 3 * np.arange(n - 1)[:, None]
+            for name, nodes in (("exact_next", self.i_a[1:]), ("exact_prev", self.i_a[:-1])):
+                rows = np.c_[np.repeat(base, 4, axis=1), np.repeat(base + 1, 3, axis=1),
+                             np.repeat(base + 2, 3, axis=1)]  # fmt: skip
+                cols = np.c_[nodes, self.i_nu, nodes, nodes]
+                self._add(name, rows, cols, 3 * (n - 1))
+                self.soc_dims += [3] * (n - 1)
+        if self.respect_initial_attitude:
+            # D0·ã_k + W0 σ̃_k ≥ |C0 ã_k|
+            base = 4 * np.arange(n)[:, None]
+            rows = np.c_[np.repeat(base, 4, axis=1), base + 1, base + 2, base + 3]
+            cols = np.c_[self.i_a, self.i_sigma, self.i_a]
+            self._add("initial", rows, cols, 4 * n)
+            self.soc_dims += [4] * n
+
+    # --- the numbers ---------------------------------------------------------------------------
+
+    def _fill(self, name: str, values: Array) -> None:
+        start = self._blocks[name][1]
+        values = np.asarray(values, dtype=float).ravel()
+        self.coef[start : start + len(values)] = values
+
+    def _row(self, name: str) -> int:
+        return self._blocks[name][0]
+
+    def set_data(self, data: ProgramData, scaling: Scaling) -> None:
+        """Fill the coefficients of one solve (A x + s = b, s ∈ K: A = −(cone rows))."""
+        n = self.n
+        v = scaled_numbers(n, self.formulation, self.respect_initial_attitude, data, scaling)
+        self.unit = v.unit
+        b = np.zeros(self.m)
+        self._fill("sigma_max", np.ones(n))
+        b[self._row("sigma_max") : self._row("sigma_max") + n] = v.sigma_max
+        for sign, s in (("plus", 1.0), ("minus", -1.0)):
+            coef = s * v.G
+            if self.i_miss is not None:
+                coef = np.r_[coef.ravel(), -v.box]
+                b[self._row(f"terminal_{sign}") : self._row(f"terminal_{sign}") + 6] = -s * v.h
+            else:
+                b[self._row(f"terminal_{sign}") : self._row(f"terminal_{sign}") + 6] = (
+                    v.box - s * v.h
+                )
+            self._fill(f"terminal_{sign}", coef)
+        if self.i_miss is not None:
+            self._fill("miss_nonneg", [-1.0])
+        if self.i_nu is not None:
+            self._fill("nu_nonneg", -np.ones(n - 1))
+        self._fill("thrust", -np.ones(4 * n))
+        if self.formulation == "wu2010" and n > 1:
+            c = v.c_pair
+            t = np.c_[np.full(n - 1, c), c + v.w_pair]
+            h3 = math.sqrt(3.0) / 2.0
+            z = np.tile(np.r_[np.full(3, h3), np.full(3, -h3), np.full(6, 0.5)], (n - 1, 1))
+            self._fill("pairs", -np.c_[t, z])
+        elif self.formulation == "exact" and n > 1:
+            for name, (U, F, H) in zip(("exact_next", "exact_prev"), v.frames, strict=True):
+                self._fill(name, -np.c_[U, np.ones(n - 1), F, H])
+        if self.respect_initial_attitude:
+            C = v.C0[:, None]
+            self._fill("initial", -np.c_[v.D0, v.W0, C, C, C])
+        q = np.zeros(self.nvar)
+        if self.objective == "fuel":
+            q[self.i_sigma] = self.weights
+        else:
+            q[self.i_miss] = 1.0
+            q[self.i_sigma] = MISS_FUEL_WEIGHT * self.weights / n
+        if self.i_nu is not None:
+            q[self.i_nu] = v.penalty
+        self.b, self.q = b, q
+        self.x = None
+
+    def matrix(self) -> sp.csc_array:
+        """A, (m, variables), CSC (duplicates summed: none here)."""
+        return sp.csc_array((self.coef, (self.rows, self.cols)), shape=(self.m, self.nvar))
+
+    # --- solving and checking ------------------------------------------------------------------
+
+    def run(self, solver: str) -> tuple[str, float | None]:
+        """Solve with ``solver`` called directly: (status in CVXPY's words, solver time in s)."""
+        A = self.matrix()
+        if solver == "CLARABEL":
+            import clarabel
+
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            for key, value in SOLVER_OPTIONS.get(solver, {}).items():
+                setattr(settings, key, value)
+            cones = [clarabel.NonnegativeConeT(self.nonneg)]
+            cones += [clarabel.SecondOrderConeT(d) for d in self.soc_dims]
+            P = sp.csc_array((self.nvar, self.nvar))
+            try:
+                result = clarabel.DefaultSolver(P, self.q, A, self.b, cones, settings).solve()
+            except Exception:  # a solver that raises has not answered: the next one is tried
+                return "solver_error", None
+            status = CLARABEL_STATUS.get(str(result.status), "solver_error")
+            self.x = np.asarray(result.x, dtype=float) if status in _ANSWERED else None
+            return status, float(result.solve_time)
+        if solver == "ECOS":
+            import ecos
+
+            dims = {"l": self.nonneg, "q": list(self.soc_dims), "e": 0}
+            try:
+                result = ecos.solve(self.q, sp.csc_matrix(A), self.b, dims, verbose=False)
+            except Exception:  # as above
+                return "solver_error", None
+            info = result["info"]
+            status = ECOS_STATUS.get(int(info["exitFlag"]), "solver_error")
+            self.x = np.asarray(result["x"], dtype=float) if status in _ANSWERED else None
+            timing = info.get("timing", {})
+            return status, float(timing.get("runtime", math.nan))
+        raise ValueError(f"solver must be one of {SOLVERS}, not {solver!r}")
+
+    def values(self) -> tuple[Array, Array] | None:
+        """(ã, σ̃) of the last solve, program units (None: no answer)."""
+        if self.x is None:
+            return None
+        return self.x[self.i_a], self.x[self.i_sigma]
+
+    def max_violation(self) -> float:
+        """The largest constraint residual of the last answer, program units: how far
+        s = b − A x is outside K (negative linear slacks, cones' |s₁| − s₀)."""
+        if self.x is None:
+            return math.inf
+        s = self.b - self.matrix() @ self.x
+        worst = float(np.max(-s[: self.nonneg], initial=0.0))
+        dims = np.asarray(self.soc_dims)
+        first = self.nonneg + np.r_[0, np.cumsum(dims)[:-1]]  # each cone's first row
+        for dim in np.unique(dims):  # the cones of one size at once
+            block = s[first[dims == dim][:, None] + np.arange(dim)[None, :]]
+            gap = np.linalg.norm(block[:, 1:], axis=1) - block[:, 0]
+            worst = max(worst, float(np.max(gap, initial=0.0)))
+        return worst
+
+
+#: Clarabel's status words in CVXPY's (as CVXPY's own interface maps them).
+CLARABEL_STATUS = {
+    "Solved": cp.OPTIMAL,
+    "PrimalInfeasible": cp.INFEASIBLE,
+    "DualInfeasible": cp.UNBOUNDED,
+    "AlmostSolved": cp.OPTIMAL_INACCURATE,
+    "AlmostPrimalInfeasible": cp.INFEASIBLE_INACCURATE,
+    "AlmostDualInfeasible": cp.UNBOUNDED_INACCURATE,
+    "MaxIterations": cp.USER_LIMIT,
+    "MaxTime": cp.USER_LIMIT,
+}
+#: ECOS's exit flags in CVXPY's words.
+ECOS_STATUS = {
+    0: cp.OPTIMAL,
+    1: cp.INFEASIBLE,
+    2: cp.UNBOUNDED,
+    10: cp.OPTIMAL_INACCURATE,
+    11: cp.INFEASIBLE_INACCURATE,
+    12: cp.UNBOUNDED_INACCURATE,
+    -1: cp.USER_LIMIT,
+}
+_ANSWERED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
 def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) -> Array:
@@ -369,6 +713,12 @@ def _normals(e: Array) -> tuple[Array, Array]:
     return f, np.cross(e, f)
 
 
+#: How the program reaches the solver: ``direct`` (:class:`ConicProgram`, the default: memory
+#: linear in n, no per-solve mapping) or ``cvxpy`` (:class:`SocpProgram`, the readable
+#: reference formulation).
+BACKENDS = ("direct", "cvxpy")
+
+
 @lru_cache(maxsize=64)
 def get_program(
     n: int,
@@ -377,20 +727,19 @@ def get_program(
     respect_initial_attitude: bool,
     objective: str = "fuel",
     solver: str = SOLVERS[0],
-) -> SocpProgram:
-    """The cached program of one shape and solver: canonicalized on first use, re-used after.
+    backend: str = BACKENDS[0],
+) -> SocpProgram | ConicProgram:
+    """The cached program of one shape (and, through CVXPY, one solver), re-used after.
 
-    One instance per solver, because CVXPY keeps a single solving chain per problem: switching
-    solvers on one instance would canonicalize it again on every switch.
+    Through CVXPY, one instance per solver, because CVXPY keeps a single solving chain per
+    problem: switching solvers on one instance would canonicalize it again on every switch.
+    The direct program serves every solver (call with ``solver=""``).
     """
+    if backend == "direct":
+        return ConicProgram(n, hold, formulation, respect_initial_attitude, objective)
+    if backend != "cvxpy":
+        raise ValueError(f"backend must be one of {BACKENDS}, not {backend!r}")
     return SocpProgram(n, hold, formulation, respect_initial_attitude, objective)
-
-
-def _solver_time(problem: cp.Problem, wall: float) -> float:
-    stats = problem.solver_stats
-    if stats is not None and stats.solve_time is not None:
-        return float(stats.solve_time)
-    return wall
 
 
 def solve(
@@ -399,6 +748,7 @@ def solve(
     scaling: Scaling | None = None,
     solvers: tuple[str, ...] = SOLVERS,
     cached: bool = True,
+    backend: str = BACKENDS[0],
 ) -> ProgramSolution:
     """Solve the program of a shape for one data set; on a numerical failure, the next solver.
 
@@ -410,8 +760,10 @@ def solve(
     solvers : tuple of str
         Tried in order until one answers ``optimal`` or ``infeasible``.
     cached : bool
-        Compile through :func:`get_program`'s cache (re-used by later solves of the shape), or
+        Build through :func:`get_program`'s cache (re-used by later solves of the shape), or
         build a program for this solve alone.
+    backend : str
+        One of :data:`BACKENDS`.
 
     Returns
     -------
@@ -424,20 +776,16 @@ def solve(
     total = 0.0
     status, solver, program = "solver_error", solvers[0], None
     for solver in solvers:
-        program = get_program(*shape, solver) if cached else SocpProgram(*shape)
+        key = "" if backend == "direct" else solver
+        if cached:
+            program = get_program(*shape, key, backend)
+        else:
+            program = get_program.__wrapped__(*shape, key, backend)
         program.set_data(data, scaling)
         t0 = time.perf_counter()
-        try:
-            with warnings.catch_warnings():
-                # cvxpy warns on inaccurate solutions; the status says so and is reported
-                warnings.simplefilter("ignore")
-                program.problem.solve(
-                    solver=solver, warm_start=False, **SOLVER_OPTIONS.get(solver, {})
-                )
-            status = str(program.problem.status)
-        except cp.error.SolverError:
-            status = "solver_error"
-        total += _solver_time(program.problem, time.perf_counter() - t0)
+        status, seconds = program.run(solver)
+        wall = time.perf_counter() - t0
+        total += wall if seconds is None or not math.isfinite(seconds) else seconds
         if status == cp.OPTIMAL and not constraints_hold(program, data):
             status = CONSTRAINTS_VIOLATED  # the solver's word is not taken for it
         attempts.append((solver, status))
@@ -450,14 +798,13 @@ def solve(
     return ProgramSolution("optimal", a, sigma, fuel, solver, total, attempts)
 
 
-def _thrusts(program: SocpProgram) -> tuple[Array, Array]:
+def _thrusts(program: SocpProgram | ConicProgram) -> tuple[Array, Array]:
     """(a, σ) of the last solve, m/s²."""
-    a = np.asarray(program.a.value, dtype=float) * program.unit
-    sigma = np.maximum(np.asarray(program.sigma.value, dtype=float), 0.0) * program.unit
-    return a, sigma
+    a, sigma = program.values()
+    return a * program.unit, np.maximum(sigma, 0.0) * program.unit
 
 
-def constraints_hold(program: SocpProgram, data: ProgramData) -> bool:
+def constraints_hold(program: SocpProgram | ConicProgram, data: ProgramData) -> bool:
     """Whether the last solve's answer meets its own program, checked a posteriori.
 
     Every constraint's residual in program units (thrust in the program's unit, 100 m,
@@ -465,12 +812,9 @@ def constraints_hold(program: SocpProgram, data: ProgramData) -> bool:
     below the Δv the thrusts command, Σ w_k |a_k| Δt, by more than :data:`OBJECTIVE_TOL_MPS`:
     σ_k ≥ |a_k| is what makes the objective the fuel (Eq. 23–26).
     """
-    if program.a.value is None or program.sigma.value is None:
+    if program.values() is None:
         return False
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        # CVXPY's SOC residual divides by |x|, zero on a coasting node (a harmless warning)
-        warnings.simplefilter("ignore")
-        worst = max(float(np.max(c.violation(), initial=0.0)) for c in program.problem.constraints)
+    worst = program.max_violation()
     a, sigma = _thrusts(program)
     fuel = float(program.weights @ sigma) * data.dt
     dv = float(program.weights @ np.linalg.norm(a, axis=1)) * data.dt

@@ -1,0 +1,143 @@
+"""The program assembled directly in conic form against the CVXPY reference formulation.
+
+Both receive the same numbers (the ProgramData of real plans and re-plans, captured over a
+family of scenarios) and must agree: the same status, the same optimum, and each answer
+feasible in the *other* formulation's constraints — which checks the direct assembly row by
+row against CVXPY's canonicalization of the readable model.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import formfly.guidance.planner as planner_module
+from formfly.guidance import PlanOptions, plan
+from formfly.guidance.planner import Planner
+from formfly.guidance.program import (
+    VIOLATION_TOL,
+    ConicProgram,
+    Scaling,
+    SocpProgram,
+    get_program,
+    program_memory_bytes,
+    solve,
+)
+
+
+def _captured(monkeypatch, make_plans):
+    """Every (shape, data) the planner solves while ``make_plans()`` runs."""
+    seen = []
+    real = planner_module.solve
+
+    def recording(shape, data, *args, **kwargs):
+        seen.append((shape, data))
+        return real(shape, data, *args, **kwargs)
+
+    monkeypatch.setattr(planner_module, "solve", recording)
+    make_plans()
+    monkeypatch.undo()
+    return seen
+
+
+def _family_programs(paper, monkeypatch):
+    """Programs of first plans, re-plans mid-maneuver (flown nodes held), trim phases with
+    capped thrust and cones, the exact relaxation and the closest-approach objective."""
+    from formfly.studies import random_attitude
+
+    def plans():
+        for over in ({}, {"guidance.N": 150}, {"guidance.a_max_mps2": 0.005},
+                     {"guidance.respect_initial_attitude": True,
+                      "deputy.q0": list(random_attitude(3))}):  # fmt: skip
+            scn = paper.with_overrides(over)
+            planner = Planner(scn)
+            first = planner.plan()
+            k = scn.guidance.N // 3
+            planner.replan(first.x_flown[k] + np.r_[0.5, -0.2, 0.1, 1e-3, 0, -1e-3], k_start=k)
+        plan(paper, formulation="exact", respect_initial_attitude=True)
+        trim = PlanOptions(trim_nodes=40, trim_fraction=0.5, trim_cone_rad=math.radians(20))
+        planner = Planner(paper, respect_initial_attitude=True, options=trim)
+        first = planner.plan()
+        planner.replan(first.x_flown[180], initial_axis=[1.0, 0.0, 0.0], k_start=180)
+        short = paper.with_overrides({"guidance.N": 60})  # out of reach: the closest approach
+        Planner(short, options=PlanOptions(objective="miss", diagnose=False)).plan()
+        plan(short, options=PlanOptions(suggest_horizon=False, diagnose=False))  # infeasible
+
+    return _captured(monkeypatch, plans)
+
+
+def _values_into(program: SocpProgram, conic: ConicProgram) -> None:
+    """The direct answer's variables, set on the CVXPY program (CVXPY refuses a nonnegative
+    variable at -1e-12: those are clipped, after checking they are within tolerance)."""
+    x = conic.x
+    program.u.value = x[conic.i_a.ravel()]
+    program.sigma.value = x[conic.i_sigma]
+    for variable, index in ((program.miss, conic.i_miss), (program.nu, conic.i_nu)):
+        if variable is not None:
+            assert np.min(x[index]) >= -1e-7
+            variable.value = np.maximum(x[index], 0.0)
+
+
+def _reference_into(conic: ConicProgram, program: SocpProgram) -> None:
+    """The CVXPY answer's variables, as the direct program's x."""
+    x = np.zeros(conic.nvar)
+    x[conic.i_a.ravel()] = program.u.value
+    x[conic.i_sigma] = program.sigma.value
+    for variable, index in ((program.miss, conic.i_miss), (program.nu, conic.i_nu)):
+        if variable is not None:
+            x[index] = variable.value
+    conic.x = x
+
+
+def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkeypatch):
+    """Same status; the same optimum and fuel (1e-6 relative; 1e-5 for the exact relaxation,
+    whose buffers priced at up to 1e4 move them by that much within the solver's 1e-7, and
+    for the closest approach's miss); and
+    each answer passes the *other* program's a-posteriori check (residuals ≤ VIOLATION_TOL),
+    with the same objective value there."""
+    cases = _family_programs(paper, monkeypatch)
+    shapes = {(s[2], s[3], s[4]) for s, _ in cases}
+    assert {"wu2010", "exact"} <= {f for f, _, _ in shapes} and ("wu2010", True, "fuel") in shapes
+    assert any(s[4] == "miss" for s, _ in cases) and any(d.k_start > 0 for _, d in cases)
+    assert any(d.sigma_cap is not None for _, d in cases)
+    statuses = set()
+    for shape, data in cases:
+        fast = solve(shape, data, backend="direct", cached=False)
+        ref = solve(shape, data, backend="cvxpy", cached=False)
+        assert fast.status == ref.status, (shape, ref.attempts, fast.attempts)
+        statuses.add(ref.status)
+        if ref.status != "optimal":
+            continue
+        rel = 1e-5 if shape[2] == "exact" else 1e-6
+        if shape[4] == "fuel":  # (with ``miss``, the fuel is a 1e-3 tie-break: not compared)
+            assert fast.objective == pytest.approx(ref.objective, rel=rel), shape
+        reference = get_program.__wrapped__(*shape, "CLARABEL", "cvxpy")
+        conic = get_program.__wrapped__(*shape, "", "direct")
+        for program in (reference, conic):
+            program.set_data(data, Scaling())
+        assert reference.run("CLARABEL")[0] == conic.run("CLARABEL")[0] == "optimal"
+        optimum_direct = conic.q @ conic.x
+        # (the miss, in boxes, is known to the solver's feasibility tolerance over a box
+        # of 2e-4 program units: 1e-5 too)
+        rel = 1e-5 if shape[4] == "miss" else rel
+        assert optimum_direct == pytest.approx(reference.problem.value, rel=rel, abs=1e-9)
+        # the direct answer meets the CVXPY model's own constraints (program units) ...
+        _values_into(reference, conic)
+        assert reference.max_violation() <= VIOLATION_TOL, shape
+        # (the clipped -1e-8 buffers carry the exact cones' large price: 1e-6)
+        assert reference.problem.objective.value == pytest.approx(optimum_direct, rel=1e-6)
+        # ... and the CVXPY answer the direct program's rows
+        reference.run("CLARABEL")
+        _reference_into(conic, reference)
+        assert conic.max_violation() <= VIOLATION_TOL, shape
+        assert conic.q @ conic.x == pytest.approx(reference.problem.value, rel=1e-9)
+    assert statuses == {"optimal", "infeasible"}
+
+
+def test_direct_program_memory_grows_as_n():
+    """The coefficient pattern has O(n) entries (6 dense terminal rows, fixed-size cones per
+    node), so the memory estimate is linear; the CVXPY reference's is quadratic."""
+    sizes = [ConicProgram(n, "zoh", "wu2010", True).rows.size for n in (100, 200, 400)]
+    per_node = np.diff(sizes) / np.diff([100, 200, 400])
+    assert per_node[0] == per_node[1]  # exactly linear
+    assert program_memory_bytes(2e5) < 0.1 * program_memory_bytes(2e5, backend="cvxpy")
