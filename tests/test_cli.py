@@ -4,6 +4,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -201,42 +202,51 @@ def test_plan_text_output(capsys, tmp_path):
 
 @pytest.mark.parametrize(
     ("command", "N"),
-    [("plan", "100000"), ("run", "100000"), ("plan", "99999999999999999999999")],
+    [("plan", "10000000"), ("run", "10000000"), ("plan", "99999999999999999999999")],
 )
 def test_a_horizon_that_does_not_fit_in_memory_is_refused_before_building(command, N, tmp_path):
-    """The memory a plan needs grows as N²: a horizon that would not fit is refused with the
-    estimate and the largest N that fits (exit 2, one line), before anything is allocated —
-    it used to grow until killed, or to print a MemoryError traceback."""
+    """A horizon whose programs would not fit in memory (40 kB per node and program: 1.2 TB at
+    N = 10⁷) is refused with the estimate and the largest N that fits (exit 2, one line, in
+    seconds), before anything is allocated — it used to grow until killed, or to print a
+    MemoryError traceback."""
+    t0 = time.perf_counter()
     done = subprocess.run(
         [sys.executable, "-m", "formfly", command, "--set", f"guidance.N={N}",
          "--out", str(tmp_path / "out")],
         capture_output=True, text=True, check=False, timeout=60,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr
+    assert time.perf_counter() - t0 < 30.0  # (the acceptance bound is 5 s; CI machines vary)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr
     assert lines[0].startswith(f"formfly: error: guidance.N = {N}: planning needs about ")
-    assert "available; N ≤ " in lines[0]
+    assert "(it grows as N)" in lines[0] and "available; N ≤ " in lines[0]
 
 
-def test_the_memory_estimate_bounds_a_measured_plan():
-    """The estimate (one program, N = 400, initial-attitude cones on) is an upper bound on the
-    peak resident memory of a plan measured in a fresh process, and not a wild one."""
+def test_the_memory_estimate_bounds_the_growth_of_a_measured_plan():
+    """Peak resident memory of plans measured in fresh processes (N = 400 and 3200,
+    initial-attitude cones on) grows by less than the estimate's growth, and by more than a
+    quarter of it: memory linear in N, and an estimate that is a bound, not a wild one."""
     from formfly.guidance.program import program_memory_bytes
 
-    code = (
-        "import resource, formfly\n"
-        "s = formfly.load_scenario('wu2010', {'guidance.N': 400,"
-        " 'guidance.respect_initial_attitude': True})\n"
-        "assert formfly.plan(s).status == 'optimal'\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)\n"
-    )
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
-    )
-    peak = float(done.stdout.split()[-1])
-    estimate = program_memory_bytes(400, programs=1)
-    assert 0.4 * estimate < peak < estimate
+    def peak(n: int) -> float:
+        code = (
+            "import formfly\n"
+            f"s = formfly.load_scenario('wu2010', {{'guidance.N': {n},"
+            " 'guidance.respect_initial_attitude': True})\n"
+            "assert formfly.plan(s).status == 'optimal'\n"
+            # VmHWM, the process's own peak (ru_maxrss keeps the forking parent's across exec)
+            "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+        )
+        return float(done.stdout.split()[-2]) * 1024.0  # "VmHWM:  142000 kB"
+
+    small, large = peak(400), peak(3200)
+    assert small < program_memory_bytes(400, programs=1)
+    growth = program_memory_bytes(3200) - program_memory_bytes(400)
+    assert 0.25 * growth < large - small < growth
 
 
 def test_terminal_text_units_and_plurals():

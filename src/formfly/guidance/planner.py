@@ -42,6 +42,7 @@ from formfly.guidance.discretize import (
     push,
 )
 from formfly.guidance.program import (
+    BACKENDS,
     SOLVERS,
     ProgramData,
     ProgramSolution,
@@ -209,6 +210,9 @@ class PlanOptions:
     box_fraction: float = 0.999
     scaling: Scaling = field(default_factory=Scaling)
     solvers: tuple[str, ...] = SOLVERS
+    #: ``direct`` (the program assembled in conic form, memory linear in N) or ``cvxpy`` (the
+    #: reference formulation through CVXPY; memory grows as N²)
+    backend: str = BACKENDS[0]
     #: ``fuel`` (the paper's) or ``miss``: the closest approach to the box when it is out of
     #: reach (the closed loop's last resort); its plans are judged on consistency alone.
     objective: str = "fuel"
@@ -382,7 +386,8 @@ class Planner:
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
         shape = (self.n, self.hold, form, self.respect, self.options.objective)
-        return solve(shape, data, self.options.scaling, self.options.solvers)
+        o = self.options
+        return solve(shape, data, o.scaling, o.solvers, backend=o.backend)
 
     def _violations(self, a: Array) -> int:
         theta = include_angles(a, self.threshold)
@@ -641,12 +646,22 @@ class Planner:
         )
         data = self._data(tmap, None, form, d0, k_start, None, 0)
         shape = (self.n, self.hold, form, respect, "fuel")
-        answer = solve(shape, data, self.options.scaling, self.options.solvers, cached=cached)
+        o = self.options
+        answer = solve(shape, data, o.scaling, o.solvers, cached=cached, backend=o.backend)
         return answer.status == "optimal"
 
     def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:
         """One line: which limit binds, and the shortest feasible horizon at the given Ts."""
         g = self.scenario.guidance
+        if self.feasible_once(x0, d0, k_start):
+            # every diagnosis below linearizes about the natural motion: here that program is
+            # feasible, and only the plan's own (successive) linearization lost the box
+            return (
+                f"no feasible plan for N = {g.N}, Ts = {g.Ts_s:g} s: the program is feasible "
+                "linearized about the natural motion, but not about the plan's own trajectory "
+                "(the successive linearization moved the box out of reach); a longer horizon "
+                "or a smaller maneuver may plan"
+            )
         if self.respect and self.feasible_once(x0, d0, k_start, respect=False):
             binds = "the initial-attitude limit (guidance.respect_initial_attitude = true) binds"
         elif self.formulation != "none" and self.feasible_once(x0, d0, k_start, "none", False):
@@ -703,15 +718,17 @@ def _size(n_bytes: float) -> str:
     return f"{n_bytes / 1e6:.2g} MB"
 
 
-def check_memory(scenario: Scenario, programs: int = 1) -> None:
+def check_memory(scenario: Scenario, programs: int = 1, backend: str = BACKENDS[0]) -> None:
     """Refuse, before anything is allocated, a horizon whose programs would not fit in memory.
 
     Parameters
     ----------
     scenario : Scenario
     programs : int
-        Programs of N nodes the caller compiles (``plan``: 1; the MPC: 2, its fuel and its
-        closest-approach programs).
+        Programs of N nodes the caller builds (``plan``: 3, its own and an infeasibility
+        diagnosis's two; the MPC: 2, its fuel and its closest-approach programs).
+    backend : str
+        How the programs reach the solver (:data:`~formfly.guidance.program.BACKENDS`).
 
     Raises
     ------
@@ -720,16 +737,18 @@ def check_memory(scenario: Scenario, programs: int = 1) -> None:
         available and the largest N that fits.
     """
     N = scenario.guidance.N
-    need = program_memory_bytes(N, programs)
+    need = program_memory_bytes(N, programs, backend)
     # (a float estimate before anything of size N exists: any N gets an answer)
     have = available_memory_bytes()
     if have is not None and need > have:
+        grows = "N²" if backend == "cvxpy" else "N"
+        fits = largest_fitting_n(have, programs, backend)
         raise ScenarioError(
             "guidance.N",
             N,
-            f"planning needs about {_size(need)} of memory (its optimization problem grows as "
-            f"N²), more than the {_size(have)} available; N ≤ {largest_fitting_n(have, programs)} "
-            "fits (a longer guidance.Ts_s keeps t_f with fewer nodes)",
+            f"planning needs about {_size(need)} of memory (it grows as {grows}), more than "
+            f"the {_size(have)} available; N ≤ {fits} fits (a longer guidance.Ts_s keeps t_f "
+            "with fewer nodes)",
         )
 
 
@@ -810,7 +829,8 @@ def plan(
         ``not_converged`` (exact formulation), or the solver's word.
     """
     # the plan's program, and on infeasibility the diagnosis's two (other formulation, no cones)
-    check_memory(scenario, programs=3 if (options or PlanOptions()).diagnose else 1)
+    o = options or PlanOptions()
+    check_memory(scenario, programs=3 if o.diagnose else 1, backend=o.backend)
     planner = Planner(
         scenario,
         t0=t0,
