@@ -86,6 +86,7 @@ def _reference_into(conic: ConicProgram, program: SocpProgram) -> None:
     for variable, index in ((program.miss, conic.i_miss), (program.nu, conic.i_nu)):
         if variable is not None:
             x[index] = variable.value
+    x[conic.i_e] = conic.G_scaled @ program.u.value + conic.h_scaled  # not a CVXPY variable
     conic.x = x
 
 
@@ -131,7 +132,7 @@ def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkey
         _reference_into(conic, reference)
         assert conic.max_violation() <= VIOLATION_TOL, shape
         assert conic.q @ conic.x == pytest.approx(reference.problem.value, rel=1e-9)
-    assert statuses == {"optimal", "infeasible"}
+    assert {"optimal", "infeasible"} <= statuses  # (and both agree on the harder ones)
 
 
 def test_direct_program_memory_grows_as_n():
@@ -141,3 +142,14 @@ def test_direct_program_memory_grows_as_n():
     per_node = np.diff(sizes) / np.diff([100, 200, 400])
     assert per_node[0] == per_node[1]  # exactly linear
     assert program_memory_bytes(2e5) < 0.1 * program_memory_bytes(2e5, backend="cvxpy")
+
+
+def test_a_long_horizon_with_initial_attitude_cones_plans(paper):
+    """N = 6400 (t_f = 32 000 s) with the initial-attitude cones plans cleanly: past their cap
+    the cones are σ̃ ≥ 0, not a twin of the thrust cone (6000 twins stalled Clarabel "almost
+    solved", and ECOS too)."""
+    scn = paper.with_overrides({"guidance.N": 6400, "guidance.respect_initial_attitude": True})
+    p = plan(scn, options=PlanOptions(suggest_horizon=False, diagnose=False))
+    assert p.status == "optimal", p.summary["solver_attempts"]
+    assert p.summary["solver_attempts"] == [["CLARABEL", "optimal"]]
+    assert all(p.summary["in_box"]) and p.summary["consistent"]

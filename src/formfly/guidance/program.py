@@ -275,8 +275,10 @@ class SocpProgram:
                 self.frames.append((U, F, H))
         if respect_initial_attitude:
             # cos((j+1)θ)|ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start, in the form
-            # |cos((j+1)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap:
-            # d₀ → 0, cos → 1, w = 1, i.e. just |ã_k| ≤ σ̃_k (wider cones are not convex)
+            # |cos((j+1)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap
+            # (wider cones are not convex): d₀ → 0, cos → 0, w = 1, i.e. σ̃_k ≥ 0, which the
+            # thrust cone implies (cos → 1 would repeat the thrust cone itself: with thousands
+            # of such twins Clarabel stalled "almost solved", at N = 6400)
             self.D0 = cp.Parameter((n, 3), name="initial_axis")
             self.C0 = cp.Parameter((n, 1), nonneg=True, name="initial_cone_cos")
             self.W0 = cp.Parameter(n, nonneg=True, name="initial_cone_off")
@@ -345,7 +347,7 @@ class ScaledNumbers:
     frames: tuple[tuple[Array, Array, Array], ...] = ()
     penalty: float = 0.0  #: exact: the cone buffer's price
     D0: Array | None = None  #: initial-attitude cones: (n, 3) axes (zero rows: no cone)
-    C0: Array | None = None  #: (n,) cosines of their radii (1: no cone)
+    C0: Array | None = None  #: (n,) cosines of their radii (0: no cone)
     W0: Array | None = None  #: (n,) 1 where a node has no cone (then |ã_k| ≤ σ̃_k alone)
 
 
@@ -383,7 +385,7 @@ def scaled_numbers(
         axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
         cone = live & constrained
         v.D0 = np.where(cone[:, None], axes, 0.0)
-        v.C0 = np.where(cone, np.cos(radius), 1.0)
+        v.C0 = np.where(cone, np.cos(radius), 0.0)
         v.W0 = (~cone).astype(float)
     return v
 
@@ -398,10 +400,10 @@ class ConicProgram:
     as n: CVXPY's parametrized map (kept as the readable reference, and tested equal) grows as
     n² (its restructuring of the cone rows makes index arrays of (variables × parameters)).
 
-    Variables x = [ã (3n, node-major), σ̃ (n), miss (``miss`` objective), ν (n − 1, ``exact``)].
-    Rows, in order: the linear inequalities (σ̃ ≤ σ̃_max; the terminal box, both signs; miss ≥ 0;
-    ν ≥ 0), then the cones (|ã_k| ≤ σ̃_k; the wu2010 pairs or the exact cones; the
-    initial-attitude cones).
+    Variables x = [ã (3n, node-major), σ̃ (n), miss (``miss`` objective), ν (n − 1, ``exact``),
+    e (6: the scaled terminal error)]. Rows, in order: the equations e = G̃ ã + h; the linear
+    inequalities (σ̃ ≤ σ̃_max; the terminal box on e, both signs; miss ≥ 0; ν ≥ 0); the cones
+    (|ã_k| ≤ σ̃_k; the wu2010 pairs or the exact cones; the initial-attitude cones).
     """
 
     def __init__(
@@ -429,14 +431,21 @@ class ConicProgram:
         self.i_nu = None
         if formulation == "exact":
             self.i_nu, nvar = np.arange(nvar, nvar + n - 1), nvar + n - 1
+        # the scaled terminal error e = G̃ ã + h as 6 variables of their own: the dense map
+        # becomes 6 equations, and the box acts on e alone (two opposite inequalities on the
+        # dense rows themselves, a slab 5e-4 wide at offsets of order 1, stalled Clarabel)
+        self.i_e, nvar = np.arange(nvar, nvar + 6), nvar + 6
         self.nvar = nvar
         # (block name, first row, rows) and the coefficient pattern, filled block by block
         self._rows: list[Array] = []
         self._cols: list[Array] = []
         self._blocks: dict[str, tuple[int, int]] = {}  # name: (first row, first coefficient)
         self.m = self._nnz = 0
+        self._add("terminal_map", np.r_[np.repeat(np.arange(6), 3 * n), np.arange(6)],
+                  np.r_[np.tile(np.arange(3 * n), 6), self.i_e], 6)  # fmt: skip
+        self.zero = self.m
         self._linear(n)
-        self.nonneg = self.m
+        self.nonneg = self.m - self.zero
         self.soc_dims: list[int] = []
         self._cones(n)
         self.rows = np.concatenate(self._rows)
@@ -460,15 +469,12 @@ class ConicProgram:
     def _linear(self, n: int) -> None:
         k = np.arange(n)
         self._add("sigma_max", k, self.i_sigma, n)  # σ̃_k + s = σ̃_max
-        # terminal: ±(G̃ u) (+ ... miss) + s = box ∓ h, 6 rows each, every column of u
-        cols = np.arange(3 * n)
+        # the box: ±e (− box miss) + s = box (or 0)
         for sign in ("plus", "minus"):
-            rows = np.repeat(np.arange(6), 3 * n)
-            c = np.tile(cols, 6)
+            rows, cols = np.arange(6), self.i_e
             if self.i_miss is not None:
-                rows = np.r_[rows, np.arange(6)]
-                c = np.r_[c, np.full(6, self.i_miss)]
-            self._add(f"terminal_{sign}", rows, c, 6)
+                rows, cols = np.r_[rows, np.arange(6)], np.r_[cols, np.full(6, self.i_miss)]
+            self._add(f"terminal_{sign}", rows, cols, 6)
         if self.i_miss is not None:
             self._add("miss_nonneg", [0], [self.i_miss], 1)
         if self.i_nu is not None:
@@ -522,18 +528,18 @@ class ConicProgram:
         v = scaled_numbers(n, self.formulation, self.respect_initial_attitude, data, scaling)
         self.unit = v.unit
         b = np.zeros(self.m)
+        self.G_scaled, self.h_scaled = v.G, v.h
+        self._fill("terminal_map", np.r_[v.G.ravel(), -np.ones(6)])  # G̃ ã − e + s = −h, s = 0
+        b[:6] = -v.h
         self._fill("sigma_max", np.ones(n))
         b[self._row("sigma_max") : self._row("sigma_max") + n] = v.sigma_max
         for sign, s in (("plus", 1.0), ("minus", -1.0)):
-            coef = s * v.G
-            if self.i_miss is not None:
-                coef = np.r_[coef.ravel(), -v.box]
-                b[self._row(f"terminal_{sign}") : self._row(f"terminal_{sign}") + 6] = -s * v.h
-            else:
-                b[self._row(f"terminal_{sign}") : self._row(f"terminal_{sign}") + 6] = (
-                    v.box - s * v.h
-                )
-            self._fill(f"terminal_{sign}", coef)
+            row = self._row(f"terminal_{sign}")
+            if self.i_miss is not None:  # ±e − box miss + s = 0
+                self._fill(f"terminal_{sign}", np.r_[np.full(6, s), -v.box])
+            else:  # ±e + s = box
+                self._fill(f"terminal_{sign}", np.full(6, s))
+                b[row : row + 6] = v.box
         if self.i_miss is not None:
             self._fill("miss_nonneg", [-1.0])
         if self.i_nu is not None:
@@ -578,7 +584,7 @@ class ConicProgram:
             settings.verbose = False
             for key, value in SOLVER_OPTIONS.get(solver, {}).items():
                 setattr(settings, key, value)
-            cones = [clarabel.NonnegativeConeT(self.nonneg)]
+            cones = [clarabel.ZeroConeT(self.zero), clarabel.NonnegativeConeT(self.nonneg)]
             cones += [clarabel.SecondOrderConeT(d) for d in self.soc_dims]
             P = sp.csc_array((self.nvar, self.nvar))
             try:
@@ -592,8 +598,12 @@ class ConicProgram:
             import ecos
 
             dims = {"l": self.nonneg, "q": list(self.soc_dims), "e": 0}
+            z = self.zero  # ECOS takes the equations apart: A_eq x = b_eq
+            equations, cones = sp.csc_matrix(A[:z]), sp.csc_matrix(A[z:])
             try:
-                result = ecos.solve(self.q, sp.csc_matrix(A), self.b, dims, verbose=False)
+                result = ecos.solve(
+                    self.q, cones, self.b[z:], dims, equations, self.b[:z], verbose=False
+                )
             except Exception:  # as above
                 return "solver_error", None
             info = result["info"]
@@ -615,9 +625,10 @@ class ConicProgram:
         if self.x is None:
             return math.inf
         s = self.b - self.matrix() @ self.x
-        worst = float(np.max(-s[: self.nonneg], initial=0.0))
+        z, nonneg = self.zero, self.zero + self.nonneg
+        worst = max(float(np.max(np.abs(s[:z]))), float(np.max(-s[z:nonneg], initial=0.0)))
         dims = np.asarray(self.soc_dims)
-        first = self.nonneg + np.r_[0, np.cumsum(dims)[:-1]]  # each cone's first row
+        first = nonneg + np.r_[0, np.cumsum(dims)[:-1]]  # each cone's first row
         for dim in np.unique(dims):  # the cones of one size at once
             block = s[first[dims == dim][:, None] + np.arange(dim)[None, :]]
             gap = np.linalg.norm(block[:, 1:], axis=1) - block[:, 0]
