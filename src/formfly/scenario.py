@@ -191,7 +191,7 @@ class _Guidance(BaseModel):
     control_hold: Literal["zoh", "foh"] = "zoh"
     """Thrust between nodes: "zoh" (held, the paper's) or "foh" (linear)."""
     respect_initial_attitude: bool = False
-    """Plan: keep node k within (k + 1) ω_max Ts of the initial body −x axis, so the plan can be
+    """Plan: keep node k within (k + ½) ω_max Ts of the initial body −x axis, so the plan can be
     flown from t = 0 (the closed loop always does).
     """
     mode: Literal["mpc", "open-loop"] = "mpc"

@@ -68,6 +68,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -501,7 +502,8 @@ class MpcGuidance:
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
     In the trim phase rung 2 is :meth:`_trim_plan` (the closest approach's error b*, then
-    the cheapest plan to (1 + b*)/2 of the box). The first plan must be rung 0's: a run whose
+    the cheapest plan to (1 + b*)/2 of the box), and rung 3 tries the same under the physical
+    limits before aiming at the whole box. The first plan must be rung 0's: a run whose
     plan exists only without the margins (rungs 1–3) or not at all is refused before flying
     (:class:`InfeasiblePlan`, with a diagnosis: rung 0's with the margins named, or rung 3's).
     Later re-plans start from the rung last used (a margin given up is
@@ -548,8 +550,14 @@ class MpcGuidance:
         #: the edge of its box, and after the trim there is no time left to correct the
         #: execution error that puts it over. (The closest approach is not flown itself: with
         #: fuel nearly free its σ are slack, and the wu2010 turn limit with them.)
-        self.trim_closest = planner(full_thrust, cones, objective="miss", **MPC_TRIM)
-        self.trim_aim = planner(full_thrust, cones, **MPC_TRIM)
+        #: Rung 3 (the physical limits) has its own, with those limits.
+        self.trim_planners = {
+            rung: (
+                planner(scn, cones, objective="miss", **MPC_TRIM),
+                planner(scn, cones, **MPC_TRIM),
+            )
+            for rung, scn in ((2, full_thrust), (3, scenario))
+        }
         self.rung = 0
         self.require_margins = g.require_margins
         self.box = self.ladder[0].box
@@ -670,7 +678,7 @@ class MpcGuidance:
 
         Burns are the nodes above :data:`POINTING_THRESHOLD_FRACTION` of a_max (the ones the
         body points at); node j is within reach from node k if it lies within
-        (j − k + 1) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate), as
+        (j − k + ½) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate), as
         :meth:`Planner.unreachable_nodes` checks every plan it makes.
 
         Parameters
@@ -688,23 +696,29 @@ class MpcGuidance:
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
         trim = node >= self.trim_node
-        return [
-            (r, self._trim_plan if trim and r == 2 else p.replan)
-            for r, p in enumerate(self.ladder)
-            if r >= self.rung
-        ]
+        rungs = []
+        for r, p in enumerate(self.ladder):
+            if r < self.rung:
+                continue
+            if trim and r in self.trim_planners:
+                rungs.append((r, partial(self._trim_plan, r)))
+            if not (trim and r == 2):
+                rungs.append((r, p.replan))
+        return rungs
 
-    def _trim_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
+    def _trim_plan(self, rung: int, x: Array, axis: Array, node: int) -> Plan | None:
         """Trim phase, the margins' aim out of reach: aim halfway between the tightest
-        reachable terminal error b* (in boxes, the closest approach) and the box's edge."""
-        closest = self.trim_closest.replan(x, axis, k_start=node)
+        reachable terminal error b* (in boxes, the closest approach) and the box's edge,
+        under the limits of ``rung`` (2: rung 1's; 3: the physical ones)."""
+        trim_closest, trim_aim = self.trim_planners[rung]
+        closest = trim_closest.replan(x, axis, k_start=node)
         if closest.a is None or closest.x_flown is None:
             return None
         reach = float(np.max(np.abs(closest.x_flown[-1] - self.desired_N) / self.box))
         if reach >= 1.0:
             return None
-        self.trim_aim.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
-        return self.trim_aim.replan(x, axis, k_start=node)
+        trim_aim.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
+        return trim_aim.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
         """u = m max(0, a_cmd · axis) / ŝ at time t, zero beyond the pointing gate (the trim

@@ -220,7 +220,7 @@ class PlanOptions:
     diagnose: bool = True
     #: ... and search the shortest feasible N (CLI: yes; studies: no).
     suggest_horizon: bool = True
-    #: With ``respect_initial_attitude``: node j after the start lies within (j + 1) ω Ts of
+    #: With ``respect_initial_attitude``: node j after the start lies within (j + ½) ω Ts of
     #: the initial axis, the reachable cones growing at this ω, rad/s (None: ω_max).
     cone_rate_radps: float | None = None
     #: A terminal trim phase: the last ``trim_nodes`` nodes thrust at most ``trim_fraction`` of

@@ -20,7 +20,7 @@ Formulation, scaling and solver choice are separate steps:
      iterate, |(I − ûûᵀ) ã_k| ≤ tan(ω_max Δt) ûᵀ ã_k (successive convexification): at a fixed
      point this is the include-angle limit itself, and the planner iterates to one;
    * ``none``: no direction-rate limit (the fuel lower bound);
-   * optionally (``respect_initial_attitude``) cos((k+1) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
+   * optionally (``respect_initial_attitude``) cos((k+½) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
      nodes (while the half-angle is at most 89°): node k lies in the cone the body can reach
      from its initial −x axis d₀ by t_{k+1};
    * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
@@ -274,8 +274,8 @@ class SocpProgram:
                 cons.append(cp.SOC(along, across, axis=1))
                 self.frames.append((U, F, H))
         if respect_initial_attitude:
-            # cos((j+1)θ)|ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start, in the form
-            # |cos((j+1)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap
+            # cos((j+½)θ)|ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start, in the form
+            # |cos((j+½)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap
             # (wider cones are not convex): d₀ → 0, cos → 0, w = 1, i.e. σ̃_k ≥ 0, which the
             # thrust cone implies (cos → 1 would repeat the thrust cone itself: with thousands
             # of such twins Clarabel stalled "almost solved", at N = 6400)
@@ -393,12 +393,13 @@ def scaled_numbers(
 class ConicProgram:
     """The same program as :class:`SocpProgram`, assembled directly in conic form.
 
-    min qᵀx  s.t.  b − A x ∈ K,  K = R₊^l × SOC(4)ⁿ × …, the standard form of Clarabel and
-    ECOS. The sparsity pattern (row and column of every coefficient, the cones) is built once
-    per shape from index arithmetic; a solve fills in the coefficients (:func:`scaled_numbers`,
-    the very numbers the CVXPY parameters get) and hands (A, b, q) to the solver. Memory grows
-    as n: CVXPY's parametrized map (kept as the readable reference, and tested equal) grows as
-    n² (its restructuring of the cone rows makes index arrays of (variables × parameters)).
+    min qᵀx  s.t.  b − A x ∈ K,  K = {0}⁶ × R₊^l × SOC(4)ⁿ × …, the standard form of Clarabel
+    (and of ECOS, which takes the equations apart). The sparsity pattern (row and column of
+    every coefficient, the cones) is built once per shape from index arithmetic; a solve fills
+    in the coefficients (:func:`scaled_numbers`, the very numbers the CVXPY parameters get) and
+    hands (A, b, q) to the solver. Memory grows as n: CVXPY's parametrized map (kept as the
+    readable reference, and tested equal) grows as n² (its restructuring of the cone rows
+    makes index arrays of variables × parameter entries).
 
     Variables x = [ã (3n, node-major), σ̃ (n), miss (``miss`` objective), ν (n − 1, ``exact``),
     e (6: the scaled terminal error)]. Rows, in order: the equations e = G̃ ã + h; the linear
@@ -661,10 +662,17 @@ _ANSWERED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
 def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) -> Array:
-    """ψ_k = (k − k_start + 1) growth: how far from d₀ the body can have turned the thrust by
-    node k's interval (it turns through interval k_start, so node k_start is one step out),
-    at most ``cap`` (rad) if given."""
-    half = (np.arange(n) - k_start + 1.0) * growth
+    """ψ_k = (k − k_start + ½) growth: how far from d₀ the body can have turned the thrust by
+    the middle of node k's interval, at most ``cap`` (rad) if given.
+
+    The pointing centres each zoh node's direction on the middle of its interval and turns
+    between them (:mod:`formfly.attitude.pointing`), so node k_start's direction must be
+    reached half a step after the plan starts, not a whole one: a first node one whole step
+    out is flown lagging the plan by up to a step's turn across its interval (measured: with
+    (k − k_start + 1), tight runs re-planned at every node against that lag). (A ``foh`` node's
+    direction is pointed at its node itself, where the half step is generous.)
+    """
+    half = (np.arange(n) - k_start + 0.5) * growth
     return half if cap is None else np.minimum(half, cap)
 
 
