@@ -239,13 +239,19 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
     d0 = body_minus_x_axis(paper.deputy.q0)
     theta = paper.guidance.omega_max_rad_s * paper.guidance.Ts_s
     norms = np.linalg.norm(p.a, axis=1)
+    # node k's direction is reached by the middle of its interval, where the pointing centres
+    # it: within (k + 1/2) omega_max Ts of the initial axis — and the first burns chase that
+    # bound (the paper's first burn wants to be 32 degrees away)
+    used = []
     for k in range(20):
         if norms[k] > 1e-3 * A_MAX:
             angle = math.acos(np.clip(p.a[k] @ d0 / norms[k], -1, 1))
-            assert angle <= (k + 1) * theta + 1e-6
+            assert angle <= (k + 0.5) * theta + 1e-6
+            used.append(angle / ((k + 0.5) * theta))
+    assert max(used) > 0.99
     assert (
         p.summary["first_burn_angle_from_initial_axis_deg"]
-        <= math.degrees((p.summary["first_burn_node"] + 1) * theta) + 1e-4
+        <= math.degrees((p.summary["first_burn_node"] + 0.5) * theta) + 1e-4
     )
     assert (
         p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] - 1e-9
