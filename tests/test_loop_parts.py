@@ -246,3 +246,35 @@ def test_trim_replan_aims_inside_the_box_and_near_the_axis(paper):
     cos = new.a[k:][live] @ axis / np.linalg.norm(new.a[k:][live], axis=1)
     limit = MPC_TRIM["trim_cone_rad"] + 1e-3
     assert np.all(np.arccos(np.clip(cos, -1.0, 1.0)) <= limit)
+
+
+def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
+    """Mid-flight, long before the trim phase, the whole-box rung aims halfway between the
+    tightest reachable error and the box's edge, not at the edge itself: a loop that re-plans
+    to the edge rides it with no room for the execution errors still to come."""
+    from functools import partial
+
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = paper.guidance.N // 2
+    assert k < mpc.trim_node
+    burning = np.flatnonzero(np.linalg.norm(plan.a[k:], axis=1) > 1e-6)[0] + k
+    axis = plan.a[burning] / np.linalg.norm(plan.a[burning])
+    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 0.02, 0.0]
+
+    def miss(p):  # flown terminal error, in boxes
+        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
+
+    edge = mpc.ladder[2].replan(x, axis, k_start=k)  # fuel-optimal to the whole box
+    halfway = mpc._halfway_plan(2, x, axis, k)
+    closest = mpc.halfway_planners[2][0].replan(x, axis, k_start=k)
+    assert miss(edge) > 0.99
+    assert miss(closest) < 0.5  # so the aim is (1 + b*)/2 of the box, inside by a margin
+    assert miss(halfway) <= 0.5 * (1.0 + miss(closest)) + 1e-3 and miss(halfway) < 0.8
+    # rung 2 is the halfway plan alone; rung 3 tries it before its own edge
+    mpc.rung = 2
+    tried = [(r, fn) for r, fn in mpc._rungs(k) if r in (2, 3)]
+    assert [r for r, _ in tried] == [2, 3, 3]
+    assert all(isinstance(fn, partial) for _, fn in tried[:2])

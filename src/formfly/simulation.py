@@ -50,11 +50,10 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
 * **margins, given up one by one**: the re-plans aim at :data:`MPC_BOX_FRACTION` of the box
   with :data:`MPC_THRUST_FRACTION` of a_max; when that is infeasible the ladder gives up the
   thrust margin, then the aim, then the slew margins; its last rung, the closest approach,
-  gives the box up and is counted as such (``replan_box_given_up``). In the terminal trim
-  phase the whole-box rung is replaced by an aim halfway between the tightest reachable
-  terminal error and the box's edge (a fuel-optimal plan ends on its box's edge, and there is
-  no time left to correct what carries it over), and trim re-plans stay within
-  ``trim_cone_rad`` of the body axis;
+  gives the box up and is counted as such (``replan_box_given_up``). The whole-box rungs aim
+  halfway between the tightest reachable terminal error and the box's edge first (a
+  fuel-optimal plan ends on its box's edge, with no room for the errors still to come), and
+  trim re-plans stay within ``trim_cone_rad`` of the body axis;
 * **thrust projected** on the actual axis, u = m max(0, a_cmdᵀ(−x_b)), none beyond
   :data:`POINTING_GATE_DEG`: a misdirected thruster spends no fuel the wrong way.
 
@@ -501,9 +500,9 @@ class MpcGuidance:
        grow at PLAN_RATE_FRACTION ω_max, below the pointing's rate, for a slew's ramps);
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
-    In the trim phase rung 2 is :meth:`_trim_plan` (the closest approach's error b*, then
-    the cheapest plan to (1 + b*)/2 of the box), and rung 3 tries the same under the physical
-    limits before aiming at the whole box. The first plan must be rung 0's: a run whose
+    Rung 2 is :meth:`_halfway_plan` (the closest approach's error b*, then the cheapest plan
+    to (1 + b*)/2 of the box), and rung 3 tries the same under the physical limits before
+    aiming at the whole box. The first plan must be rung 0's: a run whose
     plan exists only without the margins (rungs 1–3) or not at all is refused before flying
     (:class:`InfeasiblePlan`, with a diagnosis: rung 0's with the margins named, or rung 3's).
     Later re-plans start from the rung last used (a margin given up is
@@ -544,14 +543,15 @@ class MpcGuidance:
             planner(scenario, cones, diagnose=True, suggest_horizon=True),
             planner(scenario, cones, objective="miss"),
         ]
-        #: in the trim phase, in place of rung 2 (the whole box): the tightest aim still
-        #: reachable under rung 1's limits, found by the closest approach, then the cheapest
-        #: plan to the aim halfway between it and the box's edge. A fuel-optimal plan ends on
-        #: the edge of its box, and after the trim there is no time left to correct the
-        #: execution error that puts it over. (The closest approach is not flown itself: with
-        #: fuel nearly free its σ are slack, and the wu2010 turn limit with them.)
-        #: Rung 3 (the physical limits) has its own, with those limits.
-        self.trim_planners = {
+        #: In place of rung 2 (the whole box): the tightest aim still reachable under rung 1's
+        #: limits, found by the closest approach, then the cheapest plan to the aim halfway
+        #: between it and the box's edge. A fuel-optimal plan ends on the edge of its box, and
+        #: a loop that re-plans to the edge rides it with no room for the execution errors
+        #: still to come (measured: runs ended 1.000–1.001 boxes out). Rung 3 (the physical
+        #: limits) tries the same with its limits before aiming at the edge. (The closest
+        #: approach is not flown itself: with fuel nearly free its σ are slack, and the wu2010
+        #: turn limit with them.)
+        self.halfway_planners = {
             rung: (
                 planner(scn, cones, objective="miss", **MPC_TRIM),
                 planner(scn, cones, **MPC_TRIM),
@@ -695,30 +695,29 @@ class MpcGuidance:
 
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
-        trim = node >= self.trim_node
         rungs = []
         for r, p in enumerate(self.ladder):
             if r < self.rung:
                 continue
-            if trim and r in self.trim_planners:
-                rungs.append((r, partial(self._trim_plan, r)))
-            if not (trim and r == 2):
+            if r in self.halfway_planners:
+                rungs.append((r, partial(self._halfway_plan, r)))
+            if r != 2:  # rung 3 aims at its box's edge only when halfway is out of reach
                 rungs.append((r, p.replan))
         return rungs
 
-    def _trim_plan(self, rung: int, x: Array, axis: Array, node: int) -> Plan | None:
-        """Trim phase, the margins' aim out of reach: aim halfway between the tightest
-        reachable terminal error b* (in boxes, the closest approach) and the box's edge,
-        under the limits of ``rung`` (2: rung 1's; 3: the physical ones)."""
-        trim_closest, trim_aim = self.trim_planners[rung]
-        closest = trim_closest.replan(x, axis, k_start=node)
+    def _halfway_plan(self, rung: int, x: Array, axis: Array, node: int) -> Plan | None:
+        """The margins' aim out of reach: aim halfway between the tightest reachable terminal
+        error b* (in boxes, the closest approach) and the box's edge, under the limits of
+        ``rung`` (2: rung 1's; 3: the physical ones); None if even b* is out of the box."""
+        closest_planner, aim_planner = self.halfway_planners[rung]
+        closest = closest_planner.replan(x, axis, k_start=node)
         if closest.a is None or closest.x_flown is None:
             return None
         reach = float(np.max(np.abs(closest.x_flown[-1] - self.desired_N) / self.box))
         if reach >= 1.0:
             return None
-        trim_aim.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
-        return trim_aim.replan(x, axis, k_start=node)
+        aim_planner.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
+        return aim_planner.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
         """u = m max(0, a_cmd · axis) / ŝ at time t, zero beyond the pointing gate (the trim
