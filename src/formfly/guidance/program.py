@@ -206,8 +206,8 @@ class ProgramSolution:
     attempts: list[tuple[str, str]]
 
 
-class SocpProgram:
-    """The parametrized SOCP for one shape (nodes, hold, formulation, initial-attitude flag)."""
+class _ProgramShape:
+    """What both formulations of the program share: its shape, checked."""
 
     def __init__(
         self,
@@ -223,6 +223,19 @@ class SocpProgram:
             raise ValueError(f"objective must be one of {OBJECTIVES}, not {objective!r}")
         self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
         self.respect_initial_attitude = respect_initial_attitude
+        self.weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
+        self._build()
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+
+class SocpProgram(_ProgramShape):
+    """The parametrized SOCP for one shape (nodes, hold, formulation, initial-attitude flag)."""
+
+    def _build(self) -> None:
+        n, formulation, objective = self.n, self.formulation, self.objective
+        respect_initial_attitude = self.respect_initial_attitude
         u = cp.Variable(3 * n, name="a_scaled")
         a = cp.reshape(u, (n, 3), order="C")
         sigma = cp.Variable(n, name="sigma_scaled")
@@ -230,8 +243,7 @@ class SocpProgram:
         self.G = cp.Parameter((6, 3 * n), name="G_scaled")
         self.h = cp.Parameter(6, name="offset_scaled")
         self.box = cp.Parameter(6, nonneg=True, name="box_scaled")
-        weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
-        self.weights = weights
+        weights = self.weights
         # σ̃ ≤ 1 on live nodes, 0 on nodes already flown (a re-plan mid-maneuver)
         self.sigma_max = cp.Parameter(n, nonneg=True, name="sigma_max")
         if objective == "fuel":
@@ -390,7 +402,7 @@ def scaled_numbers(
     return v
 
 
-class ConicProgram:
+class ConicProgram(_ProgramShape):
     """The same program as :class:`SocpProgram`, assembled directly in conic form.
 
     min qᵀx  s.t.  b − A x ∈ K,  K = {0}⁶ × R₊^l × SOC(4)ⁿ × …, the standard form of Clarabel
@@ -407,21 +419,8 @@ class ConicProgram:
     (|ã_k| ≤ σ̃_k; the wu2010 pairs or the exact cones; the initial-attitude cones).
     """
 
-    def __init__(
-        self,
-        n: int,
-        hold: str,
-        formulation: str,
-        respect_initial_attitude: bool,
-        objective: str = "fuel",
-    ):
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation must be one of {FORMULATIONS}, not {formulation!r}")
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, not {objective!r}")
-        self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
-        self.respect_initial_attitude = respect_initial_attitude
-        self.weights = node_weights(n, hold)
+    def _build(self) -> None:
+        n, formulation, objective = self.n, self.formulation, self.objective
         k = np.arange(n)
         self.i_a = np.arange(3 * n).reshape(n, 3)  # column of ã_k,i
         self.i_sigma = 3 * n + k
