@@ -701,7 +701,8 @@ class MpcGuidance:
                 continue
             if r in self.halfway_planners:
                 rungs.append((r, partial(self._halfway_plan, r)))
-            if r != 2:  # rung 3 aims at its box's edge only when halfway is out of reach
+            # rung 2 is the halfway plan alone; rung 3 aims at its edge only after its halfway
+            if r != 2:
                 rungs.append((r, p.replan))
         return rungs
 
