@@ -418,3 +418,26 @@ def test_a_solver_answer_that_breaks_its_constraints_is_a_numerical_failure(
     err = capsys.readouterr().err
     assert status == 5
     assert err.count("\n") == 1 and "numerical failure, not a proof of infeasibility" in err
+
+
+def test_an_infeasible_later_linearization_is_not_diagnosed_as_a_short_horizon(paper, monkeypatch):
+    """When the program linearized about the natural motion is feasible and only a later
+    linearization (about the plan's own trajectory) is not, the diagnosis says so, instead of
+    suggesting the same N as the shortest feasible horizon (seen at N = 100 000)."""
+    from formfly.guidance.planner import Planner
+    from formfly.guidance.program import ProgramSolution
+
+    real = Planner._solve
+    calls = []
+
+    def second_fails(self, data, form):
+        calls.append(form)
+        if len(calls) == 2:  # the second linearization
+            return ProgramSolution("infeasible", None, None, math.nan, "CLARABEL", 0.0, [])
+        return real(self, data, form)
+
+    monkeypatch.setattr(Planner, "_solve", second_fails)
+    p = plan(paper)
+    assert p.status == "infeasible" and len(calls) == 2
+    assert "feasible linearized about the natural motion" in p.message
+    assert "shortest feasible horizon" not in p.message
