@@ -453,6 +453,8 @@ class ConicProgram(_ProgramShape):
         self.b = np.zeros(self.m)
         self.q = np.zeros(self.nvar)
         self.coef = np.zeros(len(self.rows))
+        self._fill_constants(n)
+        self._A: sp.csc_array | None = None
         self.x: Array | None = None
         self.unit = 1.0
 
@@ -522,6 +524,18 @@ class ConicProgram(_ProgramShape):
     def _row(self, name: str) -> int:
         return self._blocks[name][0]
 
+    def _fill_constants(self, n: int) -> None:
+        """The coefficients no solve changes (filled once per shape)."""
+        self._fill("sigma_max", np.ones(n))
+        for sign, s in (("plus", 1.0), ("minus", -1.0)):
+            if self.i_miss is None:  # ±e + s = box
+                self._fill(f"terminal_{sign}", np.full(6, s))
+        if self.i_miss is not None:
+            self._fill("miss_nonneg", [-1.0])
+        if self.i_nu is not None:
+            self._fill("nu_nonneg", -np.ones(n - 1))
+        self._fill("thrust", -np.ones(4 * n))
+
     def set_data(self, data: ProgramData, scaling: Scaling) -> None:
         """Fill the coefficients of one solve (A x + s = b, s ∈ K: A = −(cone rows))."""
         n = self.n
@@ -531,20 +545,13 @@ class ConicProgram(_ProgramShape):
         self.G_scaled, self.h_scaled = v.G, v.h
         self._fill("terminal_map", np.r_[v.G.ravel(), -np.ones(6)])  # G̃ ã − e + s = −h, s = 0
         b[:6] = -v.h
-        self._fill("sigma_max", np.ones(n))
         b[self._row("sigma_max") : self._row("sigma_max") + n] = v.sigma_max
         for sign, s in (("plus", 1.0), ("minus", -1.0)):
             row = self._row(f"terminal_{sign}")
             if self.i_miss is not None:  # ±e − box miss + s = 0
                 self._fill(f"terminal_{sign}", np.r_[np.full(6, s), -v.box])
-            else:  # ±e + s = box
-                self._fill(f"terminal_{sign}", np.full(6, s))
+            else:
                 b[row : row + 6] = v.box
-        if self.i_miss is not None:
-            self._fill("miss_nonneg", [-1.0])
-        if self.i_nu is not None:
-            self._fill("nu_nonneg", -np.ones(n - 1))
-        self._fill("thrust", -np.ones(4 * n))
         if self.formulation == "wu2010" and n > 1:
             c = v.c_pair
             t = np.c_[np.full(n - 1, c), c + v.w_pair]
@@ -566,11 +573,13 @@ class ConicProgram(_ProgramShape):
         if self.i_nu is not None:
             q[self.i_nu] = v.penalty
         self.b, self.q = b, q
-        self.x = None
+        self.x = self._A = None
 
     def matrix(self) -> sp.csc_array:
-        """A, (m, variables), CSC (duplicates summed: none here)."""
-        return sp.csc_array((self.coef, (self.rows, self.cols)), shape=(self.m, self.nvar))
+        """A, (m, variables), CSC (duplicates summed: none here), built once per solve's data."""
+        if self._A is None:
+            self._A = sp.csc_array((self.coef, (self.rows, self.cols)), shape=(self.m, self.nvar))
+        return self._A
 
     # --- solving and checking ------------------------------------------------------------------
 
@@ -795,11 +804,10 @@ def solve(
     status, solver, program = "solver_error", solvers[0], None
     for solver in solvers:
         key = "" if backend == "direct" else solver
-        if cached:
-            program = get_program(*shape, key, backend)
-        else:
-            program = get_program.__wrapped__(*shape, key, backend)
-        program.set_data(data, scaling)
+        if program is None or key:  # (the direct program serves every solver: set once)
+            build = get_program if cached else get_program.__wrapped__
+            program = build(*shape, key, backend)
+            program.set_data(data, scaling)
         t0 = time.perf_counter()
         status, seconds = program.run(solver)
         wall = time.perf_counter() - t0
