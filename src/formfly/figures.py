@@ -396,7 +396,7 @@ def study_plot(study, rows, scenario, path: Path) -> Path:
         name = "" if value is None else spec.series_label(value)
         for j, curve in enumerate(spec.curves):
             color = f"C{i}" if spec.series is not None else f"C{j}"
-            style = {"ms": 4} if curve.style.startswith("s") else {}
+            style = {} if curve.marker_size is None else {"ms": curve.marker_size}
             (twin if curve.twin else ax).plot(
                 [spec.x(r) for r in ok],
                 [curve.scale * (r.get(curve.key) or 0.0) for r in ok],

@@ -82,6 +82,7 @@ class Curve:
     style: str = "o-"
     scale: float = 1.0
     twin: bool = False  #: on a second y axis (right)
+    marker_size: float | None = None  #: points (None: matplotlib's)
 
 
 @dataclass(frozen=True)
@@ -433,7 +434,10 @@ STUDIES: dict[str, StudyDef] = {
             figure=StudyFigure(
                 x=lambda r: r["guidance.a_max_mps2"] * 1e3,
                 xlabel=lambda scn: "thrust acceleration bound a_max, mm/s$^2$",
-                curves=(_dv("delta-v (actual)"), Curve("objective_mps", "objective", "s--")),
+                curves=(
+                    _dv("delta-v (actual)"),
+                    Curve("objective_mps", "objective", "s--", marker_size=4),
+                ),
             ),
         ),
         StudyDef(
@@ -464,7 +468,7 @@ STUDIES: dict[str, StudyDef] = {
                 curves=(
                     Curve("include_angle_max_deg", "max include angle"),
                     Curve("include_angle_share_over", "share over the limit", "s--", 100.0,
-                          twin=True),
+                          twin=True, marker_size=4),
                 ),
                 ylabel="include angle, deg", twin_ylabel="pairs over the limit, %",
                 limit=_include_angle_limit,
