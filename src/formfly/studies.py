@@ -167,8 +167,13 @@ def _velocity_of_shooting_angle(raw: dict, values: dict[str, Any]) -> dict[str, 
     return {"deputy.v0_mps": [float(v) for v in v0]}
 
 
+def _drawn_attitude(seed: int) -> dict[str, Any]:
+    """``deputy.q0`` drawn from ``seed`` (file units): what the axis derives and records."""
+    return {"deputy.q0": [float(v) for v in random_attitude(seed)]}
+
+
 def _attitude_of_seed(raw: dict, values: dict[str, Any]) -> dict[str, Any]:
-    return {"deputy.q0": [float(v) for v in random_attitude(values["attitude_seed"])]}
+    return _drawn_attitude(values["attitude_seed"])
 
 
 def _steps_axis(values: tuple[int, ...]) -> Axis:
@@ -495,7 +500,7 @@ CLOSED_LOOP: dict[str, StudyDef] = {
             Axis(
                 "attitude_seed", tuple(range(10)), derive=_attitude_of_seed, integer=True,
                 minimum=0, varies="deputy.q0",
-                record=lambda seed: {"deputy.q0": [float(v) for v in random_attitude(seed)]},
+                record=_drawn_attitude,
                 record_columns=tuple(f"deputy.q0_{i}" for i in range(4)),
             ),
             _shooting_axis(tuple(float(a) for a in range(0, 360, 30))),
