@@ -1,6 +1,7 @@
 """The closed loop's parts, each alone: plant, navigation, guidance trigger and calibration,
 pointing profiles, reachable cones."""
 
+import itertools
 import math
 
 import numpy as np
@@ -11,16 +12,18 @@ from hypothesis import strategies as st
 import formfly
 from formfly.attitude.pointing import _trapezoid, hermite_peak
 from formfly.core.atmosphere import drag_acceleration
-from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones
+from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones, turn_origins
 from formfly.navigation import chi2_average_bounds
 from formfly.simulation import (
     MPC_TRIM,
+    POINTING_THRESHOLD_FRACTION,
     Disturbances,
     MpcGuidance,
     Plant,
     ThrustCalibration,
     simulate,
 )
+from formfly.studies import random_attitude
 
 
 def _unit(v):
@@ -29,6 +32,57 @@ def _unit(v):
 
 
 unit3 = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1)
+
+
+@given(
+    st.lists(st.booleans(), min_size=2, max_size=40),
+    st.integers(0, 10),
+    st.floats(0.001, 0.2),
+    unit3,
+)
+def test_a_node_after_a_coast_is_reached_from_the_burn_before_it(on, k_start, growth, d0):
+    """turn_origins: node j whose previous node coasts, after a burn i ≥ k_start, turns from
+    i's direction by (j − i) growth; every other node from d₀ by its own ψ_j."""
+    n = len(on)
+    rng = np.random.default_rng(n)
+    dirs = rng.normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    burns = np.where(np.array(on)[:, None], dirs, 0.0)
+    d0 = _unit(d0)
+    half0 = (np.arange(n) - k_start + 0.5) * growth
+    origins, half = turn_origins(half0, d0, k_start, growth, burns)
+    for j in range(n):
+        earlier = [i for i in range(k_start, j) if on[i]]
+        if earlier and earlier[-1] < j - 1:
+            i = earlier[-1]
+            assert np.allclose(origins[j], dirs[i]) and half[j] == pytest.approx((j - i) * growth)
+        else:
+            assert np.allclose(origins[j], d0) and half[j] == half0[j]
+
+
+def test_a_plan_turns_the_body_between_burns_no_faster_than_it_can(paper):
+    """Across a coast the body turns from the last node it points at to the next: a plan whose
+    next burn lies further than the coast's turn allows is not flyable, whatever the cones
+    from the axis now say. Over a family of horizons and seeded initial attitudes, the loop's
+    first plans keep every such turn within reach (the program's coast cones and the
+    a-posteriori check); one of them (N = 170, attitude 1) turned 22° too far before."""
+    worst, planned = [], 0
+    for n, seed in [(170, 1), (155, 3), (160, 7), (180, 11), (200, 5)]:
+        scn = paper.with_overrides({"guidance.N": n, "deputy.q0": random_attitude(seed).tolist()})
+        mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=0.0)
+        planner = mpc.ladder[0]
+        a = planner.plan(None, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0)).a
+        if a is None:
+            continue
+        planned += 1
+        norms = np.linalg.norm(a, axis=1)
+        pointed = np.flatnonzero(norms > POINTING_THRESHOLD_FRACTION * scn.guidance.a_max_mps2)
+        for i, j in itertools.pairwise(pointed):
+            if j > i + 1:
+                turn = math.acos(np.clip(a[i] @ a[j] / (norms[i] * norms[j]), -1.0, 1.0))
+                worst.append(turn - (j - i) * planner.theta_cone)
+    assert planned >= 4
+    assert max(worst) <= 1e-3  # the planner's reach tolerance, rad
 
 
 @given(unit3, unit3, st.floats(0.0, 4.0))

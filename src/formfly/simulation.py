@@ -529,7 +529,11 @@ class MpcGuidance:
             quiet = {"suggest_horizon": False, "diagnose": False}
             return Planner(
                 scn,
-                options=PlanOptions(**{**quiet, **opts}, cone_rate_radps=cone_rate),
+                options=PlanOptions(
+                    **{**quiet, **opts},
+                    cone_rate_radps=cone_rate,
+                    pointed_above_mps2=POINTING_THRESHOLD_FRACTION * g.a_max_mps2,
+                ),
                 respect_initial_attitude=True,
                 hold="zoh",
                 formation=formation,

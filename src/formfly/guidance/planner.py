@@ -52,6 +52,7 @@ from formfly.guidance.program import (
     program_memory_bytes,
     reach_angles,
     solve,
+    turn_origins,
 )
 from formfly.scenario import Scenario, ScenarioError
 
@@ -223,6 +224,12 @@ class PlanOptions:
     #: With ``respect_initial_attitude``: node j after the start lies within (j + ½) ω Ts of
     #: the initial axis, the reachable cones growing at this ω, rad/s (None: ω_max).
     cone_rate_radps: float | None = None
+    #: With ``respect_initial_attitude``: the nodes the body points at are those above this
+    #: thrust, m/s² (None: every burning node); a node after a coast between them is reached
+    #: from the burn before the coast (:func:`~formfly.guidance.program.turn_origins`). The
+    #: small nodes of a burn's tail leave the wu2010 turn limit slack (σ above |a| costs
+    #: little), so the turn that counts is the body's, from the last node it points at.
+    pointed_above_mps2: float | None = None
     #: A terminal trim phase: the last ``trim_nodes`` nodes thrust at most ``trim_fraction`` of
     #: a_max, so that the final approach has authority both ways (throttle up or down) and an
     #: execution error in its last intervals is a fraction of one full-thrust interval's.
@@ -340,6 +347,7 @@ class Planner:
             d0=d0,
             k_start=k_start,
             d_goal=self._goals(previous),
+            burns=self._burns(previous),
             # the exact formulation's margin applies to the cones too: a chain of nodes at
             # the cones' edges is a chain of include angles at the limit
             theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN)
@@ -359,6 +367,16 @@ class Planner:
             return None
         return node_directions(np.asarray(a, dtype=float), self.threshold)
 
+    def _burns(self, a: Array | None) -> Array | None:
+        """Unit directions of the burning nodes of thrusts a (zero rows: coasting)."""
+        if a is None or not self.respect:
+            return None
+        a = np.asarray(a, dtype=float)
+        norms = np.linalg.norm(a, axis=1)
+        above = self.options.pointed_above_mps2
+        on = norms > (self.threshold if above is None else max(above, self.threshold))
+        return np.where(on[:, None], a / np.maximum(norms, 1e-300)[:, None], 0.0)
+
     def _cone_cap(self, k_start: int) -> float | None:
         """The trim phase's cap on the reachable cones, if this solve starts inside it."""
         o = self.options
@@ -366,7 +384,8 @@ class Planner:
         return o.trim_cone_rad if in_trim else None
 
     def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
-        """Burning nodes further from d₀ than the body can turn by then (:func:`reach_angles`).
+        """Burning nodes further than the body can turn by then: from d₀
+        (:func:`reach_angles`), or, after a coast, from the burn before it (:func:`turn_origins`).
 
         Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
         without such nodes, and the successive linearization iterates until there are none.
@@ -375,10 +394,12 @@ class Planner:
             return 0
         norms = np.linalg.norm(a, axis=1)
         on = (norms > self.threshold) & (np.arange(len(a)) >= k_start)
-        cos = (a @ d0) / np.maximum(norms, 1e-300)
-        reach = np.minimum(
-            reach_angles(len(a), k_start, self.theta_cone, self._cone_cap(k_start)), math.pi
-        )
+        cap = self._cone_cap(k_start)
+        half = reach_angles(len(a), k_start, self.theta_cone, cap)
+        burns = self._burns(a) if cap is None else None
+        origins, half = turn_origins(half, d0, k_start, self.theta_cone, burns)
+        reach = np.minimum(half, math.pi)
+        cos = np.einsum("ij,ij->i", a, origins) / np.maximum(norms, 1e-300)
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
         # 1e-7 / (|a_k| / a_max) on small nodes

@@ -22,7 +22,8 @@ Formulation, scaling and solver choice are separate steps:
    * ``none``: no direction-rate limit (the fuel lower bound);
    * optionally (``respect_initial_attitude``) cos((k+½) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
      nodes (while the half-angle is at most 89°): node k lies in the cone the body can reach
-     from its initial −x axis d₀ by t_{k+1};
+     from its initial −x axis d₀ by t_{k+1}; a node after a coast, in the cone it can reach
+     from the burn before the coast (:func:`turn_origins`);
    * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
    * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
 
@@ -185,6 +186,9 @@ class ProgramData:
     #: nowhere): once its reachable cap is wider than the convex cap, the cone's axis moves
     #: from d₀ towards it (see :func:`reachable_cones`)
     d_goal: Array | None = None
+    #: (n, 3) the previous iterate's burning nodes (unit, RM; zero rows: coasting): a node after
+    #: a coast is reached from the burn before it (see :func:`turn_origins`)
+    burns: Array | None = None
     #: Growth of the reachable cones per node, rad (default: ``theta_max``, the body turning at
     #: ω_max from the start; a slew from rest that ramps its rate up reaches less)
     theta_cone: float | None = None
@@ -394,7 +398,10 @@ def scaled_numbers(
     if respect_initial_attitude:
         growth = data.theta_max if data.theta_cone is None else data.theta_cone
         half = reach_angles(n, data.k_start, growth, data.cone_cap)
-        axes, radius, constrained = reachable_cones(half, data.d0, data.d_goal)
+        # (the trim phase's cap keeps every node near the axis now: no coast's cone there)
+        burns = data.burns if data.cone_cap is None else None
+        origins, half = turn_origins(half, data.d0, data.k_start, growth, burns)
+        axes, radius, constrained = reachable_cones(half, origins, data.d_goal)
         cone = live & constrained
         v.D0 = np.where(cone[:, None], axes, 0.0)
         v.C0 = np.where(cone, np.cos(radius), 0.0)
@@ -684,6 +691,55 @@ def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) 
     return half if cap is None else np.minimum(half, cap)
 
 
+def turn_origins(
+    half: Array, d0: Array, k_start: int, growth: float, burns: Array | None
+) -> tuple[Array, Array]:
+    """Where each node's turn starts from, and how far it can have got: (origins, ψ).
+
+    A node right after a coast cannot be reached from the axis now d₀ if the body is still
+    flying the burn before the coast: the body leaves that burn's last node i only at i. So
+    node j after a coast (its previous node not burning) that follows a burn i ≥ k_start is
+    reached from i's direction, by ψ_j = (j − i) growth (both directions are pointed at the
+    middle of their intervals); every other node from d₀, by ``half[j]``. By the triangle
+    inequality the coast's cone implies d₀'s, for a node i itself within its own cone. Without
+    it a plan could end a burn late and still turn 110° in a coast that allows 90° (measured:
+    the next re-plan found that burn out of reach, and the next, until no rung but the last
+    could land).
+
+    Parameters
+    ----------
+    half : (n,) array
+        ψ_j from d₀ (:func:`reach_angles`), rad.
+    d0 : (3,) array
+        Unit axis now.
+    k_start : int
+        First live node.
+    growth : float
+        Turn per node, rad.
+    burns : (n, 3) array, optional
+        Unit directions of the burning nodes (zero rows: not burning), e.g. the previous
+        iterate's; None: every node is reached from d₀.
+
+    Returns
+    -------
+    origins : (n, 3) ndarray
+    half : (n,) ndarray, rad
+    """
+    n = len(half)
+    origins = np.broadcast_to(np.asarray(d0, dtype=float), (n, 3)).copy()
+    half = np.array(half, dtype=float)
+    if burns is None:
+        return origins, half
+    nodes = np.arange(n)
+    on = (np.linalg.norm(burns, axis=1) > 0.5) & (nodes >= k_start)
+    last = np.maximum.accumulate(np.where(on, nodes, -1))
+    before = np.r_[-1, last[:-1]]  # the last burning node strictly before j
+    gap = (before >= k_start) & (before < nodes - 1)
+    origins[gap] = burns[before[gap]]
+    half[gap] = (nodes[gap] - before[gap]) * growth
+    return origins, half
+
+
 def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tuple[Array, Array]:
     """Convex cones inside the directions the body can reach from d₀, one per node.
 
@@ -702,8 +758,8 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     ----------
     half : (n,) array
         ψ_j, rad.
-    d0 : (3,) array
-        Unit axis now.
+    d0 : (3,) or (n, 3) array
+        Unit axis now, or each node's origin (:func:`turn_origins`).
     d_goal : (n, 3) or (3,) array, optional
         Unit goals (the previous iterate's node directions); zero rows: none.
 
@@ -713,17 +769,17 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     radius : (n,) ndarray, rad
     constrained : (n,) bool ndarray
     """
-    d0 = np.asarray(d0, dtype=float)
     half = np.maximum(np.asarray(half, dtype=float), MIN_CONE)
     n = len(half)
+    d0 = np.broadcast_to(np.asarray(d0, dtype=float), (n, 3))
     radius = np.minimum(half, INITIAL_CONE_MAX)
     goal = np.zeros((n, 3)) if d_goal is None else np.broadcast_to(d_goal, (n, 3)).astype(float)
-    cos_g = np.clip(goal @ d0, -1.0, 1.0)
+    cos_g = np.clip(np.einsum("ij,ij->i", goal, d0), -1.0, 1.0)
     # a goal inside the convex cap needs no moving cone: past the cap such a node stays free
     has_goal = (np.linalg.norm(goal, axis=1) > 0.5) & (cos_g < math.cos(INITIAL_CONE_MAX))
     perp = goal - cos_g[:, None] * d0
     norm = np.linalg.norm(perp, axis=1)
-    fallback = _normals(d0[None, :])[0][0]  # a goal opposite d₀: any great circle will do
+    fallback = _normals(d0)[0]  # a goal opposite d₀: any great circle will do
     perp = np.where((norm > 1e-9)[:, None], perp / np.maximum(norm, 1e-300)[:, None], fallback)
     alpha = np.where(has_goal, np.minimum(half - radius, np.arccos(cos_g)), 0.0)
     axes = np.cos(alpha)[:, None] * d0 + np.sin(alpha)[:, None] * perp
