@@ -154,3 +154,26 @@ def test_j2_plan_is_consistent_with_the_j2_dynamics(j2_scenario):
     flown_k = formfly.propagate_relative(kepler, x0, [0.0, t_f], lambda t, x: p.thrust_at(t))
     assert np.max(np.abs(flown_k[-1] - kepler.desired_state6(t_f))[:3]) > 0.5
     assert math.isfinite(p.summary["objective_mps"])
+
+
+@given(st.lists(st.floats(0.0, 3000.0), min_size=1, max_size=8))
+def test_the_tabulated_chief_is_the_chief(j2_scenario, times):
+    """Formation.tabulate fills the scalar frame queries' cache in one vectorized call: its
+    answers (from the table, or computed and cached on a miss) are those of a fresh chief, to
+    what the frame does within the cache's microsecond (rates' derivatives of order 1e-9 rad/s²
+    change by ~1e-18 in it)."""
+    cached = Formation.from_scenario(j2_scenario)
+    cached.tabulate(np.r_[times[::2], 0.5 * np.arange(20)])
+    close = {"rtol": 1e-11, "atol": 1e-17}
+    for t in [*times, *times]:  # asked twice: the second answer is a cache hit
+        fresh = Formation.from_scenario(j2_scenario)
+        R, w, wd, kwargs = cached.frame_at(t)
+        cs = fresh.chief_state(t)
+        np.testing.assert_allclose([R, w, wd], [cs.R, cs.omega_o, cs.omega_o_dot], **close)
+        np.testing.assert_allclose(kwargs["pole"], cs.pole_rm, rtol=0, atol=2e-9)  # ω · 1 µs
+        np.testing.assert_allclose(
+            [kwargs["omega_x"], kwargs["omega_x_dot"]], [cs.omega_x, cs.omega_x_dot], **close
+        )
+        w_frame, wd_frame = cached.frame_rate(t)
+        np.testing.assert_allclose(w_frame, [cs.omega_x, 0.0, cs.omega_o], **close)
+        np.testing.assert_allclose(wd_frame, [cs.omega_x_dot, 0.0, cs.omega_o_dot], **close)

@@ -248,6 +248,10 @@ class Formation:
 
     chief: Orbit
     target: Orbit
+    #: The chief's state at the scalar times asked for lately (a perturbed chief only): the
+    #: navigation filter's RK4 asks for its frame four times a step at three times, and the
+    #: plant and the pointing ask again. A pure function of t, so cached, not recomputed.
+    _at: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def from_scenario(
@@ -330,11 +334,47 @@ class Formation:
     def frame_at(self, t: ArrayLike) -> tuple[Any, Any, Any, dict[str, Any]]:
         """(R, ω_o, ω̇_o, perturbed-frame keywords) at t: the chief arguments of
         :mod:`formfly.core.dynamics` (plain floats on the two-body fast path)."""
-        if not self.j2 and np.ndim(t) == 0:
-            R, w, wd = self.chief.radial(float(t))
-            return R, w, wd, {}
+        if np.ndim(t) == 0:
+            if not self.j2:
+                R, w, wd = self.chief.radial(float(t))
+                return R, w, wd, {}
+            return self._chief_at(float(t))[0]
         cs = self.chief_state(t)
         return cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)
+
+    def _chief_at(self, t: float) -> tuple[tuple, tuple[Array, Array]]:
+        """(frame_at's answer, frame_rate's answer) at one time t, cached (perturbed chief).
+
+        Keyed by the microsecond: a time reached by summing steps (t + h/2 + h/2) finds the
+        entry tabulated at the same instant (:meth:`tabulate`); the frame turns by 1e-9 rad
+        in a microsecond.
+        """
+        key = round(t * 1e6)
+        hit = self._at.get(key)
+        if hit is None:
+            if len(self._at) > 65536:  # a long loop: start the cache afresh
+                self._at.clear()
+            self._store(key, self.chief_state(t))
+            hit = self._at[key]
+        return hit
+
+    def _store(self, key: int, cs: ChiefState) -> None:
+        rate = (
+            np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),
+            np.array([float(cs.omega_x_dot), 0.0, float(cs.omega_o_dot)]),
+        )
+        self._at[key] = ((cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)), rate)
+
+    def tabulate(self, t: ArrayLike) -> None:
+        """Compute the chief at times t in one vectorized call, for :meth:`frame_at` and
+        :meth:`frame_rate` to answer later scalar calls at those times from (a perturbed chief;
+        nothing to do for a Keplerian one, whose frame is closed-form)."""
+        if not self.j2:
+            return
+        t = np.asarray(t, dtype=float).ravel()
+        cs = self.chief_state(t)
+        for i, ti in enumerate(t):
+            self._store(round(float(ti) * 1e6), ChiefState(*(np.asarray(f)[i] for f in cs)))
 
     def jacobian(self, t: ArrayLike, x: ArrayLike) -> Array:
         """∂ẋ/∂x of :meth:`rhs`, (..., 6, 6)."""
@@ -345,11 +385,8 @@ class Formation:
         """The RM frame's inertial rate [ω_x, 0, ω_o] and its derivative, RM components."""
         if not self.j2:
             return self.chief.frame_rate(t)
-        cs = self.chief_state(float(t))
-        return (
-            np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),
-            np.array([float(cs.omega_x_dot), 0.0, float(cs.omega_o_dot)]),
-        )
+        w, wd = self._chief_at(float(t))[1]
+        return w.copy(), wd.copy()
 
     def frame_table(self, t: ArrayLike) -> FrameTable:
         """:class:`FrameTable` at times t: the frame's motion for fixed-step integrators."""

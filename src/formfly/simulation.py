@@ -844,6 +844,9 @@ def simulate(
     n_steps = g.N * per_node
 
     plant = Plant(scenario, formation, dist, n_steps, T, n_sub, integrator)
+    # the filter's RK4 and the pointing ask for the chief at every half attitude step: one
+    # vectorized computation instead of thousands of scalar ones (a perturbed chief)
+    formation.tabulate(0.5 * T * np.arange(2 * n_steps + 1))
     nav = make_navigation(scenario, formation, dist)
     frame_rate_max = float(
         np.max(np.abs(formation.chief_state(g.t_f_s * np.linspace(0, 1, 9)).omega_o))
