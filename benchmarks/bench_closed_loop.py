@@ -1,9 +1,10 @@
 """Closed-loop speed: the paper run (1000 s, T = 0.5 s) in open-loop and MPC mode.
 
-formfly integrates the 13-state plant with a fixed-step RK4 on plain floats (5 steps per attitude
-period). The straightforward reference swaps that integrator, and nothing else, for one
+formfly integrates the 13-state plant with a fixed-step RK4, compiled by numba (5 steps per
+attitude period). The straightforward reference swaps that integrator, and nothing else, for one
 ``solve_ivp`` call per attitude step on the array right-hand side — what one writes first —
-through the plant's ``integrator=`` seam. The MPC line also gives the re-plans: the
+through the plant's ``integrator=`` seam; the plain-float RK4 (``rk4_coupled``, the compiled
+one's reference) is timed through the same seam. The MPC line also gives the re-plans: the
 event-triggered loop re-plans only when the predicted miss leaves the band.
 
 Run: ``python benchmarks/bench_closed_loop.py``.
@@ -60,10 +61,13 @@ def main() -> None:
         extra = (
             f"   re-plans {s['replans']} of {s['replan_checks']} checks" if mode == "mpc" else ""
         )
+        _, t_plain = timed(
+            lambda mode=mode: sim.simulate(scn, mode=mode, integrator=sim.rk4_coupled)
+        )
         print(
-            f"{mode:9s}: formfly {t_ours:6.2f} s   reference (per-step solve_ivp) {t_ref:6.2f} s"
-            f"   ratio x{t_ref / t_ours:.1f}   terminal states differ by {dr * 1e3:.3f} mm   "
-            f"landed: {s['landed']}{extra}"
+            f"{mode:9s}: formfly {t_ours:6.2f} s   plain-float RK4 plant {t_plain:6.2f} s   "
+            f"reference (per-step solve_ivp) {t_ref:6.2f} s   ratio x{t_ref / t_ours:.1f}   "
+            f"terminal states differ by {dr * 1e3:.3f} mm   landed: {s['landed']}{extra}"
         )
     for label, overrides in (
         ("mpc, J2 model and plant", {"dynamics.j2": True}),

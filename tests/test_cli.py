@@ -232,6 +232,9 @@ def test_the_memory_estimate_bounds_the_growth_of_a_measured_plan():
     def peak(n: int) -> float:
         code = (
             "import formfly\n"
+            # warm first: the compiled integrators' loading (numba, LLVM) peaks on its own
+            "formfly.plan(formfly.load_scenario('wu2010', {'guidance.N': 20}))\n"
+            "open('/proc/self/clear_refs', 'w').write('5')\n"  # the peak, reset to now
             f"s = formfly.load_scenario('wu2010', {{'guidance.N': {n},"
             " 'guidance.respect_initial_attitude': True})\n"
             "assert formfly.plan(s).status == 'optimal'\n"

@@ -13,6 +13,7 @@ from formfly.attitude import PointingSchedule, SlidingModeController, align_minu
 from formfly.attitude.pointing import TargetState
 from formfly.cli import main
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, xi_matrix
+from formfly.core.compiled import rk4_coupled_compiled
 from formfly.simulation import TRAJECTORY_COLUMNS, rk4_coupled, simulate
 
 unit = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1)
@@ -94,7 +95,7 @@ def test_controller_brings_a_90_degree_error_to_a_tenth_of_a_degree(
         out = ctrl(np.array(X[6:10]), np.array(X[10:13]), target, w_o)
         if j == 0:
             assert math.degrees(out.error_angle) == pytest.approx(90.0, abs=1e-6)
-        rows = paper_formation.frame_table(t + T / 10 * np.arange(11)).rows
+        rows = paper_formation.frame_table(t + T / 10 * np.arange(11)).array
         X, peak = rk4_coupled(
             X, 0.0, out.torque.tolist(), rows, T / 5, 5, 200.0, J.tolist(),
             np.linalg.inv(J).tolist(),
@@ -119,8 +120,8 @@ def test_torque_free_plant_conserves_momentum(paper, paper_formation):
 
     H0, E0 = momentum(0.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
     for j in range(2000):
-        rows = paper_formation.frame_table(j * 0.5 + 0.05 * np.arange(11)).rows
-        X, _ = rk4_coupled(
+        rows = paper_formation.frame_table(j * 0.5 + 0.05 * np.arange(11)).array
+        X, _ = rk4_coupled_compiled(
             X, 0.0, [0.0, 0.0, 0.0], rows, 0.1, 5, 200.0, J.tolist(), np.linalg.inv(J).tolist()
         )
     H, E = momentum(1000.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])

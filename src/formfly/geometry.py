@@ -233,6 +233,9 @@ class FrameTable(NamedTuple):
     omega_x_dot: Array
     pole: Array  #: (n, 3)
     rows: list
+    #: The rows as one (n, 10) array, [R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole], for compiled
+    #: integrators (:mod:`formfly.core.compiled`); c2 = (3/2) J2 μ R_E² (zero: two-body).
+    array: Array | None = None
 
 
 @dataclass(frozen=True)
@@ -342,8 +345,9 @@ class Formation:
         cs = self.chief_state(t)
         return cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)
 
-    def _chief_at(self, t: float) -> tuple[tuple, tuple[Array, Array]]:
-        """(frame_at's answer, frame_rate's answer) at one time t, cached (perturbed chief).
+    def _chief_at(self, t: float) -> tuple[tuple, tuple[Array, Array], Array]:
+        """(frame_at's answer, frame_rate's answer, frame_row's answer) at one time t, cached
+        (perturbed chief).
 
         Keyed by the microsecond: a time reached by summing steps (t + h/2 + h/2) finds the
         entry tabulated at the same instant (:meth:`tabulate`); the frame turns by 1e-9 rad
@@ -363,7 +367,20 @@ class Formation:
             np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),
             np.array([float(cs.omega_x_dot), 0.0, float(cs.omega_o_dot)]),
         )
-        self._at[key] = ((cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)), rate)
+        c2 = 1.5 * self.j2 * self.mu * self.radius**2
+        row = np.array(
+            [cs.R, cs.omega_o, cs.omega_o_dot, self.mu, cs.omega_x, cs.omega_x_dot, c2,
+             *np.asarray(cs.pole_rm, dtype=float)], dtype=float,
+        )  # fmt: skip
+        self._at[key] = ((cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)), rate, row)
+
+    def frame_row(self, t: float) -> Array:
+        """The frame's motion at one time t as a :attr:`FrameTable.array` row (10,), for
+        compiled integrators (:mod:`formfly.core.compiled`)."""
+        if not self.j2:
+            R, w, wd = self.chief.radial(float(t))
+            return np.array([R, w, wd, self.mu, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        return self._chief_at(float(t))[2]
 
     def tabulate(self, t: ArrayLike) -> None:
         """Compute the chief at times t in one vectorized call, for :meth:`frame_at` and
@@ -401,7 +418,9 @@ class Formation:
             ]
             pole = np.zeros((len(t), 3))
             pole[:, 2] = 1.0
-            return FrameTable(t, R, w, wd, zero, zero, pole, rows)
+            mu = np.full_like(R, self.mu)
+            array = np.column_stack([R, w, wd, mu, zero, zero, zero, pole])
+            return FrameTable(t, R, w, wd, zero, zero, pole, rows, array)
         cs = self.chief_state(t)
         c2 = 1.5 * self.j2 * self.mu * self.radius**2
         rows = [
@@ -411,9 +430,15 @@ class Formation:
                 cs.omega_x.tolist(), cs.omega_x_dot.tolist(), cs.pole_rm.tolist(), strict=True,
             )
         ]  # fmt: skip
+        n = np.ones_like(cs.R)
+        array = np.column_stack(
+            [cs.R, cs.omega_o, cs.omega_o_dot, self.mu * n, cs.omega_x, cs.omega_x_dot, c2 * n,
+             cs.pole_rm]
+        )  # fmt: skip
         return FrameTable(
-            t, cs.R, cs.omega_o, cs.omega_o_dot, cs.omega_x, cs.omega_x_dot, cs.pole_rm, rows
-        )
+            t, cs.R, cs.omega_o, cs.omega_o_dot, cs.omega_x, cs.omega_x_dot, cs.pole_rm, rows,
+            array,
+        )  # fmt: skip
 
     def _chief_acceleration(self, rc: Array) -> Array | None:
         return gravity(rc, *self._field()) if self.j2 else None

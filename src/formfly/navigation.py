@@ -77,6 +77,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
+from formfly.core.compiled import rk4_state_stm
+
 Array = NDArray[np.float64]
 
 #: Default white-acceleration spectral density of the filter, m²/s³ per RM axis (see the module
@@ -421,6 +423,10 @@ class RelativeNavigationFilter:
         return xdot, A @ phi
 
     def _rk4(self, t: float, h: float, x: Array, phi: Array, a: Array) -> tuple[Array, Array]:
+        row = getattr(self.model, "frame_row", None)
+        if row is not None and not self.bias_time_s:
+            # the same RK4 of the state and its transition, compiled, on the model's frame rows
+            return rk4_state_stm(x, phi, a, row(t), row(t + 0.5 * h), row(t + h), h)
         k1x, k1p = self._derivatives(t, x, phi, a)
         k2x, k2p = self._derivatives(t + 0.5 * h, x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a)
         k3x, k3p = self._derivatives(t + 0.5 * h, x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a)

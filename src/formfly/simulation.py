@@ -77,6 +77,7 @@ from formfly.attitude import PointingSchedule, SlidingModeController
 from formfly.constants import J2_EARTH, R_EARTH
 from formfly.core.atmosphere import drag_acceleration
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
+from formfly.core.compiled import rk4_coupled_compiled
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
@@ -182,16 +183,19 @@ class Disturbances:
 
 # -- plant ----------------------------------------------------------------------------------------
 # fmt: off
-def rk4_coupled(x: list, u: float, torque: list, rows: list, h: float, n: int, mass: float,
-                J: list, J_inv: list, axis_b: list | None = None,
+def rk4_coupled(x: list, u: float, torque: list, rows: Array, h: float, n: int, mass: float,
+                J: Array, J_inv: Array, axis_b: list | None = None,
                 a_extra: list | None = None) -> tuple[list, float]:
     """n classical RK4 steps of h of the coupled model with thrust u and torque held.
 
-    ``rows`` holds the frame's motion at the 2n + 1 half-steps (:class:`FrameTable` rows);
-    ``axis_b`` and ``a_extra`` as in :func:`formfly.core.dynamics._coupled_rhs_one`. Returns the
-    state and the largest inertial body rate at the step points (rad/s); the quaternion is
-    renormalized at the end (RK4 drifts by ~1e-12 per step).
+    ``rows`` holds the frame's motion at the 2n + 1 half-steps (:attr:`FrameTable.array`
+    rows); ``axis_b`` and ``a_extra`` as in :func:`formfly.core.dynamics._coupled_rhs_one`.
+    Returns the state and the largest inertial body rate at the step points (rad/s); the
+    quaternion is renormalized at the end (RK4 drifts by ~1e-12 per step). The plain-float
+    reference of the plant's default, :func:`formfly.core.compiled.rk4_coupled_compiled`.
     """
+    rows = [(*r[:7], tuple(r[7:])) for r in np.asarray(rows).tolist()]
+    J, J_inv = np.asarray(J).tolist(), np.asarray(J_inv).tolist()
     w_peak = 0.0
     f = _coupled_rhs_one
     for i in range(n):
@@ -221,9 +225,10 @@ class Plant:
     """The true motion of the deputy: 13 states under the true forces, thrust and torque.
 
     Rate: one call of :meth:`step` per attitude step T, integrated in ``n_sub`` fixed steps by
-    the ``integrator`` (default :func:`rk4_coupled`; any function of its signature can be passed
-    in, e.g. a compiled one). The force model is the formation's (two-body or μ + J2, tabulated
-    at every half-step of the run once), plus, held over each attitude step:
+    the ``integrator`` (default :func:`formfly.core.compiled.rk4_coupled_compiled`, compiled;
+    any function of its signature can be passed in, e.g. the plain-float :func:`rk4_coupled`).
+    The force model is the formation's (two-body or μ + J2, tabulated at every half-step of
+    the run once), plus, held over each attitude step:
 
     * differential drag (``dynamics.drag``): a_D,deputy − a_D,chief rotated into RM, exponential
       atmosphere (:func:`formfly.core.atmosphere.drag_acceleration`), ballistic coefficients
@@ -248,15 +253,16 @@ class Plant:
         dep = scenario.deputy
         self.formation = formation
         self.mass = dep.mass_kg
-        self.J, self.J_inv = dep.inertia_kgm2.tolist(), np.linalg.inv(dep.inertia_kgm2).tolist()
+        self.J = np.asarray(dep.inertia_kgm2, dtype=float)
+        self.J_inv = np.linalg.inv(self.J)
         self.T, self.n_sub = T, n_sub
         self.h = T / n_sub
-        self.integrator = integrator or rk4_coupled
+        self.integrator = integrator or rk4_coupled_compiled
         self.scale = disturbances.thrust_scale
         axis = tuple(disturbances.thrust_axis_body)
         self.axis_b = None if axis == (-1.0, 0.0, 0.0) else list(axis)
         half = 0.5 * self.h * np.arange(2 * n_steps * n_sub + 1)
-        self.rows = formation.frame_table(half).rows
+        self.rows = formation.frame_table(half).array
         self._per_step = 2 * n_sub
         dyn = scenario.dynamics
         self.drag = dyn.drag

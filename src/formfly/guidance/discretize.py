@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from formfly.core.compiled import push_rk4
 from formfly.core.dynamics import _relative_rhs_one, relative_jacobian, relative_rhs
 from formfly.geometry import Formation, FrameTable
 
@@ -107,8 +108,9 @@ def n_controls(N: int, hold: str) -> int:
 def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> Array:
     """Fly node thrusts through the *nonlinear* relative dynamics (Eq. 1–4), perfect pointing.
 
-    Single shooting from x0 with RK4 at the grid's step; plain floats (the hot path of every
-    iteration).
+    Single shooting from x0 with RK4 at the grid's step, compiled
+    (:func:`formfly.core.compiled.push_rk4`; the hot path of every iteration and of the MPC's
+    check at every node). :func:`push_reference` is the same on plain floats.
 
     Parameters
     ----------
@@ -126,6 +128,16 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
     (N + 1, 6) ndarray
         The state at every node.
     """
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, not {hold!r}")
+    return push_rk4(
+        grid.frame.array, np.asarray(x0, dtype=float), np.asarray(a_nodes, dtype=float),
+        hold == "foh", int(k_start), grid.N, grid.substeps, grid.Ts / grid.substeps,
+    )  # fmt: skip
+
+
+def push_reference(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> Array:
+    """:func:`push` on plain floats (the reference the compiled one is tested against)."""
     m = grid.substeps
     h = grid.Ts / m
     F = grid.frame.rows

@@ -1,0 +1,242 @@
+"""Compiled (numba) fixed-step integrators: the loop's hot paths, on plain arrays.
+
+The same arithmetic as the plain-float reference functions they mirror, and tested equal to
+them:
+
+* :func:`push_rk4` — :func:`formfly.guidance.discretize.push`: the planned thrust flown
+  through the nonlinear relative dynamics (Wu et al. 2010, Eq. 1–4, or with J2), RK4;
+* :func:`rk4_coupled_compiled` — :func:`formfly.simulation.rk4_coupled`: the 13-state coupled
+  model (Eq. 1–10) of the plant over one attitude step, RK4.
+
+The frame's motion enters as the rows of :attr:`formfly.geometry.FrameTable.array`,
+[R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole (3)] at every half step (c2 = (3/2) J2 μ R_E², zero for
+two-body). Compiled once per machine (``cache=True``: later processes load the machine code).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@njit(cache=True)
+def _j2(x: float, y: float, z: float, c2: float, kx: float, ky: float, kz: float):
+    """J2 acceleration at a point (RM components), pole (kx, ky, kz); c2 = (3/2) J2 μ R_E²."""
+    r2 = x * x + y * y + z * z
+    zk = x * kx + y * ky + z * kz
+    f = -c2 / (r2 * r2 * math.sqrt(r2))
+    s = f * (1.0 - 5.0 * zk * zk / r2)
+    t = 2.0 * f * zk
+    return s * x + t * kx, s * y + t * ky, s * z + t * kz
+
+
+@njit(cache=True)
+def relative_rhs_row(x: Array, ax: float, ay: float, az: float, f: Array, out: Array) -> None:
+    """ẋ of the relative dynamics (Eq. 1–4, or with J2) into ``out`` (6,), frame row f (10,).
+
+    r̈ = Δg + a − 2 ω × v − ω̇ × r − ω × (ω × r), ω = [ω_x, 0, ω_o] (RM components).
+    """
+    R, w, wd, mu, wx, wdx, c2 = f[0], f[1], f[2], f[3], f[4], f[5], f[6]
+    rx, ry, rz, vx, vy, vz = x[0], x[1], x[2], x[3], x[4], x[5]
+    px = R + rx
+    g = mu / (px * px + ry * ry + rz * rz) ** 1.5
+    gx, gy, gz = mu / (R * R) - g * px, -g * ry, -g * rz
+    if c2 != 0.0:
+        jx, jy, jz = _j2(px, ry, rz, c2, f[7], f[8], f[9])
+        j0x, j0y, j0z = _j2(R, 0.0, 0.0, c2, f[7], f[8], f[9])
+        gx, gy, gz = gx + jx - j0x, gy + jy - j0y, gz + jz - j0z
+    cx, cy, cz = -w * ry, w * rx - wx * rz, wx * ry
+    out[0], out[1], out[2] = vx, vy, vz
+    out[3] = ax + gx + 2.0 * w * vy + wd * ry + w * cy
+    out[4] = ay + gy - 2.0 * (w * vx - wx * vz) - (wd * rx - wdx * rz) - (w * cx - wx * cz)
+    out[5] = az + gz - 2.0 * wx * vy - wdx * ry - wx * cy
+
+
+@njit(cache=True)
+def push_rk4(F: Array, x0: Array, a: Array, foh: bool, k_start: int, N: int, m: int, h: float):
+    """Node thrusts a (n_controls, 3) flown from x0 at node k_start, ``m`` RK4 steps of h per
+    interval, thrust held (zoh) or interpolated (foh); (N + 1, 6) node states, NaN before
+    k_start. F: frame rows at every half step (2 N m + 1, 10)."""
+    out = np.full((N + 1, 6), np.nan)
+    x = x0.copy()
+    out[k_start] = x
+    k1, k2, k3, k4, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    for k in range(k_start, N):
+        nxt = k + 1 if foh else k
+        for j in range(m):
+            i = 2 * (k * m + j)
+            l0, l1, l2 = j / m, (j + 0.5) / m, (j + 1.0) / m
+            u0 = a[k] + l0 * (a[nxt] - a[k])
+            u1 = a[k] + l1 * (a[nxt] - a[k])
+            u2 = a[k] + l2 * (a[nxt] - a[k])
+            relative_rhs_row(x, u0[0], u0[1], u0[2], F[i], k1)
+            for c in range(6):
+                y[c] = x[c] + 0.5 * h * k1[c]
+            relative_rhs_row(y, u1[0], u1[1], u1[2], F[i + 1], k2)
+            for c in range(6):
+                y[c] = x[c] + 0.5 * h * k2[c]
+            relative_rhs_row(y, u1[0], u1[1], u1[2], F[i + 1], k3)
+            for c in range(6):
+                y[c] = x[c] + h * k3[c]
+            relative_rhs_row(y, u2[0], u2[1], u2[2], F[i + 2], k4)
+            for c in range(6):
+                x[c] = x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+        out[k + 1] = x
+    return out
+
+
+@njit(cache=True)
+def _coupled_rhs_row(X, u, T, f, mass, J, J_inv, axis_b, a_extra, out):
+    """ẋ of the 13-state coupled model (Eq. 1–10) into ``out``: thrust u (N) along the body
+    axis ``axis_b`` (unit, body; [−1, 0, 0] nominal), torque T (BF), extra acceleration
+    a_extra (RM, m/s²), frame row f."""
+    q1, q2, q3, q4 = X[6], X[7], X[8], X[9]
+    wx, wy, wz = X[10], X[11], X[12]
+    s = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
+    # M(q̄) written out: its rows are the body axes in RM
+    m00, m01, m02 = s + 2.0 * q1 * q1, 2.0 * (q1 * q2 + q4 * q3), 2.0 * (q1 * q3 - q4 * q2)
+    m10, m11, m12 = 2.0 * (q2 * q1 - q4 * q3), s + 2.0 * q2 * q2, 2.0 * (q2 * q3 + q4 * q1)
+    m20, m21, m22 = 2.0 * (q3 * q1 + q4 * q2), 2.0 * (q3 * q2 - q4 * q1), s + 2.0 * q3 * q3
+    b0, b1, b2 = axis_b[0] * u / mass, axis_b[1] * u / mass, axis_b[2] * u / mass
+    ax = b0 * m00 + b1 * m10 + b2 * m20 + a_extra[0]
+    ay = b0 * m01 + b1 * m11 + b2 * m21 + a_extra[1]
+    az = b0 * m02 + b1 * m12 + b2 * m22 + a_extra[2]
+    relative_rhs_row(X[:6], ax, ay, az, f, out[:6])
+    w_o, wx_o = f[1], f[4]
+    # ω̃ = ω − M(q̄) [ω_x, 0, ω_o]ᵀ ; q̄̇ = ½ Ξ(q̄) ω̃
+    a1 = wx - m02 * w_o - m00 * wx_o
+    a2 = wy - m12 * w_o - m10 * wx_o
+    a3 = wz - m22 * w_o - m20 * wx_o
+    out[6] = 0.5 * (q4 * a1 - q3 * a2 + q2 * a3)
+    out[7] = 0.5 * (q3 * a1 + q4 * a2 - q1 * a3)
+    out[8] = 0.5 * (-q2 * a1 + q1 * a2 + q4 * a3)
+    out[9] = -0.5 * (q1 * a1 + q2 * a2 + q3 * a3)
+    # J ω̇ = T − ω × J ω
+    hx = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    hy = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    hz = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    bx = T[0] - (wy * hz - wz * hy)
+    by = T[1] - (wz * hx - wx * hz)
+    bz = T[2] - (wx * hy - wy * hx)
+    out[10] = J_inv[0, 0] * bx + J_inv[0, 1] * by + J_inv[0, 2] * bz
+    out[11] = J_inv[1, 0] * bx + J_inv[1, 1] * by + J_inv[1, 2] * bz
+    out[12] = J_inv[2, 0] * bx + J_inv[2, 1] * by + J_inv[2, 2] * bz
+
+
+@njit(cache=True)
+def _rk4_coupled(X, u, T, F, h, n, mass, J, J_inv, axis_b, a_extra):
+    k1, k2, k3, k4, y = np.empty(13), np.empty(13), np.empty(13), np.empty(13), np.empty(13)
+    x = X.copy()
+    w_peak = 0.0
+    for i in range(n):
+        _coupled_rhs_row(x, u, T, F[2 * i], mass, J, J_inv, axis_b, a_extra, k1)
+        for c in range(13):
+            y[c] = x[c] + 0.5 * h * k1[c]
+        _coupled_rhs_row(y, u, T, F[2 * i + 1], mass, J, J_inv, axis_b, a_extra, k2)
+        for c in range(13):
+            y[c] = x[c] + 0.5 * h * k2[c]
+        _coupled_rhs_row(y, u, T, F[2 * i + 1], mass, J, J_inv, axis_b, a_extra, k3)
+        for c in range(13):
+            y[c] = x[c] + h * k3[c]
+        _coupled_rhs_row(y, u, T, F[2 * i + 2], mass, J, J_inv, axis_b, a_extra, k4)
+        for c in range(13):
+            x[c] = x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+        w_peak = max(w_peak, math.sqrt(x[10] ** 2 + x[11] ** 2 + x[12] ** 2))
+    norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
+    for c in range(6, 10):
+        x[c] /= norm
+    return x, w_peak
+
+
+_NOMINAL_AXIS = np.array([-1.0, 0.0, 0.0])
+_NO_EXTRA = np.zeros(3)
+
+
+def rk4_coupled_compiled(
+    x: list,
+    u: float,
+    torque: list,
+    rows: Array,
+    h: float,
+    n: int,
+    mass: float,
+    J: Array,
+    J_inv: Array,
+    axis_b: list | None = None,
+    a_extra: list | None = None,
+) -> tuple[list, float]:
+    """:func:`formfly.simulation.rk4_coupled`, compiled: n RK4 steps of h, thrust u (N) and
+    torque (BF, N m) held; ``rows`` the (2n + 1, 10) frame rows of the step's half steps.
+    Returns the state (13,) and the largest inertial body rate at the step points (rad/s)."""
+    X, w_peak = _rk4_coupled(
+        np.asarray(x, dtype=float), float(u), np.asarray(torque, dtype=float),
+        np.asarray(rows, dtype=float), float(h), int(n), float(mass),
+        np.asarray(J, dtype=float), np.asarray(J_inv, dtype=float),
+        _NOMINAL_AXIS if axis_b is None else np.asarray(axis_b, dtype=float),
+        _NO_EXTRA if a_extra is None else np.asarray(a_extra, dtype=float),
+    )  # fmt: skip
+    return X.tolist(), w_peak
+
+
+@njit(cache=True)
+def relative_jacobian_row(x: Array, f: Array, out: Array) -> None:
+    """∂ẋ/∂x of :func:`relative_rhs_row` into ``out`` (6, 6), frame row f (10,); the same as
+    :func:`formfly.core.dynamics.relative_jacobian`: A = [[0, I], [∇g − [ω̇×] − [ω×]², −2[ω×]]]."""
+    R, w, wd, mu, wx, wdx, c2 = f[0], f[1], f[2], f[3], f[4], f[5], f[6]
+    p = np.array([R + x[0], x[1], x[2]])
+    rho2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+    g = -mu / (rho2 * math.sqrt(rho2))
+    G = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = g * ((1.0 if i == j else 0.0) - 3.0 * p[i] * p[j] / rho2)
+    if c2 != 0.0:
+        k = f[7:10]
+        fj = -c2 / rho2**2.5
+        zk = p[0] * k[0] + p[1] * k[1] + p[2] * k[2]
+        s = 1.0 - 5.0 * zk * zk / rho2
+        for i in range(3):
+            bracket = s * p[i] + 2.0 * zk * k[i]
+            for j in range(3):
+                ds = -10.0 * (zk * k[j] / rho2 - (zk * zk / (rho2 * rho2)) * p[j])
+                inner = (s if i == j else 0.0) + p[i] * ds + 2.0 * k[i] * k[j]
+                inner -= 5.0 * bracket * p[j] / rho2
+                G[i, j] += fj * inner
+    W = np.array([[0.0, -w, 0.0], [w, 0.0, -wx], [0.0, wx, 0.0]])  # [ω×], ω = [ω_x, 0, ω_o]
+    Wd = np.array([[0.0, -wd, 0.0], [wd, 0.0, -wdx], [0.0, wdx, 0.0]])
+    out[:, :] = 0.0
+    for i in range(3):
+        out[i, 3 + i] = 1.0
+        for j in range(3):
+            ww = W[i, 0] * W[0, j] + W[i, 1] * W[1, j] + W[i, 2] * W[2, j]
+            out[3 + i, j] = G[i, j] - Wd[i, j] - ww
+            out[3 + i, 3 + j] = -2.0 * W[i, j]
+
+
+@njit(cache=True)
+def _state_stm_derivatives(x, phi, a, f, dx, dphi, A):
+    relative_rhs_row(x, a[0], a[1], a[2], f, dx)
+    relative_jacobian_row(x, f, A)
+    dphi[:, :] = A @ phi
+
+
+@njit(cache=True)
+def rk4_state_stm(x: Array, phi: Array, a: Array, f0: Array, f1: Array, f2: Array, h: float):
+    """One RK4 step of h of the relative state x (6,) and its transition matrix φ (6, 6),
+    ẋ = f(x, a), φ̇ = A(x) φ, the thrust a (3,) held; frame rows at t, t + h/2, t + h.
+    The navigation filter's prediction (:class:`formfly.navigation.RelativeNavigationFilter`)."""
+    A = np.empty((6, 6))
+    k1x, k2x, k3x, k4x = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    k1p, k2p, k3p, k4p = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    _state_stm_derivatives(x, phi, a, f0, k1x, k1p, A)
+    _state_stm_derivatives(x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a, f1, k2x, k2p, A)
+    _state_stm_derivatives(x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a, f1, k3x, k3p, A)
+    _state_stm_derivatives(x + h * k3x, phi + h * k3p, a, f2, k4x, k4p, A)
+    x_new = x + (h / 6.0) * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+    phi_new = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+    return x_new, phi_new

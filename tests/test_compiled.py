@@ -1,0 +1,89 @@
+"""The compiled integrators (formfly.core.compiled) against their plain-float references."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formfly.core.compiled import rk4_coupled_compiled
+from formfly.geometry import Formation
+from formfly.guidance.discretize import Grid, push, push_reference
+from formfly.simulation import rk4_coupled, simulate
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["two-body", "j2"])
+def grid(request, paper):
+    scn = paper.with_overrides({"dynamics.j2": request.param})
+    return Grid.build(Formation.from_scenario(scn), 5.0, 40, 0.0, 2), scn
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["zoh", "foh"]), st.integers(0, 39))
+def test_compiled_push_is_the_reference(grid, seed, hold, k_start):
+    """Same arithmetic, same order: the same node states to rounding (random thrusts up to
+    5 mm/s², any start node, both holds, two-body and J2)."""
+    g, scn = grid
+    rng = np.random.default_rng(seed)
+    n = g.N if hold == "zoh" else g.N + 1
+    a = rng.uniform(-5e-3, 5e-3, size=(n, 3))
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] + rng.normal(0.0, [10.0] * 3 + [0.01] * 3)
+    fast, slow = push(g, x0, a, hold, k_start), push_reference(g, x0, a, hold, k_start)
+    assert np.all(np.isnan(fast[:k_start])) and np.all(np.isnan(slow[:k_start]))
+    np.testing.assert_allclose(fast[k_start:], slow[k_start:], rtol=1e-13, atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.booleans(), st.booleans())
+def test_compiled_plant_step_is_the_reference(grid, seed, misaligned, extra):
+    """One attitude step of the 13-state plant: thrust, torque, a misaligned thruster and an
+    extra acceleration (drag) held; the state and the peak body rate agree to rounding."""
+    g, scn = grid
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=4)
+    x = [*rng.normal(0.0, 50.0, 3), *rng.normal(0.0, 0.05, 3), *(q / np.linalg.norm(q))]
+    x += list(rng.normal(0.0, 0.01, 3))
+    J = np.asarray(scn.deputy.inertia_kgm2, dtype=float)
+    axis = rng.normal([-1.0, 0.0, 0.0], 0.01) if misaligned else None
+    args = (
+        x, float(rng.uniform(0.0, 0.2)), list(rng.normal(0.0, 0.01, 3)), g.frame.array[:11],
+        0.1, 5, scn.deputy.mass_kg, J, np.linalg.inv(J),
+        None if axis is None else list(axis / np.linalg.norm(axis)),
+        list(rng.normal(0.0, 1e-6, 3)) if extra else None,
+    )  # fmt: skip
+    (x_fast, w_fast), (x_slow, w_slow) = rk4_coupled_compiled(*args), rk4_coupled(*args)
+    np.testing.assert_allclose(x_fast, x_slow, rtol=1e-13, atol=1e-15)
+    assert w_fast == pytest.approx(w_slow, rel=1e-13)
+
+
+def test_the_paper_run_on_either_plant_integrator_is_the_same(paper):
+    """The integrator is passed in: the plain-float reference flies the paper run to the same
+    terminal state as the compiled default."""
+    fast = simulate(paper, mode="open-loop")
+    slow = simulate(paper, mode="open-loop", integrator=rk4_coupled)
+    np.testing.assert_allclose(fast.trajectory[-1], slow.trajectory[-1], rtol=1e-9, atol=1e-9)
+    assert fast.summary["delta_v_mps"] == pytest.approx(slow.summary["delta_v_mps"], rel=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 190.0))
+def test_compiled_filter_prediction_is_the_generic_one(grid, seed, t):
+    """The filter's RK4 of the state and its transition matrix on the model's frame rows
+    (compiled) against the same RK4 through the model's rhs and jacobian (any model object):
+    the compiled Jacobian, J2 gradient included, is the array one."""
+    from formfly.navigation import RelativeNavigationFilter
+
+    _, scn = grid
+    model = Formation.from_scenario(scn)
+    rng = np.random.default_rng(seed)
+    x = np.r_[rng.normal(0.0, 100.0, 3), rng.normal(0.0, 0.1, 3)]
+    a = rng.normal(0.0, 2e-3, 3)
+    phi = np.eye(6) + rng.normal(0.0, 0.01, (6, 6))
+
+    class Generic:  # the model without its frame rows: the filter's generic path
+        rhs, jacobian = model.rhs, model.jacobian
+
+    fast = RelativeNavigationFilter(model, x, np.eye(6))
+    slow = RelativeNavigationFilter(Generic(), x, np.eye(6))
+    (x1, p1), (x2, p2) = fast._rk4(t, 0.5, x, phi, a), slow._rk4(t, 0.5, x, phi, a)
+    np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(p1, p2, rtol=1e-10, atol=1e-13)
