@@ -65,8 +65,8 @@ def test_the_paper_run_on_either_plant_integrator_is_the_same(paper):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 190.0))
-def test_compiled_filter_prediction_is_the_generic_one(grid, seed, t):
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 190.0), st.sampled_from([None, 300.0]))
+def test_compiled_filter_prediction_is_the_generic_one(grid, seed, t, bias_time_s):
     """The filter's RK4 of the state and its transition matrix on the model's frame rows
     (compiled) against the same RK4 through the model's rhs and jacobian (any model object):
     the compiled Jacobian, J2 gradient included, is the array one."""
@@ -77,13 +77,15 @@ def test_compiled_filter_prediction_is_the_generic_one(grid, seed, t):
     rng = np.random.default_rng(seed)
     x = np.r_[rng.normal(0.0, 100.0, 3), rng.normal(0.0, 0.1, 3)]
     a = rng.normal(0.0, 2e-3, 3)
-    phi = np.eye(6) + rng.normal(0.0, 0.01, (6, 6))
+    n = 6 if bias_time_s is None else 9  # with a thrust bias: the augmented state [r, v, p]
+    xa = np.r_[x, rng.normal(0.0, 0.01, n - 6)]
+    phi = np.eye(n) + rng.normal(0.0, 0.01, (n, n))
 
     class Generic:  # the model without its frame rows: the filter's generic path
         rhs, jacobian = model.rhs, model.jacobian
 
-    fast = RelativeNavigationFilter(model, x, np.eye(6))
-    slow = RelativeNavigationFilter(Generic(), x, np.eye(6))
-    (x1, p1), (x2, p2) = fast._rk4(t, 0.5, x, phi, a), slow._rk4(t, 0.5, x, phi, a)
+    fast = RelativeNavigationFilter(model, x, np.eye(6), bias_time_s=bias_time_s)
+    slow = RelativeNavigationFilter(Generic(), x, np.eye(6), bias_time_s=bias_time_s)
+    (x1, p1), (x2, p2) = fast._rk4(t, 0.5, xa, phi, a), slow._rk4(t, 0.5, xa, phi, a)
     np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(p1, p2, rtol=1e-10, atol=1e-13)

@@ -177,12 +177,18 @@ def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
     a_drag = np.array(plant.extra_acceleration(0, X))
     dv_weak = np.array(weak[3:6]) - np.array(free[3:6]) - a_drag * 0.5
     assert np.linalg.norm(dv_weak) == pytest.approx(0.98 * np.linalg.norm(dv_nominal), rel=1e-6)
-    # the drag part against a direct evaluation in ECI
-    cs = f.chief_state(0.0)
-    rd, vd = f.rm_to_eci(0.0, np.array(X[:3]), np.array(X[3:6]))
-    a_eci = drag_acceleration(rd, vd, 0.02) - drag_acceleration(cs.r_eci, cs.v_eci, 0.01)
-    assert np.allclose(a_drag, cs.rm_matrix @ a_eci, rtol=1e-9, atol=1e-15)
-    assert 1e-9 < np.linalg.norm(a_drag) < 1e-5
+    # the drag part against a direct evaluation in ECI, also later in the run and with a J2
+    # chief (whose frame also turns about RM x)
+    for model in (scn, scn.with_overrides({"dynamics.j2": True})):
+        f = formfly.Formation.from_scenario(model)
+        plant = Plant(model, f, Disturbances(), n_steps=4, T=0.5, n_sub=5)
+        for j in (0, 3):
+            a_drag = np.array(plant.extra_acceleration(j, X))
+            cs = f.chief_state(0.5 * j)
+            rd, vd = f.rm_to_eci(0.5 * j, np.array(X[:3]), np.array(X[3:6]))
+            a_eci = drag_acceleration(rd, vd, 0.02) - drag_acceleration(cs.r_eci, cs.v_eci, 0.01)
+            assert np.allclose(a_drag, cs.rm_matrix @ a_eci, rtol=1e-9, atol=1e-15)
+            assert 1e-9 < np.linalg.norm(a_drag) < 1e-5
 
 
 def test_thrust_calibration_recovers_a_weak_thruster(paper):

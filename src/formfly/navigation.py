@@ -424,9 +424,10 @@ class RelativeNavigationFilter:
 
     def _rk4(self, t: float, h: float, x: Array, phi: Array, a: Array) -> tuple[Array, Array]:
         row = getattr(self.model, "frame_row", None)
-        if row is not None and not self.bias_time_s:
+        if row is not None:
             # the same RK4 of the state and its transition, compiled, on the model's frame rows
-            return rk4_state_stm(x, phi, a, row(t), row(t + 0.5 * h), row(t + h), h)
+            tau = float(self.bias_time_s or 0.0)
+            return rk4_state_stm(x, phi, a, row(t), row(t + 0.5 * h), row(t + h), h, tau)
         k1x, k1p = self._derivatives(t, x, phi, a)
         k2x, k2p = self._derivatives(t + 0.5 * h, x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a)
         k3x, k3p = self._derivatives(t + 0.5 * h, x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a)

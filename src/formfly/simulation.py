@@ -79,7 +79,6 @@ from formfly.core.atmosphere import drag_acceleration
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
 from formfly.core.compiled import rk4_coupled_compiled
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
-from formfly.core.orbit import rm_to_eci
 from formfly.geometry import Formation
 from formfly.guidance.discretize import push
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
@@ -271,7 +270,14 @@ class Plant:
         self._chief = None
         if self.drag or self.plant_j2:
             t = T * np.arange(n_steps + 1)
-            self._chief = formation.chief_state(t)
+            cs = self._chief = formation.chief_state(t)
+            # the chief's side of the differential forces, and the frame's rate, at every step
+            self._w_frame = np.stack([cs.omega_x, np.zeros_like(cs.R), cs.omega_o], axis=-1)
+            self._chief_extra = np.zeros((n_steps + 1, 3))
+            if self.drag:
+                self._chief_extra -= drag_acceleration(cs.r_eci, cs.v_eci, self.B[1])
+            if self.plant_j2:
+                self._chief_extra -= j2_acceleration(cs.r_eci, formation.mu, J2_EARTH, R_EARTH)
 
     def thrust_direction(self, q: Array) -> Array:
         """The actual thrust direction in RM for attitude q̄ (the misaligned axis if any)."""
@@ -284,17 +290,18 @@ class Plant:
         if self._chief is None:
             return None
         cs = self._chief
-        rc, vc = cs.r_eci[j], cs.v_eci[j]
-        rd, vd = rm_to_eci(rc, vc, np.asarray(X[:3]), np.asarray(X[3:6]), cs.a_eci[j])
-        a = np.zeros(3)
+        C, (wx, wy, wz) = cs.rm_matrix[j], self._w_frame[j]
+        # the deputy's ECI state (formfly.core.orbit.rm_to_eci, the cross product written out)
+        x, y, z, vx, vy, vz = X[:6]
+        rd = cs.r_eci[j] + C.T @ np.array([x, y, z])
+        vd = cs.v_eci[j] + C.T @ np.array([vx + wy * z - wz * y, vy + wz * x - wx * z,
+                                           vz + wx * y - wy * x])  # fmt: skip
+        a = self._chief_extra[j].copy()  # minus the chief's drag and J2 (plant-only J2)
         if self.drag:
-            a += drag_acceleration(rd, vd, self.B[0]) - drag_acceleration(rc, vc, self.B[1])
+            a += drag_acceleration(rd, vd, self.B[0])
         if self.plant_j2:
-            mu = self.formation.mu
-            a += j2_acceleration(rd, mu, J2_EARTH, R_EARTH) - j2_acceleration(
-                rc, mu, J2_EARTH, R_EARTH
-            )
-        return (cs.rm_matrix[j] @ a).tolist()
+            a += j2_acceleration(rd, self.formation.mu, J2_EARTH, R_EARTH)
+        return (C @ a).tolist()
 
     def step(self, j: int, X: list, u: float, torque: Array) -> tuple[list, float]:
         """Advance the state over attitude step j (t = jT to (j + 1)T); returns X and peak |ω|."""

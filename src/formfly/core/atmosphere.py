@@ -139,7 +139,11 @@ def drag_acceleration(
     r = np.asarray(r_eci, dtype=float)
     v = np.asarray(v_eci, dtype=float)
     b = np.asarray(ballistic_coefficient_m2_kg, dtype=float)
-    v_rel = v - np.cross(np.array([0.0, 0.0, omega_earth]), r)
+    # v − ω_⊕ẑ × r, written out (np.cross costs more than the rest on one state)
+    v_rel = np.stack(
+        [v[..., 0] + omega_earth * r[..., 1], v[..., 1] - omega_earth * r[..., 0], v[..., 2]],
+        axis=-1,
+    )
     rho = exponential_density(np.linalg.norm(r, axis=-1) - R_EARTH)
     speed = np.linalg.norm(v_rel, axis=-1)
     return (-0.5 * rho * b * speed)[..., None] * v_rel

@@ -219,24 +219,43 @@ def relative_jacobian_row(x: Array, f: Array, out: Array) -> None:
 
 
 @njit(cache=True)
-def _state_stm_derivatives(x, phi, a, f, dx, dphi, A):
-    relative_rhs_row(x, a[0], a[1], a[2], f, dx)
-    relative_jacobian_row(x, f, A)
+def _state_stm_derivatives(x, phi, a, f, tau, dx, dphi, A):
+    """ẋ and φ̇ = A φ; with a thrust bias (tau > 0) x = [r, v, p], the thrust a + |a| p and
+    ṗ = −p / tau (a first-order Gauss–Markov bias, the filter's augmented state)."""
+    if tau > 0.0:
+        a_norm = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+        relative_rhs_row(
+            x[:6], a[0] + a_norm * x[6], a[1] + a_norm * x[7], a[2] + a_norm * x[8], f, dx[:6]
+        )
+        for c in range(3):
+            dx[6 + c] = -x[6 + c] / tau
+        A[:, :] = 0.0
+        relative_jacobian_row(x[:6], f, A[:6, :6])
+        for c in range(3):
+            A[3 + c, 6 + c] = a_norm
+            A[6 + c, 6 + c] = -1.0 / tau
+    else:
+        relative_rhs_row(x, a[0], a[1], a[2], f, dx)
+        relative_jacobian_row(x, f, A)
     dphi[:, :] = A @ phi
 
 
 @njit(cache=True)
-def rk4_state_stm(x: Array, phi: Array, a: Array, f0: Array, f1: Array, f2: Array, h: float):
-    """One RK4 step of h of the relative state x (6,) and its transition matrix φ (6, 6),
-    ẋ = f(x, a), φ̇ = A(x) φ, the thrust a (3,) held; frame rows at t, t + h/2, t + h.
-    The navigation filter's prediction (:class:`formfly.navigation.RelativeNavigationFilter`)."""
-    A = np.empty((6, 6))
-    k1x, k2x, k3x, k4x = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    k1p, k2p, k3p, k4p = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    _state_stm_derivatives(x, phi, a, f0, k1x, k1p, A)
-    _state_stm_derivatives(x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a, f1, k2x, k2p, A)
-    _state_stm_derivatives(x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a, f1, k3x, k3p, A)
-    _state_stm_derivatives(x + h * k3x, phi + h * k3p, a, f2, k4x, k4p, A)
+def rk4_state_stm(
+    x: Array, phi: Array, a: Array, f0: Array, f1: Array, f2: Array, h: float, tau: float = 0.0
+):
+    """One RK4 step of h of the relative state x and its transition matrix φ, ẋ = f(x, a),
+    φ̇ = A(x) φ, the thrust a (3,) held; frame rows at t, t + h/2, t + h. x is (6,), or (9,)
+    with a thrust bias of time constant tau > 0 (s). The navigation filter's prediction
+    (:class:`formfly.navigation.RelativeNavigationFilter`)."""
+    n = x.shape[0]
+    A = np.empty((n, n))
+    k1x, k2x, k3x, k4x = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    k1p, k2p, k3p, k4p = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    _state_stm_derivatives(x, phi, a, f0, tau, k1x, k1p, A)
+    _state_stm_derivatives(x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a, f1, tau, k2x, k2p, A)
+    _state_stm_derivatives(x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a, f1, tau, k3x, k3p, A)
+    _state_stm_derivatives(x + h * k3x, phi + h * k3p, a, f2, tau, k4x, k4p, A)
     x_new = x + (h / 6.0) * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
     phi_new = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
     return x_new, phi_new
