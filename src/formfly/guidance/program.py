@@ -30,6 +30,9 @@ Formulation, scaling and solver choice are separate steps:
 3. **Solver** (:func:`solve`): Clarabel first; on anything but a clean ``optimal`` or
    ``infeasible`` the same scaled problem goes to a second conic solver (ECOS), called
    directly on the same (A, b, q) or through CVXPY. The answer says which solver answered.
+   The direct program calls its solvers through one registry, :data:`CONIC_SOLVERS`
+   (Clarabel, ECOS, QOCO; :func:`register_solver` adds one), named in
+   ``PlanOptions.solvers``.
 """
 
 from __future__ import annotations
@@ -38,8 +41,10 @@ import math
 import os
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -82,6 +87,7 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
         "tol_gap_rel": 1e-7,
         "equilibrate_enable": False,
     },
+    "QOCO": {"abstol": 1e-7, "reltol": 1e-7},
 }
 
 
@@ -591,43 +597,18 @@ class ConicProgram(_ProgramShape):
     # --- solving and checking ------------------------------------------------------------------
 
     def run(self, solver: str) -> tuple[str, float | None]:
-        """Solve with ``solver`` called directly: (status in CVXPY's words, solver time in s)."""
-        A = self.matrix()
-        if solver == "CLARABEL":
-            import clarabel
-
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            for key, value in SOLVER_OPTIONS.get(solver, {}).items():
-                setattr(settings, key, value)
-            cones = [clarabel.ZeroConeT(self.zero), clarabel.NonnegativeConeT(self.nonneg)]
-            cones += [clarabel.SecondOrderConeT(d) for d in self.soc_dims]
-            P = sp.csc_array((self.nvar, self.nvar))
-            try:
-                result = clarabel.DefaultSolver(P, self.q, A, self.b, cones, settings).solve()
-            except Exception:  # a solver that raises has not answered: the next one is tried
-                return "solver_error", None
-            status = CLARABEL_STATUS.get(str(result.status), "solver_error")
-            self.x = np.asarray(result.x, dtype=float) if status in _ANSWERED else None
-            return status, float(result.solve_time)
-        if solver == "ECOS":
-            import ecos
-
-            dims = {"l": self.nonneg, "q": list(self.soc_dims), "e": 0}
-            z = self.zero  # ECOS takes the equations apart: A_eq x = b_eq
-            equations, cones = sp.csc_matrix(A[:z]), sp.csc_matrix(A[z:])
-            try:
-                result = ecos.solve(
-                    self.q, cones, self.b[z:], dims, equations, self.b[:z], verbose=False
-                )
-            except Exception:  # as above
-                return "solver_error", None
-            info = result["info"]
-            status = ECOS_STATUS.get(int(info["exitFlag"]), "solver_error")
-            self.x = np.asarray(result["x"], dtype=float) if status in _ANSWERED else None
-            timing = info.get("timing", {})
-            return status, float(timing.get("runtime", math.nan))
-        raise ValueError(f"solver must be one of {SOLVERS}, not {solver!r}")
+        """Solve with ``solver`` called directly (:data:`CONIC_SOLVERS`): (status in CVXPY's
+        words, solver time in s)."""
+        call = CONIC_SOLVERS.get(solver)
+        if call is None:
+            raise ValueError(f"solver must be one of {tuple(CONIC_SOLVERS)}, not {solver!r}")
+        try:
+            status, x, seconds = call(self.matrix(), self.b, self.q, self.zero, self.nonneg,
+                                      self.soc_dims)  # fmt: skip
+        except Exception:  # a solver that raises has not answered: the next one is tried
+            return "solver_error", None
+        self.x = np.asarray(x, dtype=float) if status in _ANSWERED and x is not None else None
+        return status, seconds
 
     def values(self) -> tuple[Array, Array] | None:
         """(ã, σ̃) of the last solve, program units (None: no answer)."""
@@ -674,6 +655,72 @@ ECOS_STATUS = {
     -1: cp.USER_LIMIT,
 }
 _ANSWERED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+#: QOCO's status words in CVXPY's. QOCO certifies no infeasibility: an infeasible program
+#: ends in a numerical error, and the next solver of the list has to say it.
+QOCO_STATUS = {
+    "QOCO_SOLVED": cp.OPTIMAL,
+    "QOCO_SOLVED_INACCURATE": cp.OPTIMAL_INACCURATE,
+    "QOCO_MAX_ITER": cp.USER_LIMIT,
+}
+
+# -- the solvers, called directly on the conic form -------------------------------------------
+#: A conic solver: (A, b, q, zero, nonneg, soc_dims) of min qᵀx s.t. b − A x ∈ {0}^zero ×
+#: R₊^nonneg × SOC(soc_dims…) → (status in CVXPY's words, x or None, solver time in s or None).
+ConicSolver = Callable[[sp.csc_array, Array, Array, int, int, tuple], tuple[str, Any, Any]]
+
+
+def _clarabel(A, b, q, zero, nonneg, soc_dims):
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    for key, value in SOLVER_OPTIONS.get("CLARABEL", {}).items():
+        setattr(settings, key, value)
+    cones = [clarabel.ZeroConeT(zero), clarabel.NonnegativeConeT(nonneg)]
+    cones += [clarabel.SecondOrderConeT(d) for d in soc_dims]
+    P = sp.csc_array((A.shape[1], A.shape[1]))
+    result = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+    status = CLARABEL_STATUS.get(str(result.status), "solver_error")
+    return status, result.x, float(result.solve_time)
+
+
+def _ecos(A, b, q, zero, nonneg, soc_dims):
+    import ecos
+
+    dims = {"l": nonneg, "q": list(soc_dims), "e": 0}
+    # ECOS takes the equations apart: A_eq x = b_eq
+    equations, cones = sp.csc_matrix(A[:zero]), sp.csc_matrix(A[zero:])
+    result = ecos.solve(q, cones, b[zero:], dims, equations, b[:zero], verbose=False)
+    info = result["info"]
+    status = ECOS_STATUS.get(int(info["exitFlag"]), "solver_error")
+    return status, result["x"], float(info.get("timing", {}).get("runtime", math.nan))
+
+
+def _qoco(A, b, q, zero, nonneg, soc_dims):
+    import qoco
+
+    options = SOLVER_OPTIONS.get("QOCO", {})
+    solver = qoco.QOCO()
+    equations, cones = sp.csc_matrix(A[:zero]), sp.csc_matrix(A[zero:])
+    solver.setup(
+        A.shape[1], cones.shape[0], zero, None, q, equations, b[:zero], cones, b[zero:], nonneg,
+        len(soc_dims), np.asarray(soc_dims, dtype=np.int32), verbose=0, **options,
+    )  # fmt: skip
+    result = solver.solve()
+    status = QOCO_STATUS.get(str(result.status), "solver_error")
+    return status, result.x, float(result.solve_time_sec)
+
+
+#: The solvers :class:`ConicProgram` calls, by name: the one seam a solver plugs in at
+#: (:func:`register_solver`). QOCO is there when its package is installed.
+CONIC_SOLVERS: dict[str, ConicSolver] = {"CLARABEL": _clarabel, "ECOS": _ecos, "QOCO": _qoco}
+
+
+def register_solver(name: str, solve_fn: ConicSolver) -> None:
+    """Make a conic solver available to the direct program under ``name`` (for
+    ``PlanOptions.solvers``): it is called as ``solve_fn(A, b, q, zero, nonneg, soc_dims)``
+    and answers (status in CVXPY's words, x, solver time in s); see :data:`ConicSolver`."""
+    CONIC_SOLVERS[name.upper()] = solve_fn
 
 
 def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) -> Array:
