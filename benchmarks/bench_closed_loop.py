@@ -69,6 +69,17 @@ def main() -> None:
             f"reference (per-step solve_ivp) {t_ref:6.2f} s   ratio x{t_ref / t_ours:.1f}   "
             f"terminal states differ by {dr * 1e3:.3f} mm   landed: {s['landed']}{extra}"
         )
+    event, t_event = timed(lambda: sim.simulate(scn))
+    every, t_every = timed(
+        lambda: sim.simulate(scn.with_overrides({"guidance.replan": "every-node"}))
+    )
+    dv_e, dv_n = event.summary["delta_v_mps"], every.summary["delta_v_mps"]
+    print(
+        f"mpc, event trigger {t_event:6.2f} s ({event.summary['replans']} re-plans)   every node "
+        f"{t_every:6.2f} s ({every.summary['replans']} re-plans)   ratio x{t_every / t_event:.1f}"
+        f"   delta-v {dv_e:.5f} against {dv_n:.5f} m/s ({100 * (dv_e / dv_n - 1):+.2f} %)   "
+        f"landed: {event.summary['landed']} / {every.summary['landed']}"
+    )
     for label, overrides in (
         ("mpc, J2 model and plant", {"dynamics.j2": True}),
         ("mpc, J2 + drag + relative GPS", {"dynamics.j2": True, "dynamics.drag": True,

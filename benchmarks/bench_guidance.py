@@ -128,8 +128,14 @@ def main() -> None:
     scn = load_scenario("wu2010")
     print("formfly guidance benchmark, paper scenario (N = 200, wu2010, zoh), medians")
     ours = {}
-    for backend in ("direct", "cvxpy"):
-        options = PlanOptions(backend=backend)
+    # the direct program with Clarabel (the default), through CVXPY, and with QOCO first at
+    # the direct program's solver seam (Clarabel after it: QOCO certifies no infeasibility)
+    variants = {
+        "direct": PlanOptions(),
+        "cvxpy": PlanOptions(backend="cvxpy"),
+        "qoco": PlanOptions(solvers=("QOCO", "CLARABEL")),
+    }
+    for backend, options in variants.items():
         get_program.cache_clear()
         _, t_cold = timed(lambda o=options: plan(scn, options=o), repeat=1)
         ours[backend], t_warm = timed(lambda o=options: plan(scn, options=o), repeat=15)
@@ -148,6 +154,12 @@ def main() -> None:
         )
         ours[backend] = (ours[backend], t_warm, t_re)
     (direct, t_d, re_d), (cvx, t_c, re_c) = ours["direct"], ours["cvxpy"]
+    qoco, t_q, re_q = ours["qoco"]
+    print(
+        f"qoco against clarabel (direct): warm plan x{t_d / t_q:.2f}, re-plan x{re_d / re_q:.2f},"
+        f" objectives agree to "
+        f"{abs(qoco.summary['objective_mps'] / direct.summary['objective_mps'] - 1):.1e}"
+    )
     rel = abs(direct.summary["objective_mps"] - cvx.summary["objective_mps"])
     print(
         f"direct against cvxpy: warm plan x{t_c / t_d:.1f}, re-plan x{re_c / re_d:.1f}, "

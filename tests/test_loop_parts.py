@@ -229,6 +229,23 @@ def test_mpc_keeps_a_plan_that_still_lands(paper):
     assert new is not None and mpc.counts["replans"] == 1 and new.summary["k_start"] == k + 1
 
 
+def test_every_node_replanning_replans_a_plan_that_still_lands(paper):
+    """``guidance.replan = "every-node"``: from the plan's own predicted state, where the
+    event trigger keeps the plan, the MPC re-plans, and the new plan still lands from there
+    with about the same fuel (it is the same program from the same state)."""
+    scn = paper.with_overrides({"guidance.replan": "every-node"})
+    mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=1.1e-3)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    k = 40
+    axis = plan.a[k] / np.linalg.norm(plan.a[k])
+    new = mpc.update(k, plan.x_flown[k], axis)
+    assert new is not None and mpc.counts["replans"] == 1 and new.summary["k_start"] == k
+    assert all(new.summary["in_box"])
+    rest = lambda p: np.sum(np.linalg.norm(p.a[k:], axis=1)) * scn.guidance.Ts_s  # noqa: E731
+    assert rest(new) == pytest.approx(rest(plan), rel=0.02)
+
+
 def test_mpc_replans_a_plan_whose_burns_the_body_cannot_reach(paper):
     """The reach trigger: on course, but with the body turned away from the plan's remaining
     burns further than it can turn by then, the MPC re-plans, and the new plan's burns all lie

@@ -202,6 +202,10 @@ class _Guidance(BaseModel):
     """mpc: refuse (exit 3) a first plan that exists only without the loop's margins (10 % of
     a_max, 20 % of ω_max, aim at 25 % of the box); false flies it anyway.
     """
+    replan: Literal["event", "every-node"] = "event"
+    """mpc: "event" re-plans when the active plan's predicted terminal error leaves 70 % of the
+    box or a burn leaves the body's reach; "every-node" re-plans at every node (Ts).
+    """
 
 
 class _Attitude(BaseModel):
@@ -426,6 +430,8 @@ class GuidanceSpec:
     #: ``mpc``: refuse (exit 3) a first plan that exists only without the loop's margins;
     #: false flies it anyway, on the first rung of the ladder that answers.
     require_margins: bool = True
+    #: ``mpc``: ``event`` (re-plan when off course or out of reach) or ``every-node``.
+    replan: str = "event"
 
     @property
     def t_f_s(self) -> float:
@@ -674,6 +680,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             respect_initial_attitude=g.respect_initial_attitude,
             mode=g.mode,
             require_margins=g.require_margins,
+            replan=g.replan,
         ),
         attitude=AttitudeSpec(
             k=att.k,

@@ -577,6 +577,7 @@ class MpcGuidance:
         }
         self.rung = 0
         self.require_margins = g.require_margins
+        self.every_node = g.replan == "every-node"
         self.box = self.ladder[0].box
         self.desired_N = self.ladder[0].desired[-1]
         self.N = g.N
@@ -665,6 +666,8 @@ class MpcGuidance:
         on_course = np.all(np.abs(miss) <= REPLAN_BAND * self.box)
         # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
         # the thrust the body cannot point)
+        if self.every_node:
+            on_course = False  # (re-plan regardless; counted as a re-plan off course)
         if on_course and (node >= self.trim_node or self.reachable(node, axis)):
             return None
         if on_course:
