@@ -351,9 +351,10 @@ def test_ctrl_c_in_a_run_says_nothing_was_written(tmp_path):
 
     out = tmp_path / "run"
     start = time.monotonic()
+    # (a run long enough, 3000 s of relative GPS with J2, to be still flying when interrupted)
     argv = ["run", "--set", 'navigation.sensor="relative-gps"', "--set", "dynamics.j2=true",
-            "--out", str(out)]  # fmt: skip
-    status, err = _interrupt(argv, lambda: time.monotonic() - start > 5.0)
+            "--set", "guidance.N=600", "--out", str(out)]  # fmt: skip
+    status, err = _interrupt(argv, lambda: time.monotonic() - start > 3.0)
     assert status == 130 and "Traceback" not in err
     assert err.strip().splitlines()[-1] == (
         f"formfly: interrupted; nothing of this run was written in {out}"
