@@ -266,7 +266,8 @@ class SocpProgram(_ProgramShape):
             objective = miss + MISS_FUEL_WEIGHT * (weights @ sigma) / n
         cons = [cp.SOC(sigma, a, axis=1), sigma <= self.sigma_max, terminal]
         if formulation == "wu2010":
-            self.c_pair = cp.Parameter(nonneg=True, name="sqrt(1-kappa/2)/sqrt2")
+            # √(1 − κ/2)/√2 (parameter names are C identifiers: code generation)
+            self.c_pair = cp.Parameter(nonneg=True, name="c_pair")
             # a pair whose earlier node is already flown (held at 0) is not the program's to
             # limit: there w_k = 1 − c turns the cone into |ã_k| ≤ σ̃_k
             self.w_pair = cp.Parameter(n - 1, nonneg=True, name="flown_pair")
