@@ -192,3 +192,26 @@ def test_a_solver_plugs_in_at_one_seam(paper, monkeypatch):
     mine = plan(paper, options=PlanOptions(solvers=("COUNTING",)))
     assert mine.status == "optimal" and calls and all(z == 6 for z, _ in calls)
     assert mine.summary["delta_v_mps"] == pytest.approx(plan(paper).summary["delta_v_mps"])
+
+
+def test_a_formulation_is_one_object(paper, monkeypatch):
+    """A formulation builds its own constraints in both forms of the program: one registered
+    under a new name (here the paper's pairs again) plans the paper scenario exactly as
+    ``wu2010`` does, through the direct program and through CVXPY; every shipped formulation
+    is such an object."""
+    from formfly.guidance import program as program_module
+
+    assert set(program_module.TURN_LIMITS) == set(program_module.FORMULATIONS)
+
+    class Pairs(program_module.Wu2010Pairs):
+        name = "pairs"
+
+    monkeypatch.setitem(program_module.TURN_LIMITS, "pairs", Pairs())
+    ours = plan(paper, formulation="pairs")
+    again = plan(paper, formulation="pairs", options=PlanOptions(backend="cvxpy"))
+    reference = plan(paper)
+    assert ours.status == again.status == "optimal"
+    assert ours.summary["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], 1e-9)
+    assert again.summary["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], 1e-6)
+    with pytest.raises(ValueError, match="formulation must be one of"):
+        plan(paper, formulation="nonsense")

@@ -44,9 +44,11 @@ from formfly.guidance.discretize import (
 from formfly.guidance.program import (
     BACKENDS,
     SOLVERS,
+    TURN_LIMITS,
     ProgramData,
     ProgramSolution,
     Scaling,
+    TurnLimit,
     available_memory_bytes,
     largest_fitting_n,
     program_memory_bytes,
@@ -303,6 +305,12 @@ class Planner:
         self.scenario = scenario
         self.options = options or PlanOptions()
         self.formulation = formulation or g.relaxation
+        if self.formulation not in TURN_LIMITS:
+            raise ValueError(
+                f"formulation must be one of {tuple(TURN_LIMITS)}, not {self.formulation!r}"
+            )
+        #: the formulation's object: its constraints, and how the planner iterates with it
+        self.turn = TURN_LIMITS[self.formulation]
         self.hold = hold or g.control_hold
         self.respect = (
             g.respect_initial_attitude
@@ -337,12 +345,13 @@ class Planner:
         exact_pass: int,
     ) -> ProgramData:
         g = self.scenario.guidance
+        successive = TURN_LIMITS[form].successive  # (exact: margins, and the last iterate's axes)
         data = ProgramData(
             G=tmap.G,
             offset=tmap.offset(x_start) - self.desired[-1],
             box=self.box * self.options.box_fraction,
             a_max=g.a_max_mps2,
-            theta_max=self.theta_max * (1.0 - EXACT_MARGIN) if form == "exact" else self.theta_max,
+            theta_max=self.theta_max * (1.0 - EXACT_MARGIN) if successive else self.theta_max,
             dt=g.Ts_s,
             d0=d0,
             k_start=k_start,
@@ -350,13 +359,11 @@ class Planner:
             burns=self._burns(previous),
             # the exact formulation's margin applies to the cones too: a chain of nodes at
             # the cones' edges is a chain of include angles at the limit
-            theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN)
-            if form == "exact"
-            else self.theta_cone,
+            theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN) if successive else self.theta_cone,
             cone_cap=self._cone_cap(k_start),
             sigma_cap=self._sigma_cap,
         )
-        if form == "exact":
+        if successive:
             data.directions = node_directions(previous, self.threshold)
             data.penalty = min(EXACT_PENALTY[0] * EXACT_PENALTY[1] ** exact_pass, EXACT_PENALTY[2])
         return data
@@ -462,11 +469,11 @@ class Planner:
             tmap = condense(disc)
             # exact: the first pass (from no reference) is the paper's relaxation, for the axes
             form = self.formulation
-            if form == "exact" and solution is None and reference is None:
-                form = "wu2010"
+            if self.turn.successive and solution is None and reference is None:
+                form = self.turn.start_from
             previous = solution.a if solution is not None else a_ref
             data = self._data(tmap, None, form, d0, k_start, previous, exact_pass)
-            exact_pass += form == "exact"
+            exact_pass += TURN_LIMITS[form].successive
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s
             if solution.status != "optimal":
@@ -475,7 +482,7 @@ class Planner:
             gap = x_flown[-1] - tmap.terminal_state(solution.a)
             consistent = self._consistent(x_flown[-1], gap)
             consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
-            violations = self._violations(solution.a) if self.formulation != "none" else 0
+            violations = self._violations(solution.a) if self.turn.limits_turn else 0
             history.append(_history_row(iteration, form, solution, gap, violations, consistent))
             rank = (not consistent, violations, solution.objective)
             if best is None or rank < best[0]:
@@ -506,7 +513,7 @@ class Planner:
         check; only if that plan is not consistent does it fall back to :meth:`plan` from the
         last thrusts.
         """
-        if self._last is None or self.formulation == "exact":
+        if self._last is None or self.turn.successive:
             ref = None if self._last is None else self._last[0]
             return self.plan(x0, initial_axis, k_start, reference=ref)
         start = time.perf_counter()
@@ -559,11 +566,11 @@ class Planner:
         return bool(in_box and np.all(np.abs(gap) <= self.box / 10.0))
 
     def _done(self, history, form, consistent, violations, objective) -> bool:
-        if self.formulation != "exact":
+        if not self.turn.successive:
             return consistent
         previous = history[-2]["objective_mps"] if len(history) > 1 else math.inf
         settled = abs(previous - objective) <= EXACT_OBJECTIVE_TOL * objective
-        return consistent and form == "exact" and violations == 0 and settled
+        return consistent and TURN_LIMITS[form].successive and violations == 0 and settled
 
     def _finish(self, run: _Run, chosen: _Solve) -> Plan:
         """The :class:`Plan` of one planning call: the chosen solve, measured, or the failure."""
@@ -619,7 +626,7 @@ class Planner:
         )
         gap = x_flown[-1] - x_plan[-1]
         status, message = "optimal", ""
-        if self.formulation == "exact" and measured["include_angle_violations"]:
+        if self.turn.successive and measured["include_angle_violations"]:
             status = "not_converged"
             message = (
                 f"the exact formulation did not reach zero include-angle violations in "
@@ -657,7 +664,7 @@ class Planner:
         ``cached=False`` compiles a program used once and dropped (the horizon search's
         probes, of other sizes: kept, they would add up in memory)."""
         form = formulation or self.formulation
-        form = "wu2010" if form == "exact" else form
+        form = TURN_LIMITS[form].start_from or form
         respect = self.respect if respect is None else respect
         a_ref = np.zeros((self.n, 3))
         tmap = condense(
@@ -685,7 +692,7 @@ class Planner:
             )
         if self.respect and self.feasible_once(x0, d0, k_start, respect=False):
             binds = "the initial-attitude limit (guidance.respect_initial_attitude = true) binds"
-        elif self.formulation != "none" and self.feasible_once(x0, d0, k_start, "none", False):
+        elif self.turn.limits_turn and self.feasible_once(x0, d0, k_start, TurnLimit.name, False):
             binds = (
                 f"the thrust-direction rate limit (guidance.omega_max_deg_s = "
                 f"{math.degrees(g.omega_max_rad_s):g}) binds; without it the box is reachable"

@@ -55,7 +55,7 @@ from formfly.core.thrust import node_weights
 
 Array = NDArray[np.float64]
 
-FORMULATIONS = ("wu2010", "none", "exact")
+FORMULATIONS = ("wu2010", "none", "exact")  # (their objects: TURN_LIMITS)
 #: ``fuel``: Σ σ (the paper's); ``miss``: the smallest terminal error (in boxes), when the box
 #: itself cannot be reached (the closed loop's last resort).
 OBJECTIVES = ("fuel", "miss")
@@ -216,6 +216,177 @@ class ProgramSolution:
     attempts: list[tuple[str, str]]
 
 
+# -- the direction-rate formulations -------------------------------------------------------------
+class TurnLimit:
+    """A direction-rate formulation: the constraints it adds to the program, written once for
+    each form of it (CVXPY, :class:`SocpProgram`; conic, :class:`ConicProgram`) and the numbers
+    it takes from a solve's data (:func:`scaled_numbers`). This one, ``none``, adds nothing:
+    the fuel lower bound. Subclasses override what they add."""
+
+    name = "none"
+    #: whether it limits the thrust direction's turn at all (``none``: no)
+    limits_turn = False
+    #: whether it is linearized about the previous iterate's directions, the planner iterating
+    #: it to a fixed point (``exact``), from a first pass of ``start_from``
+    successive = False
+    start_from: str | None = None
+
+    def numbers(self, v: ScaledNumbers, n: int, data: ProgramData) -> None:
+        """Set this formulation's scaled numbers of one solve on v."""
+
+    def cvxpy_constraints(self, program: SocpProgram, a: Any, sigma: Any) -> tuple[list, Any]:
+        """(constraints, objective term or None) on the CVXPY variables ã (n, 3), σ̃ (n)."""
+        return [], None
+
+    def cvxpy_set(self, program: SocpProgram, v: ScaledNumbers) -> None:
+        """Set the CVXPY parameters from v."""
+
+    def conic_variables(self, program: ConicProgram, nvar: int) -> int:
+        """Allocate this formulation's variables from column nvar; the new count."""
+        return nvar
+
+    def conic_linear(self, program: ConicProgram) -> None:
+        """Add its linear-inequality rows."""
+
+    def conic_cones(self, program: ConicProgram) -> None:
+        """Add its cone rows and their sizes (n > 1)."""
+
+    def conic_constants(self, program: ConicProgram) -> None:
+        """Fill the coefficients no solve changes."""
+
+    def conic_fill(self, program: ConicProgram, v: ScaledNumbers) -> None:
+        """Fill one solve's coefficients (n > 1)."""
+
+    def conic_objective(self, program: ConicProgram, q: Array, v: ScaledNumbers) -> None:
+        """Add its terms to the objective's coefficients q."""
+
+
+class Wu2010Pairs(TurnLimit):
+    """The paper's relaxed include-angle limit on consecutive nodes (Eq. 29–41):
+    |[(√3/2)(ã_k − ã_{k−1}); ½(ã_k + ã_{k−1})]| ≤ √(1 − κ/2)(σ̃_{k−1} + σ̃_k)/√2,
+    κ = cos(ω_max Δt). A pair whose earlier node is already flown (held at 0) is not the
+    program's to limit: there the weight w_k = 1 − c turns the cone into |ã_k| ≤ σ̃_k."""
+
+    name = "wu2010"
+    limits_turn = True
+
+    def numbers(self, v, n, data):
+        kappa = math.cos(data.theta_max)
+        v.c_pair = math.sqrt(1.0 - kappa / 2.0) / math.sqrt(2.0)
+        v.w_pair = np.where(np.arange(1, n) - 1 < data.k_start, 1.0 - v.c_pair, 0.0)
+
+    def cvxpy_constraints(self, program, a, sigma):
+        n = program.n
+        # √(1 − κ/2)/√2 (parameter names are C identifiers: code generation)
+        program.c_pair = cp.Parameter(nonneg=True, name="c_pair")
+        program.w_pair = cp.Parameter(n - 1, nonneg=True, name="flown_pair")
+        z = cp.hstack([(math.sqrt(3.0) / 2.0) * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])])
+        rhs = program.c_pair * (sigma[1:] + sigma[:-1]) + cp.multiply(program.w_pair, sigma[1:])
+        return [cp.SOC(rhs, z, axis=1)], None
+
+    def cvxpy_set(self, program, v):
+        program.c_pair.value, program.w_pair.value = v.c_pair, v.w_pair
+
+    def conic_cones(self, program):
+        n = program.n
+        # t = c(σ̃_k + σ̃_{k+1}) + w σ̃_{k+1}; z = [√3/2 (ã_{k+1} − ã_k); ½ (ã_{k+1} + ã_k)]
+        base = 7 * np.arange(n - 1)[:, None]
+        t_rows = np.repeat(base, 2, axis=1)
+        t_cols = np.c_[program.i_sigma[:-1], program.i_sigma[1:]]
+        z_rows = base + 1 + np.r_[0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5][None, :]
+        a0, a1 = program.i_a[:-1], program.i_a[1:]
+        z_cols = np.c_[a1, a0, a1, a0]
+        program._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1))
+        program.soc_dims += [7] * (n - 1)
+
+    def conic_fill(self, program, v):
+        n, c = program.n, v.c_pair
+        t = np.c_[np.full(n - 1, c), c + v.w_pair]
+        h3 = math.sqrt(3.0) / 2.0
+        z = np.tile(np.r_[np.full(3, h3), np.full(3, -h3), np.full(6, 0.5)], (n - 1, 1))
+        program._fill("pairs", -np.c_[t, z])
+
+
+class ExactCones(TurnLimit):
+    """Successive convexification of the include angle itself: each burning node within θ of
+    its neighbours' directions in the previous iterate, |(I − u uᵀ) ã_k| ≤ tan θ · uᵀã_k with
+    u = û_{k−1}, and likewise ã_{k−1} about û_k. At a fixed point û = direction of ã this *is*
+    the include-angle limit; the cone is convex for θ < 90° and a coasting node (ã = 0)
+    satisfies it. (u, f, g) is an orthonormal frame, so the cone reads |[fᵀã, gᵀã]| ≤ tan θ uᵀã.
+    A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the limit
+    feasible; its price grows every pass, so ν → 0 (an exact penalty)."""
+
+    name = "exact"
+    limits_turn = True
+    successive = True
+    start_from = "wu2010"  # the first pass (from no reference): the paper's relaxation, for axes
+
+    def numbers(self, v, n, data):
+        # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
+        axes = np.asarray(data.directions, dtype=float)
+        t = math.tan(data.theta_max)
+        frames = []
+        for u in (axes[:-1], axes[1:]):
+            f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
+            frames.append((u * t, f, g))
+        v.frames, v.penalty = tuple(frames), data.penalty
+
+    def cvxpy_constraints(self, program, a, sigma):
+        n = program.n
+        program.penalty = cp.Parameter(nonneg=True, name="buffer_price")
+        nu = program.nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
+        program.frames, cons = [], []
+        for nodes in (a[1:], a[:-1]):
+            U = cp.Parameter((n - 1, 3), name="axis_tan_theta")
+            F = cp.Parameter((n - 1, 3), name="normal_1")
+            H = cp.Parameter((n - 1, 3), name="normal_2")
+            along = cp.sum(cp.multiply(U, nodes), axis=1) + nu
+            across = cp.vstack(
+                [cp.sum(cp.multiply(F, nodes), axis=1), cp.sum(cp.multiply(H, nodes), axis=1)]
+            ).T
+            cons.append(cp.SOC(along, across, axis=1))
+            program.frames.append((U, F, H))
+        return cons, program.penalty * cp.sum(nu)
+
+    def cvxpy_set(self, program, v):
+        for (U, F, H), values in zip(program.frames, v.frames, strict=True):
+            U.value, F.value, H.value = values
+        program.penalty.value = v.penalty
+
+    def conic_variables(self, program, nvar):
+        n = program.n
+        program.i_nu = np.arange(nvar, nvar + n - 1)
+        return nvar + n - 1
+
+    def conic_linear(self, program):
+        program._add("nu_nonneg", np.arange(program.n - 1), program.i_nu, program.n - 1)
+
+    def conic_cones(self, program):
+        n = program.n
+        # along = U·node + ν; across = [F·node, H·node]: for node k+1, then for node k
+        base = 3 * np.arange(n - 1)[:, None]
+        for name, nodes in (("exact_next", program.i_a[1:]), ("exact_prev", program.i_a[:-1])):
+            rows = np.c_[np.repeat(base, 4, axis=1), np.repeat(base + 1, 3, axis=1),
+                         np.repeat(base + 2, 3, axis=1)]  # fmt: skip
+            cols = np.c_[nodes, program.i_nu, nodes, nodes]
+            program._add(name, rows, cols, 3 * (n - 1))
+            program.soc_dims += [3] * (n - 1)
+
+    def conic_constants(self, program):
+        program._fill("nu_nonneg", -np.ones(program.n - 1))
+
+    def conic_fill(self, program, v):
+        for name, (U, F, H) in zip(("exact_next", "exact_prev"), v.frames, strict=True):
+            program._fill(name, -np.c_[U, np.ones(program.n - 1), F, H])
+
+    def conic_objective(self, program, q, v):
+        q[program.i_nu] = v.penalty
+
+
+#: The formulations by name (``guidance.relaxation``), in the order of :data:`FORMULATIONS`.
+TURN_LIMITS: dict[str, TurnLimit] = {t.name: t for t in (Wu2010Pairs(), TurnLimit(), ExactCones())}
+
+
 class _ProgramShape:
     """What both formulations of the program share: its shape, checked."""
 
@@ -227,11 +398,14 @@ class _ProgramShape:
         respect_initial_attitude: bool,
         objective: str = "fuel",
     ):
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation must be one of {FORMULATIONS}, not {formulation!r}")
+        if formulation not in TURN_LIMITS:
+            raise ValueError(
+                f"formulation must be one of {tuple(TURN_LIMITS)}, not {formulation!r}"
+            )
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, not {objective!r}")
         self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
+        self.turn = TURN_LIMITS[formulation]  #: the formulation's constraints, both forms
         self.respect_initial_attitude = respect_initial_attitude
         self.weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
         self._build()
@@ -244,7 +418,7 @@ class SocpProgram(_ProgramShape):
     """The parametrized SOCP for one shape (nodes, hold, formulation, initial-attitude flag)."""
 
     def _build(self) -> None:
-        n, formulation, objective = self.n, self.formulation, self.objective
+        n, objective = self.n, self.objective
         respect_initial_attitude = self.respect_initial_attitude
         u = cp.Variable(3 * n, name="a_scaled")
         a = cp.reshape(u, (n, 3), order="C")
@@ -265,37 +439,10 @@ class SocpProgram(_ProgramShape):
             terminal = cp.abs(self.G @ u + self.h) <= self.box * miss
             objective = miss + MISS_FUEL_WEIGHT * (weights @ sigma) / n
         cons = [cp.SOC(sigma, a, axis=1), sigma <= self.sigma_max, terminal]
-        if formulation == "wu2010":
-            # √(1 − κ/2)/√2 (parameter names are C identifiers: code generation)
-            self.c_pair = cp.Parameter(nonneg=True, name="c_pair")
-            # a pair whose earlier node is already flown (held at 0) is not the program's to
-            # limit: there w_k = 1 − c turns the cone into |ã_k| ≤ σ̃_k
-            self.w_pair = cp.Parameter(n - 1, nonneg=True, name="flown_pair")
-            z = cp.hstack([(math.sqrt(3.0) / 2.0) * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])])
-            rhs = self.c_pair * (sigma[1:] + sigma[:-1]) + cp.multiply(self.w_pair, sigma[1:])
-            cons.append(cp.SOC(rhs, z, axis=1))
-        elif formulation == "exact":
-            # Each burning node within θ of its neighbours' directions in the previous iterate:
-            # |(I − u uᵀ) ã_k| ≤ tan θ · uᵀã_k with u = û_{k−1}, and likewise ã_{k−1} about û_k.
-            # At a fixed point û = direction of ã, this *is* the include-angle limit; the cone is
-            # convex for θ < 90° and a coasting node (ã = 0) satisfies it. (u, f, g) is an
-            # orthonormal frame, so the cone reads |[fᵀã, gᵀã]| ≤ tan θ uᵀã.
-            # A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the
-            # limit feasible; its price grows every pass, so ν → 0 (an exact penalty).
-            self.penalty = cp.Parameter(nonneg=True, name="buffer_price")
-            nu = self.nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
-            objective = objective + self.penalty * cp.sum(nu)
-            self.frames = []
-            for nodes in (a[1:], a[:-1]):
-                U = cp.Parameter((n - 1, 3), name="axis_tan_theta")
-                F = cp.Parameter((n - 1, 3), name="normal_1")
-                H = cp.Parameter((n - 1, 3), name="normal_2")
-                along = cp.sum(cp.multiply(U, nodes), axis=1) + nu
-                across = cp.vstack(
-                    [cp.sum(cp.multiply(F, nodes), axis=1), cp.sum(cp.multiply(H, nodes), axis=1)]
-                ).T
-                cons.append(cp.SOC(along, across, axis=1))
-                self.frames.append((U, F, H))
+        turn_cons, turn_cost = self.turn.cvxpy_constraints(self, a, sigma)
+        cons += turn_cons
+        if turn_cost is not None:
+            objective = objective + turn_cost
         if respect_initial_attitude:
             # cos((j+½)θ)|ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k, j = k − k_start, in the form
             # |cos((j+½)θ) ã_k| ≤ d₀ᵀ ã_k + w_k σ̃_k (well scaled up to 90°). Rows past the cap
@@ -318,12 +465,7 @@ class SocpProgram(_ProgramShape):
         self.sigma_max.value, self.G.value, self.h.value, self.box.value = (
             v.sigma_max, v.G, v.h, v.box
         )  # fmt: skip
-        if self.formulation == "wu2010":
-            self.c_pair.value, self.w_pair.value = v.c_pair, v.w_pair
-        elif self.formulation == "exact":
-            for (U, F, H), values in zip(self.frames, v.frames, strict=True):
-                U.value, F.value, H.value = values
-            self.penalty.value = v.penalty
+        self.turn.cvxpy_set(self, v)
         if self.respect_initial_attitude:
             self.D0.value, self.C0.value, self.W0.value = v.D0, v.C0[:, None], v.W0
 
@@ -389,19 +531,7 @@ def scaled_numbers(
         h=P * data.offset,
         box=P * data.box,
     )
-    if formulation == "wu2010":
-        kappa = math.cos(data.theta_max)
-        v.c_pair = math.sqrt(1.0 - kappa / 2.0) / math.sqrt(2.0)
-        v.w_pair = np.where(np.arange(1, n) - 1 < data.k_start, 1.0 - v.c_pair, 0.0)
-    elif formulation == "exact":
-        # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
-        axes = np.asarray(data.directions, dtype=float)
-        t = math.tan(data.theta_max)
-        frames = []
-        for u in (axes[:-1], axes[1:]):
-            f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
-            frames.append((u * t, f, g))
-        v.frames, v.penalty = tuple(frames), data.penalty
+    TURN_LIMITS[formulation].numbers(v, n, data)
     if respect_initial_attitude:
         growth = data.theta_max if data.theta_cone is None else data.theta_cone
         half = reach_angles(n, data.k_start, growth, data.cone_cap)
@@ -434,7 +564,7 @@ class ConicProgram(_ProgramShape):
     """
 
     def _build(self) -> None:
-        n, formulation, objective = self.n, self.formulation, self.objective
+        n, objective = self.n, self.objective
         k = np.arange(n)
         self.i_a = np.arange(3 * n).reshape(n, 3)  # column of ã_k,i
         self.i_sigma = 3 * n + k
@@ -442,9 +572,8 @@ class ConicProgram(_ProgramShape):
         self.i_miss = None
         if objective == "miss":
             self.i_miss, nvar = nvar, nvar + 1
-        self.i_nu = None
-        if formulation == "exact":
-            self.i_nu, nvar = np.arange(nvar, nvar + n - 1), nvar + n - 1
+        self.i_nu = None  # the turn limit's own variables (exact: the cone buffers ν)
+        nvar = self.turn.conic_variables(self, nvar)
         # the scaled terminal error e = G̃ ã + h as 6 variables of their own: the dense map
         # becomes 6 equations, and the box acts on e alone (two opposite inequalities on the
         # dense rows themselves, a slab 5e-4 wide at offsets of order 1, stalled Clarabel)
@@ -493,33 +622,15 @@ class ConicProgram(_ProgramShape):
             self._add(f"terminal_{sign}", rows, cols, 6)
         if self.i_miss is not None:
             self._add("miss_nonneg", [0], [self.i_miss], 1)
-        if self.i_nu is not None:
-            self._add("nu_nonneg", np.arange(n - 1), self.i_nu, n - 1)
+        self.turn.conic_linear(self)
 
     def _cones(self, n: int) -> None:
         # |ã_k| ≤ σ̃_k: rows [σ̃_k, ã_k] of cone k
         rows = np.arange(4 * n).reshape(n, 4)
         self._add("thrust", rows, np.c_[self.i_sigma, self.i_a], 4 * n)
         self.soc_dims += [4] * n
-        if self.formulation == "wu2010" and n > 1:
-            # t = c(σ̃_k + σ̃_{k+1}) + w σ̃_{k+1}; z = [√3/2 (ã_{k+1} − ã_k); ½ (ã_{k+1} + ã_k)]
-            base = 7 * np.arange(n - 1)[:, None]
-            t_rows = np.repeat(base, 2, axis=1)
-            t_cols = np.c_[self.i_sigma[:-1], self.i_sigma[1:]]
-            z_rows = base + 1 + np.r_[0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5][None, :]
-            a0, a1 = self.i_a[:-1], self.i_a[1:]
-            z_cols = np.c_[a1, a0, a1, a0]
-            self._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1))
-            self.soc_dims += [7] * (n - 1)
-        elif self.formulation == "exact" and n > 1:
-            # along = U·node + ν; across = [F·node, H·node]: for node k+1, then for node k
-            base = 3 * np.arange(n - 1)[:, None]
-            for name, nodes in (("exact_next", self.i_a[1:]), ("exact_prev", self.i_a[:-1])):
-                rows = np.c_[np.repeat(base, 4, axis=1), np.repeat(base + 1, 3, axis=1),
-                             np.repeat(base + 2, 3, axis=1)]  # fmt: skip
-                cols = np.c_[nodes, self.i_nu, nodes, nodes]
-                self._add(name, rows, cols, 3 * (n - 1))
-                self.soc_dims += [3] * (n - 1)
+        if n > 1:
+            self.turn.conic_cones(self)
         if self.respect_initial_attitude:
             # D0·ã_k + W0 σ̃_k ≥ |C0 ã_k|
             base = 4 * np.arange(n)[:, None]
@@ -546,8 +657,7 @@ class ConicProgram(_ProgramShape):
                 self._fill(f"terminal_{sign}", np.full(6, s))
         if self.i_miss is not None:
             self._fill("miss_nonneg", [-1.0])
-        if self.i_nu is not None:
-            self._fill("nu_nonneg", -np.ones(n - 1))
+        self.turn.conic_constants(self)
         self._fill("thrust", -np.ones(4 * n))
 
     def set_data(self, data: ProgramData, scaling: Scaling) -> None:
@@ -566,15 +676,8 @@ class ConicProgram(_ProgramShape):
                 self._fill(f"terminal_{sign}", np.r_[np.full(6, s), -v.box])
             else:
                 b[row : row + 6] = v.box
-        if self.formulation == "wu2010" and n > 1:
-            c = v.c_pair
-            t = np.c_[np.full(n - 1, c), c + v.w_pair]
-            h3 = math.sqrt(3.0) / 2.0
-            z = np.tile(np.r_[np.full(3, h3), np.full(3, -h3), np.full(6, 0.5)], (n - 1, 1))
-            self._fill("pairs", -np.c_[t, z])
-        elif self.formulation == "exact" and n > 1:
-            for name, (U, F, H) in zip(("exact_next", "exact_prev"), v.frames, strict=True):
-                self._fill(name, -np.c_[U, np.ones(n - 1), F, H])
+        if n > 1:
+            self.turn.conic_fill(self, v)
         if self.respect_initial_attitude:
             C = v.C0[:, None]
             self._fill("initial", -np.c_[v.D0, v.W0, C, C, C])
@@ -584,8 +687,7 @@ class ConicProgram(_ProgramShape):
         else:
             q[self.i_miss] = 1.0
             q[self.i_sigma] = MISS_FUEL_WEIGHT * self.weights / n
-        if self.i_nu is not None:
-            q[self.i_nu] = v.penalty
+        self.turn.conic_objective(self, q, v)
         self.b, self.q = b, q
         self.x = self._A = None
 
