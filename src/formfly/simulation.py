@@ -100,6 +100,11 @@ POINTING_RATE_FRACTION = 0.95
 REPLAN_BAND = 0.7
 #: Final approach: no re-plan at the last node (it would have one interval to act in).
 MPC_FINAL_NODES = 1
+#: The MPC's solvers, in order: QOCO answers the loop's re-plans, nearly all feasible, 1.3-1.4×
+#: faster than Clarabel (measured: a relative-GPS Monte Carlo of 100 draws in 2 min 3 s
+#: instead of 3 min 35 s, the same hit rate and misses); it certifies no infeasibility, so a
+#: program it does not solve goes to Clarabel, which says "infeasible" (or solves it).
+MPC_SOLVERS = ("QOCO", "CLARABEL")
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):
@@ -539,7 +544,7 @@ class MpcGuidance:
         full_thrust = scenario.with_overrides(slow)
 
         def planner(scn: Scenario, cone_rate: float | None, **opts: Any) -> Planner:
-            quiet = {"suggest_horizon": False, "diagnose": False}
+            quiet = {"suggest_horizon": False, "diagnose": False, "solvers": MPC_SOLVERS}
             return Planner(
                 scn,
                 options=PlanOptions(
@@ -552,7 +557,7 @@ class MpcGuidance:
                 formation=formation,
             )
 
-        aim = {"box_fraction": MPC_BOX_FRACTION, "solvers": ("CLARABEL",), **MPC_TRIM}
+        aim = {"box_fraction": MPC_BOX_FRACTION, **MPC_TRIM}
         self.ladder = [
             planner(margins, cones, **aim),
             planner(full_thrust, cones, **aim),
