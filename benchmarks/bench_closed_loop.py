@@ -80,6 +80,28 @@ def main() -> None:
         f"   delta-v {dv_e:.5f} against {dv_n:.5f} m/s ({100 * (dv_e / dv_n - 1):+.2f} %)   "
         f"landed: {event.summary['landed']} / {every.summary['landed']}"
     )
+    # the re-plans of the paper run, each timed whole (every rung it tried)
+    times, update = [], sim.MpcGuidance.update
+
+    def timed_update(self, node, x, axis):
+        t0 = time.perf_counter()
+        new = update(self, node, x, axis)
+        if new is not None:
+            times.append(time.perf_counter() - t0)
+        return new
+
+    sim.MpcGuidance.update = timed_update
+    try:
+        for overrides in ({}, {"navigation.sensor": "relative-gps", "dynamics.j2": True}):
+            times.clear()
+            sim.simulate(scn.with_overrides(overrides))
+            label = "paper run" if not overrides else "paper run, J2 and relative GPS"
+            print(
+                f"re-plans of the {label}: {len(times)}, median {np.median(times) * 1e3:.1f} ms, "
+                f"max {max(times) * 1e3:.1f} ms (QOCO first; the live nodes only)"
+            )
+    finally:
+        sim.MpcGuidance.update = update
     for label, overrides in (
         ("mpc, J2 model and plant", {"dynamics.j2": True}),
         ("mpc, J2 + drag + relative GPS", {"dynamics.j2": True, "dynamics.drag": True,

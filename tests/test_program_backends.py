@@ -215,3 +215,43 @@ def test_a_formulation_is_one_object(paper, monkeypatch):
     assert again.summary["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], 1e-6)
     with pytest.raises(ValueError, match="formulation must be one of"):
         plan(paper, formulation="nonsense")
+
+
+def test_a_replan_without_its_flown_nodes_is_the_same_program(paper):
+    """Shrinking horizon: a re-plan from node k solves the program of its live nodes alone
+    (the flown ones were held at zero thrust). Over re-plans from early, middle and late
+    nodes of four scenarios, the full program and the live one reach the same optimum
+    (1e-6 relative) and the same thrust (5e-5 a_max: within the solver's 1e-7 tolerance on
+    a fuel-optimal thrust that is nearly flat across near-equal solutions)."""
+    from formfly.guidance.planner import _padded, live_data
+    from formfly.studies import random_attitude
+
+    seen = []
+    compared = 0
+    for over in ({}, {"guidance.N": 150}, {"guidance.a_max_mps2": 0.005},
+                 {"deputy.q0": list(random_attitude(3))}):  # fmt: skip
+        scn = paper.with_overrides(over)
+        planner = Planner(scn, respect_initial_attitude=True)
+        first = planner.plan()
+        real = planner._solve
+
+        def recording(data, form, real=real, n=planner.n):
+            seen.append((n, form, data))
+            return real(data, form)
+
+        planner._solve = recording
+        for k in (1, 40, 120, scn.guidance.N - 2):
+            planner.replan(first.x_flown[k] + np.r_[0.3, -0.1, 0.1, 1e-3, 0, -1e-3], k_start=k)
+    for n, form, data in seen:
+        k = data.k_start
+        full = solve((n, "zoh", form, True, "fuel"), data, solvers=("CLARABEL",), cached=False)
+        live = solve((n - k, "zoh", form, True, "fuel"), live_data(data), solvers=("CLARABEL",))
+        live = _padded(live, k)
+        assert live.status == full.status
+        if full.status != "optimal":
+            continue
+        compared += 1
+        assert live.objective == pytest.approx(full.objective, rel=1e-6)
+        assert np.max(np.abs(live.a - full.a)) <= 5e-5 * data.a_max
+        assert np.all(live.a[:k] == 0.0)
+    assert compared >= 10

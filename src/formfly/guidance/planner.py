@@ -189,6 +189,32 @@ def measure(
     }
 
 
+def live_data(data: ProgramData) -> ProgramData:
+    """The numbers of a re-plan from node k = ``data.k_start`` for the program of its live
+    nodes k … n − 1 alone (zoh: node j's thrust acts on interval j only), as from node 0."""
+    k = data.k_start
+    cut = lambda v: None if v is None else np.asarray(v)[k:]  # noqa: E731
+    goal = data.d_goal
+    return replace(
+        data,
+        G=np.asarray(data.G)[:, 3 * k :],
+        k_start=0,
+        directions=cut(data.directions),
+        d_goal=goal if goal is None or np.ndim(goal) == 1 else cut(goal),
+        burns=cut(data.burns),
+        sigma_cap=cut(data.sigma_cap),
+    )
+
+
+def _padded(solution: ProgramSolution, k: int) -> ProgramSolution:
+    """A live-node solution with the k flown nodes in front again, at zero thrust."""
+    if solution.a is None:
+        return solution
+    a = np.vstack([np.zeros((k, 3)), solution.a])
+    sigma = np.r_[np.zeros(k), solution.sigma]
+    return replace(solution, a=a, sigma=sigma)
+
+
 def node_directions(a: Array, threshold: float) -> Array:
     """Unit thrust direction of every node; a coasting node takes its nearest burn's.
 
@@ -413,8 +439,14 @@ class Planner:
         return int(np.sum(on & (angle > reach + REACH_TOLERANCE_RAD)))
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
-        shape = (self.n, self.hold, form, self.respect, self.options.objective)
         o = self.options
+        k = data.k_start
+        if k > 0 and self.hold == "zoh" and o.backend == "direct":
+            # shrinking horizon: the nodes already flown are no variables of the program (a
+            # direct program of n − k nodes is built in a fraction of a millisecond)
+            shape = (self.n - k, self.hold, form, self.respect, o.objective)
+            return _padded(solve(shape, live_data(data), o.scaling, o.solvers, backend="direct"), k)
+        shape = (self.n, self.hold, form, self.respect, o.objective)
         return solve(shape, data, o.scaling, o.solvers, backend=o.backend)
 
     def _violations(self, a: Array) -> int:
