@@ -218,12 +218,26 @@ class J2Orbit(_ElementsGeometry):
 Orbit = KeplerOrbit | J2Orbit
 
 
-class FrameTable(NamedTuple):
-    """The RM frame's motion tabulated at fixed times, as plain lists for fixed-step integrators.
+def frame_array(R, omega_o, omega_o_dot, mu, omega_x, omega_x_dot, c2, pole) -> Array:
+    """The frame's motion as rows [R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole (3)], (..., 10): the
+    layout of the fixed-step integrators (:mod:`formfly.core.compiled`); scalars broadcast.
+    c2 = (3/2) J2 μ R_E² (zero: two-body)."""
+    R = np.asarray(R, dtype=float)
+    columns = [np.broadcast_to(np.asarray(v, dtype=float), R.shape)
+               for v in (R, omega_o, omega_o_dot, mu, omega_x, omega_x_dot, c2)]  # fmt: skip
+    pole = np.broadcast_to(np.asarray(pole, dtype=float), (*R.shape, 3))
+    return np.concatenate([np.stack(columns, axis=-1), pole], axis=-1)
 
-    ``rows[i]`` holds, at ``t[i]``, the arguments ``(R, ω_o, ω̇_o, mu, ω_x, ω̇_x, c2, pole)`` of
-    :func:`formfly.core.dynamics._relative_rhs_one` after the state and the acceleration.
-    """
+
+def frame_tuples(array: ArrayLike) -> list[tuple]:
+    """:func:`frame_array` rows as plain-float tuples ``(R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2,
+    pole)``, the arguments of :func:`formfly.core.dynamics._relative_rhs_one` after the state
+    and the acceleration (the plain-float reference integrators)."""
+    return [(*r[:7], tuple(r[7:])) for r in np.asarray(array, dtype=float).tolist()]
+
+
+class FrameTable(NamedTuple):
+    """The RM frame's motion tabulated at fixed times, for fixed-step integrators."""
 
     t: Array
     R: Array
@@ -232,10 +246,13 @@ class FrameTable(NamedTuple):
     omega_x: Array
     omega_x_dot: Array
     pole: Array  #: (n, 3)
-    rows: list
-    #: The rows as one (n, 10) array, [R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole], for compiled
-    #: integrators (:mod:`formfly.core.compiled`); c2 = (3/2) J2 μ R_E² (zero: two-body).
-    array: Array | None = None
+    #: (n, 10) rows of :func:`frame_array`, for the compiled integrators
+    array: Array
+
+    @property
+    def rows(self) -> list[tuple]:
+        """The rows as plain-float tuples (:func:`frame_tuples`)."""
+        return frame_tuples(self.array)
 
 
 @dataclass(frozen=True)
@@ -251,9 +268,9 @@ class Formation:
 
     chief: Orbit
     target: Orbit
-    #: The chief's state at the scalar times asked for lately (a perturbed chief only): the
-    #: navigation filter's RK4 asks for its frame four times a step at three times, and the
-    #: plant and the pointing ask again. A pure function of t, so cached, not recomputed.
+    #: The frame's :func:`frame_array` row at the scalar times asked for lately (a perturbed
+    #: chief only): the navigation filter's RK4 asks for its frame four times a step at three
+    #: times, and the plant and the pointing ask again. A pure function of t, so cached.
     _at: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
@@ -285,6 +302,16 @@ class Formation:
 
     def _field(self) -> tuple[float, float, float]:
         return self.mu, self.j2, self.radius
+
+    @property
+    def c2(self) -> float:
+        """(3/2) J2 μ R_E², the J2 coefficient of the integrators' rows (0: two-body)."""
+        return 1.5 * self.j2 * self.mu * self.radius**2
+
+    def _rows(self, cs: ChiefState) -> Array:
+        """:func:`frame_array` rows of chief states."""
+        return frame_array(cs.R, cs.omega_o, cs.omega_o_dot, self.mu, cs.omega_x,
+                           cs.omega_x_dot, self.c2, cs.pole_rm)  # fmt: skip
 
     def chief_state(self, t: ArrayLike) -> ChiefState:
         """The chief's ECI state, RM frame and the frame's motion at times t."""
@@ -341,46 +368,35 @@ class Formation:
             if not self.j2:
                 R, w, wd = self.chief.radial(float(t))
                 return R, w, wd, {}
-            return self._chief_at(float(t))[0]
+            row = self._chief_at(float(t))
+            kwargs = {"omega_x": row[4], "omega_x_dot": row[5], "j2": self.j2,
+                      "radius": self.radius, "pole": row[7:]}  # fmt: skip
+            return row[0], row[1], row[2], kwargs
         cs = self.chief_state(t)
         return cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)
 
-    def _chief_at(self, t: float) -> tuple[tuple, tuple[Array, Array], Array]:
-        """(frame_at's answer, frame_rate's answer, frame_row's answer) at one time t, cached
-        (perturbed chief).
+    def _chief_at(self, t: float) -> Array:
+        """The :func:`frame_array` row at one time t, cached (perturbed chief).
 
         Keyed by the microsecond: a time reached by summing steps (t + h/2 + h/2) finds the
         entry tabulated at the same instant (:meth:`tabulate`); the frame turns by 1e-9 rad
         in a microsecond.
         """
         key = round(t * 1e6)
-        hit = self._at.get(key)
-        if hit is None:
+        row = self._at.get(key)
+        if row is None:
             if len(self._at) > 65536:  # a long loop: start the cache afresh
                 self._at.clear()
-            self._store(key, self.chief_state(t))
-            hit = self._at[key]
-        return hit
-
-    def _store(self, key: int, cs: ChiefState) -> None:
-        rate = (
-            np.array([float(cs.omega_x), 0.0, float(cs.omega_o)]),
-            np.array([float(cs.omega_x_dot), 0.0, float(cs.omega_o_dot)]),
-        )
-        c2 = 1.5 * self.j2 * self.mu * self.radius**2
-        row = np.array(
-            [cs.R, cs.omega_o, cs.omega_o_dot, self.mu, cs.omega_x, cs.omega_x_dot, c2,
-             *np.asarray(cs.pole_rm, dtype=float)], dtype=float,
-        )  # fmt: skip
-        self._at[key] = ((cs.R, cs.omega_o, cs.omega_o_dot, self.frame_kwargs(cs)), rate, row)
+            row = self._at[key] = self._rows(self.chief_state(t))
+        return row
 
     def frame_row(self, t: float) -> Array:
         """The frame's motion at one time t as a :attr:`FrameTable.array` row (10,), for
         compiled integrators (:mod:`formfly.core.compiled`)."""
         if not self.j2:
             R, w, wd = self.chief.radial(float(t))
-            return np.array([R, w, wd, self.mu, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
-        return self._chief_at(float(t))[2]
+            return frame_array(R, w, wd, self.mu, 0.0, 0.0, 0.0, (0.0, 0.0, 1.0))
+        return self._chief_at(float(t))
 
     def tabulate(self, t: ArrayLike) -> None:
         """Compute the chief at times t in one vectorized call, for :meth:`frame_at` and
@@ -389,9 +405,8 @@ class Formation:
         if not self.j2:
             return
         t = np.asarray(t, dtype=float).ravel()
-        cs = self.chief_state(t)
-        for i, ti in enumerate(t):
-            self._store(round(float(ti) * 1e6), ChiefState(*(np.asarray(f)[i] for f in cs)))
+        rows = self._rows(self.chief_state(t))
+        self._at.update((round(float(ti) * 1e6), row) for ti, row in zip(t, rows, strict=True))
 
     def jacobian(self, t: ArrayLike, x: ArrayLike) -> Array:
         """∂ẋ/∂x of :meth:`rhs`, (..., 6, 6)."""
@@ -402,8 +417,8 @@ class Formation:
         """The RM frame's inertial rate [ω_x, 0, ω_o] and its derivative, RM components."""
         if not self.j2:
             return self.chief.frame_rate(t)
-        w, wd = self._chief_at(float(t))[1]
-        return w.copy(), wd.copy()
+        row = self._chief_at(float(t))
+        return np.array([row[4], 0.0, row[1]]), np.array([row[5], 0.0, row[2]])
 
     def frame_table(self, t: ArrayLike) -> FrameTable:
         """:class:`FrameTable` at times t: the frame's motion for fixed-step integrators."""
@@ -412,32 +427,13 @@ class Formation:
             el = self.chief.elements
             R, _, w, wd = core.radial_state(self.mu, el.a_m, el.e, el.mean_anomaly_rad, t)
             zero = np.zeros_like(R)
-            rows = [
-                (r_, w_, wd_, self.mu)
-                for r_, w_, wd_ in zip(R.tolist(), w.tolist(), wd.tolist(), strict=True)
-            ]
-            pole = np.zeros((len(t), 3))
-            pole[:, 2] = 1.0
-            mu = np.full_like(R, self.mu)
-            array = np.column_stack([R, w, wd, mu, zero, zero, zero, pole])
-            return FrameTable(t, R, w, wd, zero, zero, pole, rows, array)
+            pole = np.broadcast_to([0.0, 0.0, 1.0], (*R.shape, 3))
+            array = frame_array(R, w, wd, self.mu, zero, zero, 0.0, pole)
+            return FrameTable(t, R, w, wd, zero, zero, pole, array)
         cs = self.chief_state(t)
-        c2 = 1.5 * self.j2 * self.mu * self.radius**2
-        rows = [
-            (R_, w_, wd_, self.mu, wx_, wdx_, c2, tuple(k_))
-            for R_, w_, wd_, wx_, wdx_, k_ in zip(
-                cs.R.tolist(), cs.omega_o.tolist(), cs.omega_o_dot.tolist(),
-                cs.omega_x.tolist(), cs.omega_x_dot.tolist(), cs.pole_rm.tolist(), strict=True,
-            )
-        ]  # fmt: skip
-        n = np.ones_like(cs.R)
-        array = np.column_stack(
-            [cs.R, cs.omega_o, cs.omega_o_dot, self.mu * n, cs.omega_x, cs.omega_x_dot, c2 * n,
-             cs.pole_rm]
-        )  # fmt: skip
         return FrameTable(
-            t, cs.R, cs.omega_o, cs.omega_o_dot, cs.omega_x, cs.omega_x_dot, cs.pole_rm, rows,
-            array,
+            t, cs.R, cs.omega_o, cs.omega_o_dot, cs.omega_x, cs.omega_x_dot, cs.pole_rm,
+            self._rows(cs),
         )  # fmt: skip
 
     def _chief_acceleration(self, rc: Array) -> Array | None:

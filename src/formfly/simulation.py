@@ -79,7 +79,7 @@ from formfly.core.atmosphere import drag_acceleration
 from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
 from formfly.core.compiled import rk4_coupled_compiled
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
-from formfly.geometry import Formation
+from formfly.geometry import Formation, frame_tuples
 from formfly.guidance.discretize import push
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
@@ -198,7 +198,7 @@ def rk4_coupled(x: list, u: float, torque: list, rows: Array, h: float, n: int, 
     quaternion is renormalized at the end (RK4 drifts by ~1e-12 per step). The plain-float
     reference of the plant's default, :func:`formfly.core.compiled.rk4_coupled_compiled`.
     """
-    rows = [(*r[:7], tuple(r[7:])) for r in np.asarray(rows).tolist()]
+    rows = frame_tuples(rows)
     J, J_inv = np.asarray(J).tolist(), np.asarray(J_inv).tolist()
     w_peak = 0.0
     f = _coupled_rhs_one
