@@ -6,9 +6,12 @@ them:
 * :func:`push_rk4` — :func:`formfly.guidance.discretize.push`: the planned thrust flown
   through the nonlinear relative dynamics (Wu et al. 2010, Eq. 1–4, or with J2), RK4;
 * :func:`rk4_coupled_compiled` — :func:`formfly.simulation.rk4_coupled`: the 13-state coupled
-  model (Eq. 1–10) of the plant over one attitude step, RK4.
+  model (Eq. 1–10) of the plant over one attitude step, RK4;
+* :func:`rk4_state_stm` — the navigation filter's generic RK4 of the relative state and its
+  transition matrix through the model's ``rhs`` and ``jacobian``
+  (:class:`formfly.navigation.RelativeNavigationFilter`).
 
-The frame's motion enters as the rows of :attr:`formfly.geometry.FrameTable.array`,
+The frame's motion enters as rows of :func:`formfly.geometry.frame_array`,
 [R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole (3)] at every half step (c2 = (3/2) J2 μ R_E², zero for
 two-body). Compiled once per machine (``cache=True``: later processes load the machine code).
 """
