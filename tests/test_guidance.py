@@ -313,8 +313,9 @@ def test_push_agrees_with_reference_integrator(paper):
 
 @pytest.mark.parametrize("backend", ["direct", "cvxpy"])
 def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch, backend):
-    """A solver error on Clarabel is retried with ECOS on the same scaled problem, whether the
-    program reaches the solvers directly or through CVXPY."""
+    """A solver error on the first solvers is retried with ECOS on the same scaled problem,
+    whether the program reaches the solvers directly (formfly's banded solver, then Clarabel,
+    then ECOS) or through CVXPY (Clarabel, then ECOS: CVXPY does not call formfly's)."""
     import cvxpy
 
     from formfly.guidance.program import ConicProgram
@@ -334,12 +335,17 @@ def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch, backe
             ConicProgram,
             "run",
             lambda self, solver: (
-                ("solver_error", None) if solver == "CLARABEL" else real_run(self, solver)
+                ("solver_error", None)
+                if solver in ("BANDED", "CLARABEL")
+                else real_run(self, solver)
             ),
         )
     p = plan(paper, options=PlanOptions(backend=backend))
     assert p.status == "optimal" and p.summary["solver"] == "ECOS"
-    assert p.summary["solver_attempts"] == [["CLARABEL", "solver_error"], ["ECOS", "optimal"]]
+    failed = [["BANDED", "solver_error"]] if backend == "direct" else []
+    assert p.summary["solver_attempts"] == [
+        *failed, ["CLARABEL", "solver_error"], ["ECOS", "optimal"]
+    ]  # fmt: skip
     assert all(p.summary["in_box"])
 
 
@@ -412,7 +418,8 @@ def test_a_solver_answer_that_breaks_its_constraints_is_a_numerical_failure(
     p = plan(paper)
     assert p.status == program.CONSTRAINTS_VIOLATED and p.a is None
     assert p.summary["solver_attempts"] == [
-        ["CLARABEL", "constraints_violated"], ["ECOS", "constraints_violated"]
+        ["BANDED", "constraints_violated"], ["CLARABEL", "constraints_violated"],
+        ["ECOS", "constraints_violated"],
     ]  # fmt: skip
     status = main(["plan", "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err

@@ -151,7 +151,8 @@ def test_a_long_horizon_with_initial_attitude_cones_plans(paper):
     scn = paper.with_overrides({"guidance.N": 6400, "guidance.respect_initial_attitude": True})
     p = plan(scn, options=PlanOptions(suggest_horizon=False, diagnose=False))
     assert p.status == "optimal", p.summary["solver_attempts"]
-    assert p.summary["solver_attempts"] == [["CLARABEL", "optimal"]]
+    # (the first solver of the list answers: no fallback)
+    assert p.summary["solver_attempts"] == [[PlanOptions().solvers[0], "optimal"]]
     assert all(p.summary["in_box"]) and p.summary["consistent"]
 
 

@@ -100,11 +100,11 @@ POINTING_RATE_FRACTION = 0.95
 REPLAN_BAND = 0.7
 #: Final approach: no re-plan at the last node (it would have one interval to act in).
 MPC_FINAL_NODES = 1
-#: The MPC's solvers, in order: QOCO answers the loop's re-plans, nearly all feasible, 1.3-1.4×
-#: faster than Clarabel (measured: a relative-GPS Monte Carlo of 100 draws in 2 min 3 s
-#: instead of 3 min 35 s, the same hit rate and misses); it certifies no infeasibility, so a
-#: program it does not solve goes to Clarabel, which says "infeasible" (or solves it).
-MPC_SOLVERS = ("QOCO", "CLARABEL")
+#: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans
+#: (a relative-GPS Monte Carlo of 100 draws in 1 min 19 s, against 1 min 44 s with QOCO
+#: first and 3 min 35 s with Clarabel, the same hit rate and misses); a program it does not
+#: solve goes to Clarabel, which solves it or says "infeasible".
+MPC_SOLVERS = ("BANDED", "CLARABEL")
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):

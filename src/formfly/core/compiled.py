@@ -14,6 +14,8 @@ them:
 The frame's motion enters as rows of :func:`formfly.geometry.frame_array`,
 [R, ω_o, ω̇_o, μ, ω_x, ω̇_x, c2, pole (3)] at every half step (c2 = (3/2) J2 μ R_E², zero for
 two-body). Compiled once per machine (``cache=True``: later processes load the machine code).
+The compiled functions write their arrays into the caller's and return scalars only: boxing
+a returned array calls back into Python, and a Ctrl-C arriving then is lost inside numba.
 """
 
 from __future__ import annotations
@@ -61,11 +63,13 @@ def relative_rhs_row(x: Array, ax: float, ay: float, az: float, f: Array, out: A
 
 
 @njit(cache=True)
-def push_rk4(F: Array, x0: Array, a: Array, foh: bool, k_start: int, N: int, m: int, h: float):
+def push_rk4(
+    F: Array, x0: Array, a: Array, foh: bool, k_start: int, N: int, m: int, h: float, out: Array
+) -> None:
     """Node thrusts a (n_controls, 3) flown from x0 at node k_start, ``m`` RK4 steps of h per
-    interval, thrust held (zoh) or interpolated (foh); (N + 1, 6) node states, NaN before
-    k_start. F: frame rows at every half step (2 N m + 1, 10)."""
-    out = np.full((N + 1, 6), np.nan)
+    interval, thrust held (zoh) or interpolated (foh); the node states into ``out``
+    (N + 1, 6), rows before k_start left as they are. F: frame rows at every half step
+    (2 N m + 1, 10)."""
     x = x0.copy()
     out[k_start] = x
     k1, k2, k3, k4, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
@@ -90,7 +94,6 @@ def push_rk4(F: Array, x0: Array, a: Array, foh: bool, k_start: int, N: int, m: 
             for c in range(6):
                 x[c] = x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
         out[k + 1] = x
-    return out
 
 
 @njit(cache=True)
@@ -132,9 +135,10 @@ def _coupled_rhs_row(X, u, T, f, mass, J, J_inv, axis_b, a_extra, out):
 
 
 @njit(cache=True)
-def _rk4_coupled(X, u, T, F, h, n, mass, J, J_inv, axis_b, a_extra):
+def _rk4_coupled(X, u, T, F, h, n, mass, J, J_inv, axis_b, a_extra, x):
+    """The state after n steps into x (13,); returns the peak body rate."""
     k1, k2, k3, k4, y = np.empty(13), np.empty(13), np.empty(13), np.empty(13), np.empty(13)
-    x = X.copy()
+    x[:] = X
     w_peak = 0.0
     for i in range(n):
         _coupled_rhs_row(x, u, T, F[2 * i], mass, J, J_inv, axis_b, a_extra, k1)
@@ -153,7 +157,7 @@ def _rk4_coupled(X, u, T, F, h, n, mass, J, J_inv, axis_b, a_extra):
     norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
     for c in range(6, 10):
         x[c] /= norm
-    return x, w_peak
+    return w_peak
 
 
 _NOMINAL_AXIS = np.array([-1.0, 0.0, 0.0])
@@ -176,12 +180,13 @@ def rk4_coupled_compiled(
     """:func:`formfly.simulation.rk4_coupled`, compiled: n RK4 steps of h, thrust u (N) and
     torque (BF, N m) held; ``rows`` the (2n + 1, 10) frame rows of the step's half steps.
     Returns the state (13,) and the largest inertial body rate at the step points (rad/s)."""
-    X, w_peak = _rk4_coupled(
+    X = np.empty(13)
+    w_peak = _rk4_coupled(
         np.asarray(x, dtype=float), float(u), np.asarray(torque, dtype=float),
         np.asarray(rows, dtype=float), float(h), int(n), float(mass),
         np.asarray(J, dtype=float), np.asarray(J_inv, dtype=float),
         _NOMINAL_AXIS if axis_b is None else np.asarray(axis_b, dtype=float),
-        _NO_EXTRA if a_extra is None else np.asarray(a_extra, dtype=float),
+        _NO_EXTRA if a_extra is None else np.asarray(a_extra, dtype=float), X,
     )  # fmt: skip
     return X.tolist(), w_peak
 
@@ -243,14 +248,20 @@ def _state_stm_derivatives(x, phi, a, f, tau, dx, dphi, A):
     dphi[:, :] = A @ phi
 
 
-@njit(cache=True)
 def rk4_state_stm(
     x: Array, phi: Array, a: Array, f0: Array, f1: Array, f2: Array, h: float, tau: float = 0.0
-):
+) -> tuple[Array, Array]:
     """One RK4 step of h of the relative state x and its transition matrix φ, ẋ = f(x, a),
     φ̇ = A(x) φ, the thrust a (3,) held; frame rows at t, t + h/2, t + h. x is (6,), or (9,)
     with a thrust bias of time constant tau > 0 (s). The navigation filter's prediction
-    (:class:`formfly.navigation.RelativeNavigationFilter`)."""
+    (:class:`formfly.navigation.RelativeNavigationFilter`). Returns (x, φ) after the step."""
+    x_new, phi_new = np.empty_like(x), np.empty_like(phi)
+    _rk4_state_stm(x, phi, a, f0, f1, f2, h, tau, x_new, phi_new)
+    return x_new, phi_new
+
+
+@njit(cache=True)
+def _rk4_state_stm(x, phi, a, f0, f1, f2, h, tau, x_new, phi_new):
     n = x.shape[0]
     A = np.empty((n, n))
     k1x, k2x, k3x, k4x = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -259,6 +270,5 @@ def rk4_state_stm(
     _state_stm_derivatives(x + 0.5 * h * k1x, phi + 0.5 * h * k1p, a, f1, tau, k2x, k2p, A)
     _state_stm_derivatives(x + 0.5 * h * k2x, phi + 0.5 * h * k2p, a, f1, tau, k3x, k3p, A)
     _state_stm_derivatives(x + h * k3x, phi + h * k3p, a, f2, tau, k4x, k4p, A)
-    x_new = x + (h / 6.0) * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-    phi_new = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-    return x_new, phi_new
+    x_new[:] = x + (h / 6.0) * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+    phi_new[:, :] = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)

@@ -130,10 +130,12 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
     """
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, not {hold!r}")
-    return push_rk4(
+    out = np.full((grid.N + 1, 6), np.nan)
+    push_rk4(
         grid.frame.array, np.asarray(x0, dtype=float), np.asarray(a_nodes, dtype=float),
-        hold == "foh", int(k_start), grid.N, grid.substeps, grid.Ts / grid.substeps,
+        hold == "foh", int(k_start), grid.N, grid.substeps, grid.Ts / grid.substeps, out,
     )  # fmt: skip
+    return out
 
 
 def push_reference(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> Array:

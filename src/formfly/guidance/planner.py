@@ -441,13 +441,15 @@ class Planner:
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
         o = self.options
         k = data.k_start
+        avoid = TURN_LIMITS[form].avoid_solvers
+        solvers = tuple(name for name in o.solvers if name not in avoid) or o.solvers
         if k > 0 and self.hold == "zoh" and o.backend == "direct":
             # shrinking horizon: the nodes already flown are no variables of the program (a
             # direct program of n − k nodes is built in a fraction of a millisecond)
             shape = (self.n - k, self.hold, form, self.respect, o.objective)
-            return _padded(solve(shape, live_data(data), o.scaling, o.solvers, backend="direct"), k)
+            return _padded(solve(shape, live_data(data), o.scaling, solvers, backend="direct"), k)
         shape = (self.n, self.hold, form, self.respect, o.objective)
-        return solve(shape, data, o.scaling, o.solvers, backend=o.backend)
+        return solve(shape, data, o.scaling, solvers, backend=o.backend)
 
     def _violations(self, a: Array) -> int:
         theta = include_angles(a, self.threshold)

@@ -74,8 +74,12 @@ VIOLATION_TOL = 1e-5
 OBJECTIVE_TOL_MPS = 1e-6
 #: The status of an answer the solver called optimal that fails :func:`constraints_hold`.
 CONSTRAINTS_VIOLATED = "constraints_violated"
-#: Solvers tried in order; the first is the default, the next ones the fallback.
-SOLVERS = ("CLARABEL", "ECOS")
+#: Solvers tried in order; the first is the default, the next ones the fallback. ``BANDED``,
+#: formfly's own interior point on the program's node band (:mod:`formfly.guidance.banded`),
+#: answers 2–3× faster than Clarabel; where it does not solve (a program with no interior,
+#: or one it cannot certify infeasible), Clarabel answers, then ECOS. Through CVXPY
+#: (``backend = "cvxpy"``) the names CVXPY does not know are skipped.
+SOLVERS = ("BANDED", "CLARABEL", "ECOS")
 #: Solver settings. In program units (100 m, 0.1 m/s, a_max) a feasibility tolerance of 1e-7 is
 #: 10 µm and 10 µm/s at the terminal box — 5000 and 40 times inside it. Clarabel's default 1e-8
 #: stalls at ~5e-8 on the terminal rows (a box 5e-5 of the drift it must cancel) and reports
@@ -230,6 +234,8 @@ class TurnLimit:
     #: it to a fixed point (``exact``), from a first pass of ``start_from``
     successive = False
     start_from: str | None = None
+    #: solvers its iteration does not use (they are skipped in ``PlanOptions.solvers``)
+    avoid_solvers: tuple[str, ...] = ()
 
     def numbers(self, v: ScaledNumbers, n: int, data: ProgramData) -> None:
         """Set this formulation's scaled numbers of one solve on v."""
@@ -320,6 +326,11 @@ class ExactCones(TurnLimit):
     limits_turn = True
     successive = True
     start_from = "wu2010"  # the first pass (from no reference): the paper's relaxation, for axes
+    # On a flat fuel optimum each pass may land anywhere on the optimal face, and the next
+    # pass's cones follow it. Clarabel's answers settle (ω_max = 0.1°/s, N = 150: no
+    # violation after 9 passes); formfly's banded solver's and QOCO's keep one pair 0.1 %
+    # over the limit through all 30 passes. The iteration stays with Clarabel (then ECOS).
+    avoid_solvers = ("BANDED", "QOCO")
 
     def numbers(self, v, n, data):
         # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
@@ -814,9 +825,25 @@ def _qoco(A, b, q, zero, nonneg, soc_dims):
     return status, result.x, float(result.solve_time_sec)
 
 
+#: Solvers only the direct program calls (not CVXPY's).
+_DIRECT_ONLY = frozenset({"BANDED"})
+
+
+def _banded(A, b, q, zero, nonneg, soc_dims):
+    from formfly.guidance.banded import solve_banded  # (numba compiles it on first use)
+
+    return solve_banded(A, b, q, zero, nonneg, soc_dims)
+
+
 #: The solvers :class:`ConicProgram` calls, by name: the one seam a solver plugs in at
-#: (:func:`register_solver`). QOCO is there when its package is installed.
-CONIC_SOLVERS: dict[str, ConicSolver] = {"CLARABEL": _clarabel, "ECOS": _ecos, "QOCO": _qoco}
+#: (:func:`register_solver`). ``BANDED`` is formfly's own interior point on the program's
+#: node band (:mod:`formfly.guidance.banded`).
+CONIC_SOLVERS: dict[str, ConicSolver] = {
+    "CLARABEL": _clarabel,
+    "ECOS": _ecos,
+    "QOCO": _qoco,
+    "BANDED": _banded,
+}
 
 
 def register_solver(name: str, solve_fn: ConicSolver) -> None:
@@ -1008,6 +1035,8 @@ def solve(
     attempts: list[tuple[str, str]] = []
     total = 0.0
     status, solver, program = "solver_error", solvers[0], None
+    if backend == "cvxpy":  # (formfly's own solver is called on the conic form only)
+        solvers = tuple(name for name in solvers if name not in _DIRECT_ONLY) or SOLVERS[1:]
     for solver in solvers:
         key = "" if backend == "direct" else solver
         if program is None or key:  # (the direct program serves every solver: set once)

@@ -1,0 +1,649 @@
+"""A primal-dual interior-point solver for the plan's cone program that exploits its band.
+
+The fuel program of :mod:`formfly.guidance.program` couples each node only with its
+neighbours (the thrust cone |ã_k| ≤ σ̃_k, the wu2010 pair cone of nodes k−1 and k, the exact
+cones, the initial-attitude cone), plus six dense equations: the condensed terminal map. After
+eliminating the slacks, the Newton system of an interior-point method is
+
+    [H  Cᵀ] [Δx]   [r₁]        H = Gᵀ W⁻² G   (W: the Nesterov–Todd scaling of every cone)
+    [C  0 ] [Δy] = [r₂],       C: the 6 equations,
+
+and H, in a node-major order of the variables, is *banded*: half-bandwidth 7 for wu2010 (two
+nodes of 4 variables). A banded Cholesky factor costs O(n b²) and the six dense rows enter
+through a 6 × 6 Schur complement, so one iteration is O(n) — about a hundred thousand flops at
+N = 200, where a general sparse solver (Clarabel, QOCO) factors the whole KKT matrix with
+its cone blocks. The order is found once per sparsity pattern (reverse Cuthill–McKee), so the
+solver serves any program whose H is banded, and declines (``solver_error``: the next solver
+of the list answers) any other.
+
+Method: the infeasible-start Mehrotra predictor–corrector of CVXOPT's ``coneqp``
+(Vandenberghe 2010, "The CVXOPT linear and quadratic cone program solvers", §7–8) for the
+linear objective, with NT scaling recomputed from (s, z) at every iteration, and its
+initial point (two least-squares solves with W = I, shifted into the cone). It certifies no
+infeasibility: a program it cannot solve in :data:`MAX_ITERATIONS` ends as ``user_limit``,
+and the caller's next solver (Clarabel) says whether it is infeasible. Every answer is also
+checked by :func:`formfly.guidance.program.constraints_hold`, as every solver's is.
+
+Limitations: standard form with zero, nonnegative and second-order cones only; no exponential
+or semidefinite cones; the dense rows must be equations (at most :data:`MAX_DENSE_ROWS`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+from numpy.typing import NDArray
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+Array = NDArray[np.float64]
+
+#: Half-bandwidth above which a program is not this solver's (the next solver answers).
+MAX_BANDWIDTH = 48
+#: Most equations the Schur complement takes.
+MAX_DENSE_ROWS = 24
+MAX_ITERATIONS = 60
+#: Stopping tolerances, in the program's units (the same as Clarabel's settings there).
+TOL_FEAS = 1e-7
+TOL_GAP_ABS = 1e-7
+TOL_GAP_REL = 1e-7
+#: Steps below this fraction, this many times in a row, end the solve (``user_limit``): a
+#: program on the edge of feasibility (every node at full thrust) has no interior, and an
+#: infeasible-start method without the homogeneous embedding creeps there; Clarabel's
+#: embedding does not, and is the next solver.
+STALL_STEP = 0.1
+STALL_ITERATIONS = 8
+#: Fraction of the step to the cone's boundary taken.
+STEP_FRACTION = 0.99
+#: Primal regularization ρ (program units, of order one): the Newton system solved is that
+#: of a proximal step, (H + ρI) Δx + Cᵀ Δy = …, its first block ρΔx + CᵀΔy + GᵀΔz = b_x.
+#: H is nearly singular along every burning node's magnitude (the fuel optimum is flat
+#: there) while the barrier spreads its other eigenvalues to 1e10: without ρ the Cholesky
+#: factor loses those directions near the optimum. The step's error in the dual residual is
+#: ρ |Δx|, which vanishes as the iterates converge (Friedlander & Orban 2012). Measured on
+#: random node-chained programs: 30 of 30 solved with 1e-6, 28 with 1e-7, 20 with 1e-8.
+REGULARIZATION = 1e-6
+#: Iterative-refinement steps per Newton solve, at most.
+REFINEMENT_STEPS = 2
+#: ... while the unreduced residual is above this fraction of the feasibility tolerance (so
+#: the direction's error cannot hold the residuals above it).
+REFINE_BELOW = 0.1
+#: A dual iterate (y, z) with |Cᵀy + Gᵀz| ≤ this · |beqᵀy + hᵀz|, beqᵀy + hᵀz < 0, z in the
+#: cone, certifies primal infeasibility (Farkas; Clarabel's default relative tolerance).
+TOL_INFEASIBLE = 1e-8
+
+_CODES = {0: "optimal", 1: "user_limit", 2: "solver_error", 3: "infeasible"}
+
+
+# -- the cone arithmetic (linear rows first, then second-order cones) -------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _nt_scaling(s, z, nlin, off, w, wbar, eta):
+    """Nesterov–Todd scaling at (s, z): w (linear rows) = √(s/z); per cone c, η_c and w̄."""
+    for i in range(nlin):
+        w[i] = math.sqrt(s[i] / z[i])
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        ss = s[a] * s[a]
+        zz = z[a] * z[a]
+        for i in range(a + 1, b):
+            ss -= s[i] * s[i]
+            zz -= z[i] * z[i]
+        ss, zz = math.sqrt(max(ss, 1e-300)), math.sqrt(max(zz, 1e-300))
+        dot = 0.0
+        for i in range(a, b):
+            dot += (s[i] / ss) * (z[i] / zz)
+        gamma = math.sqrt(max((1.0 + dot) / 2.0, 1e-300))
+        wbar[a] = (s[a] / ss + z[a] / zz) / (2.0 * gamma)
+        for i in range(a + 1, b):
+            wbar[i] = (s[i] / ss - z[i] / zz) / (2.0 * gamma)
+        eta[c] = math.sqrt(ss / zz)
+
+
+@njit(cache=True, error_model="numpy")
+def _scale(v, out, nlin, off, w, wbar, eta, inverse):
+    """out = W v (inverse: W⁻¹ v); W = η W̄, W̄ = [[w̄₀, w̄₁ᵀ], [w̄₁, I + w̄₁w̄₁ᵀ/(1 + w̄₀)]]."""
+    for i in range(nlin):
+        out[i] = v[i] / w[i] if inverse else v[i] * w[i]
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        sign = -1.0 if inverse else 1.0
+        dot = 0.0
+        for i in range(a + 1, b):
+            dot += wbar[i] * v[i]
+        f = eta[c] if not inverse else 1.0 / eta[c]
+        out[a] = f * (wbar[a] * v[a] + sign * dot)
+        k = sign * v[a] + dot / (1.0 + wbar[a])
+        for i in range(a + 1, b):
+            out[i] = f * (v[i] + k * wbar[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _circ(u, v, out, nlin, off):
+    """out = u ∘ v, the Jordan product of each cone."""
+    for i in range(nlin):
+        out[i] = u[i] * v[i]
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        dot = 0.0
+        for i in range(a, b):
+            dot += u[i] * v[i]
+        for i in range(a + 1, b):
+            out[i] = u[a] * v[i] + v[a] * u[i]
+        out[a] = dot
+
+
+@njit(cache=True, error_model="numpy")
+def _arrow_solve(lam, v, out, nlin, off):
+    """out = λ \\ v: the u with λ ∘ u = v."""
+    for i in range(nlin):
+        out[i] = v[i] / lam[i]
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        det = lam[a] * lam[a]
+        dot = 0.0
+        for i in range(a + 1, b):
+            det -= lam[i] * lam[i]
+            dot += lam[i] * v[i]
+        u0 = (lam[a] * v[a] - dot) / det
+        for i in range(a + 1, b):
+            out[i] = (v[i] - u0 * lam[i]) / lam[a]
+        out[a] = u0
+
+
+@njit(cache=True, error_model="numpy")
+def _max_step(x, dx, nlin, off):
+    """The largest α with x + α dx in the cone (inf: the whole ray)."""
+    alpha = math.inf
+    for i in range(nlin):
+        if dx[i] < 0.0:
+            alpha = min(alpha, -x[i] / dx[i])
+    for c in range(len(off) - 1):
+        p, q = off[c], off[c + 1]
+        a = dx[p] * dx[p]
+        b = x[p] * dx[p]
+        cc = x[p] * x[p]
+        for i in range(p + 1, q):
+            a -= dx[i] * dx[i]
+            b -= x[i] * dx[i]
+            cc -= x[i] * x[i]
+        cc = max(cc, 0.0)
+        disc = b * b - a * cc
+        if a < 0.0 or (b < 0.0 and disc >= 0.0):
+            root = math.sqrt(max(disc, 0.0)) - b
+            if root > 0.0:
+                alpha = min(alpha, cc / root)
+        if dx[p] < 0.0:
+            alpha = min(alpha, -x[p] / dx[p])
+    return alpha
+
+
+@njit(cache=True, error_model="numpy")
+def _shift_into_cone(x, nlin, off):
+    """x + (1 + α) e when x is not inside the cone by α (CVXOPT's start)."""
+    worst = -math.inf
+    for i in range(nlin):
+        worst = max(worst, -x[i])
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        r = 0.0
+        for i in range(a + 1, b):
+            r += x[i] * x[i]
+        worst = max(worst, math.sqrt(r) - x[a])
+    if worst >= -1e-8:
+        for i in range(nlin):
+            x[i] += 1.0 + worst
+        for c in range(len(off) - 1):
+            x[off[c]] += 1.0 + worst
+
+
+# -- the banded Newton system -----------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _blocks(Gp, Gi, Gx, off):
+    """Each second-order cone's rows as a small dense block A_c (d × its variables, sorted
+    by position) and K_c = A_cᵀ J A_c, J = diag(−1, 1, …, 1): H's share of cone c is then
+    η⁻² (2 u uᵀ + K_c), u = A_cᵀ ŵ (W⁻² = η⁻²(2ŵŵᵀ − J), ŵ = J w̄)."""
+    nsoc = len(off) - 1
+    lstart = np.zeros(nsoc + 1, dtype=np.int64)
+    for c in range(nsoc):
+        lstart[c + 1] = lstart[c] + (Gp[off[c + 1]] - Gp[off[c]])  # (an upper bound)
+    lcols = np.empty(lstart[-1], dtype=np.int64)
+    count = np.zeros(nsoc, dtype=np.int64)
+    for c in range(nsoc):  # the cone's distinct variables, sorted (insertion)
+        base, k = lstart[c], 0
+        for p in range(Gp[off[c]], Gp[off[c + 1]]):
+            col, seen = Gi[p], False
+            for t in range(k):
+                if lcols[base + t] == col:
+                    seen = True
+                    break
+            if not seen:
+                t = k
+                while t > 0 and lcols[base + t - 1] > col:
+                    lcols[base + t] = lcols[base + t - 1]
+                    t -= 1
+                lcols[base + t] = col
+                k += 1
+        count[c] = k
+    astart = np.zeros(nsoc + 1, dtype=np.int64)
+    kstart = np.zeros(nsoc + 1, dtype=np.int64)
+    for c in range(nsoc):
+        astart[c + 1] = astart[c] + (off[c + 1] - off[c]) * count[c]
+        kstart[c + 1] = kstart[c] + count[c] * count[c]
+    ablk = np.zeros(astart[-1])
+    kblk = np.zeros(kstart[-1])
+    for c in range(nsoc):
+        nl, base = count[c], lstart[c]
+        for i in range(off[c], off[c + 1]):
+            for p in range(Gp[i], Gp[i + 1]):
+                for t in range(nl):
+                    if lcols[base + t] == Gi[p]:
+                        ablk[astart[c] + (i - off[c]) * nl + t] += Gx[p]
+                        break
+        for i in range(off[c + 1] - off[c]):
+            sign = -1.0 if i == 0 else 1.0
+            row = astart[c] + i * nl
+            for a in range(nl):
+                va = sign * ablk[row + a]
+                if va != 0.0:
+                    for b in range(nl):
+                        kblk[kstart[c] + a * nl + b] += va * ablk[row + b]
+    return lstart, count, lcols, astart, ablk, kstart, kblk
+
+
+@njit(cache=True, error_model="numpy")
+def _assemble(band, Gp, Gi, Gx, nlin, w, off, wbar, eta, blocks):
+    """band (band[j, d] = H[j + d, j], the lower band by columns) = Gᵀ W⁻² G."""
+    lstart, count, lcols, astart, ablk, kstart, kblk = blocks
+    band[:, :] = 0.0
+    for i in range(nlin):
+        f = 1.0 / (w[i] * w[i])
+        for p in range(Gp[i], Gp[i + 1]):
+            for r in range(Gp[i], Gp[i + 1]):
+                a, b = Gi[p], Gi[r]
+                if a >= b:
+                    band[b, a - b] += f * Gx[p] * Gx[r]
+    u = np.empty(max(1, np.max(count)) if len(count) else 1)
+    for c in range(len(off) - 1):
+        nl, lo, d = count[c], off[c], off[c + 1] - off[c]
+        e2 = 1.0 / (eta[c] * eta[c])
+        for a in range(nl):
+            acc = wbar[lo] * ablk[astart[c] + a]
+            for i in range(1, d):
+                acc -= wbar[lo + i] * ablk[astart[c] + i * nl + a]
+            u[a] = acc
+        for a in range(nl):
+            pa = lcols[lstart[c] + a]
+            for b in range(a + 1):
+                pb = lcols[lstart[c] + b]
+                band[pb, pa - pb] += e2 * (2.0 * u[a] * u[b] + kblk[kstart[c] + a * nl + b])
+
+
+@njit(cache=True, error_model="numpy")
+def _cholesky(band):
+    """In-place banded Cholesky H = L Lᵀ (band[j, d] = L[j + d, j], band[j, 0] = 1/L[j, j]),
+    right-looking. A pivot lost to rounding (the normal equations near the optimum) is
+    replaced by a huge one, which fixes that direction (the remedy of LP interior-point
+    codes); False if H is not positive definite."""
+    n, bw = band.shape[0], band.shape[1] - 1
+    big = max(1.0, np.max(band[:, 0]))
+    for j in range(n):
+        p = band[j, 0]
+        if not p > 1e-30 * big:
+            if p < -1e-8 * big or p != p:
+                return False
+            p = 1e64
+        d = 1.0 / math.sqrt(p)
+        band[j, 0] = d  # (the reciprocal: the solves multiply)
+        top = min(bw, n - 1 - j)
+        for i in range(1, top + 1):
+            band[j, i] *= d
+        for i in range(1, top + 1):
+            lij = band[j, i]
+            for k in range(i, top + 1):
+                band[j + i, k - i] -= lij * band[j, k]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _forward(L, v):
+    """v ← L⁻¹ v (column-oriented)."""
+    n, bw = L.shape[0], L.shape[1] - 1
+    for j in range(n):
+        vj = v[j] * L[j, 0]
+        v[j] = vj
+        for d in range(1, min(bw, n - 1 - j) + 1):
+            v[j + d] -= L[j, d] * vj
+
+
+@njit(cache=True, error_model="numpy")
+def _backward(L, v):
+    """v ← L⁻ᵀ v."""
+    n, bw = L.shape[0], L.shape[1] - 1
+    for i in range(n - 1, -1, -1):
+        s = v[i]
+        for d in range(1, min(bw, n - 1 - i) + 1):
+            s -= L[i, d] * v[i + d]
+        v[i] = s * L[i, 0]
+
+
+@njit(cache=True, error_model="numpy")
+def _schur(L, C, V, S):
+    """V = L⁻¹ Cᵀ (n, meq), S = Vᵀ V = C H⁻¹ Cᵀ, S overwritten by its Cholesky factor.
+    False: the equations are (numerically) dependent."""
+    n, bw = L.shape[0], L.shape[1] - 1
+    meq = C.shape[0]
+    V[:, :] = C.T
+    for j in range(n):
+        for r in range(meq):
+            V[j, r] *= L[j, 0]
+        for d in range(1, min(bw, n - 1 - j) + 1):
+            f = L[j, d]
+            for r in range(meq):
+                V[j + d, r] -= f * V[j, r]
+    S[:, :] = V.T @ V
+    for j in range(meq):
+        s = S[j, j]
+        for k in range(j):
+            s -= S[j, k] * S[j, k]
+        if not s > 0.0:
+            return False
+        S[j, j] = math.sqrt(s)
+        for i in range(j + 1, meq):
+            t = S[i, j]
+            for k in range(j):
+                t -= S[i, k] * S[j, k]
+            S[i, j] = t / S[j, j]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _w2(v, out, nlin, off, w, wbar, eta, inverse):
+    """out = W² v (inverse: W⁻² v) in one pass: W̄² = 2w̄w̄ᵀ − J, W̄⁻² = 2ŵŵᵀ − J."""
+    for i in range(nlin):
+        out[i] = v[i] / (w[i] * w[i]) if inverse else v[i] * w[i] * w[i]
+    sign = -1.0 if inverse else 1.0
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        f = 1.0 / (eta[c] * eta[c]) if inverse else eta[c] * eta[c]
+        dot = wbar[a] * v[a]
+        for i in range(a + 1, b):
+            dot += sign * wbar[i] * v[i]
+        out[a] = f * (2.0 * wbar[a] * dot - v[a])
+        for i in range(a + 1, b):
+            out[i] = f * (2.0 * sign * wbar[i] * dot + v[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _gx(Gp, Gi, Gx, x, out):
+    """out = G x."""
+    for i in range(len(Gp) - 1):
+        acc = 0.0
+        for p in range(Gp[i], Gp[i + 1]):
+            acc += Gx[p] * x[Gi[p]]
+        out[i] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz):
+    """Solve Cᵀ Δy + Gᵀ Δz = bx, C Δx = by, G Δx − W² Δz = bz: (Δx, Δy, Δz)."""
+    Gp, Gi, Gx, Tp, Ti, Tx = G
+    m, meq = len(bz), C.shape[0]
+    t = np.empty(m)
+    _w2(bz, t, nlin, off, w, wbar, eta, True)
+    f = np.empty(len(bx))
+    _gx(Tp, Ti, Tx, t, f)
+    f += bx  # bx + Gᵀ W⁻² bz
+    _forward(L, f)
+    dy = V.T @ f - by
+    for i in range(meq):  # S⁻¹ by its factor
+        acc = dy[i]
+        for k in range(i):
+            acc -= S[i, k] * dy[k]
+        dy[i] = acc / S[i, i]
+    for i in range(meq - 1, -1, -1):
+        acc = dy[i]
+        for k in range(i + 1, meq):
+            acc -= S[k, i] * dy[k]
+        dy[i] = acc / S[i, i]
+    dx = f - V @ dy
+    _backward(L, dx)
+    _gx(Gp, Gi, Gx, dx, t)
+    t -= bz
+    dz = np.empty(m)
+    _w2(t, dz, nlin, off, w, wbar, eta, True)
+    return dx, dy, dz
+
+
+@njit(cache=True, error_model="numpy")
+def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, tol_x, tol_z):
+    """:func:`_kkt_once`, refined on the unreduced system while its residual is above
+    tol_x (the first block, the dual's) or tol_z (the others, the primal's): the normal
+    equations lose digits as W spreads near the optimum, and a direction's error is left in
+    the residual it was to remove."""
+    Gp, Gi, Gx, Tp, Ti, Tx = G
+    dx, dy, dz = _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz)
+    ex, ez = np.empty(len(bx)), np.empty(len(bz))
+    for _ in range(REFINEMENT_STEPS):
+        _gx(Tp, Ti, Tx, dz, ex)
+        ex = bx - C.T @ dy - ex - REGULARIZATION * dx
+        ey = by - C @ dx
+        _w2(dz, ez, nlin, off, w, wbar, eta, False)
+        gdx = np.empty(len(bz))
+        _gx(Gp, Gi, Gx, dx, gdx)
+        ez += bz - gdx
+        err_z = np.max(np.abs(ez))
+        if len(ey):
+            err_z = max(err_z, np.max(np.abs(ey)))
+        if np.max(np.abs(ex)) <= tol_x and err_z <= tol_z:
+            break
+        cx, cy, cz = _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, ex, ey, ez)
+        dx += cx
+        dy += cy
+        dz += cz
+    return dx, dy, dz
+
+
+@njit(cache=True, error_model="numpy")
+def _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
+    _assemble(band, G[0], G[1], G[2], nlin, w, off, wbar, eta, blocks)
+    band[:, 0] += REGULARIZATION
+    if not _cholesky(band):
+        return False
+    return _schur(band, C, V, S)
+
+
+@njit(cache=True, error_model="numpy")
+def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out):
+    """The predictor–corrector loop on min qᵀx s.t. C x = beq, G x + s = h, s ∈ K; the
+    last iterate in x_out. Returns (code, iterations); code 0 optimal, 1 no convergence,
+    2 numerical failure, 3 infeasible (a Farkas certificate). (Only integers come back:
+    boxing a returned array calls into Python, where a Ctrl-C's KeyboardInterrupt would be
+    lost inside numba.)"""
+    Gp, Gi, Gx, Tp, Ti, Tx = G
+    n, m, meq = len(q), len(h), C.shape[0]
+    nsoc = len(off) - 1
+    degree = nlin + nsoc
+    blocks = _blocks(Gp, Gi, Gx, off)
+    band = np.zeros((n, bw + 1))
+    V = np.zeros((n, meq))
+    S = np.zeros((meq, meq))
+    # the start: least squares with W = I (w = 1, w̄ = e, η = 1), shifted into the cone
+    w = np.ones(nlin)
+    wbar = np.zeros(m)
+    for c in range(nsoc):
+        wbar[off[c]] = 1.0
+    eta = np.ones(nsoc)
+    x = np.zeros(n)
+    if not _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
+        return 2, 0
+    scale_b = max(1.0, np.max(np.abs(h)), np.max(np.abs(beq)) if meq else 1.0)
+    # (the dual residual absolute: program units are of order one, and a residual scaled by
+    # a large penalty in q would let the optimum slip by xᵀ r_x)
+    scale_q = 1.0
+    tol_x, tol_z = REFINE_BELOW * tol_feas * scale_q, REFINE_BELOW * tol_feas * scale_b
+    x, y, s = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, np.zeros(n), beq, h,
+                         tol_x, tol_z)  # fmt: skip
+    s = -s  # (Δz = G x − h)
+    _, y, z = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -q, np.zeros(meq),
+                         np.zeros(m), tol_x, tol_z)  # fmt: skip
+    _shift_into_cone(s, nlin, off)
+    _shift_into_cone(z, nlin, off)
+    lam, ds, tmp, tmp2 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    rz, rx = np.empty(m), np.empty(n)
+    stalled = 0
+    for it in range(max_iter):
+        _gx(Tp, Ti, Tx, z, rx)
+        rx += q + C.T @ y
+        ry = C @ x - beq
+        _gx(Gp, Gi, Gx, x, rz)
+        rz += s - h
+        gap = np.dot(s, z)
+        pcost = np.dot(q, x)
+        dcost = -np.dot(beq, y) - np.dot(h, z)
+        pres = max(np.max(np.abs(ry)) if meq else 0.0, np.max(np.abs(rz))) / scale_b
+        dres = np.max(np.abs(rx)) / scale_q
+        # the gap both as sᵀz and as the costs' difference (which also carries the
+        # residuals: a dual residual scaled by a large |q| alone would pass a wrong x)
+        size = max(1.0, min(abs(pcost), abs(dcost)))
+        cost_gap = abs(pcost - dcost)
+        gap_ok = (gap <= tol_abs or gap <= tol_rel * size) and (
+            cost_gap <= tol_abs or cost_gap <= tol_rel * size
+        )
+        if pres <= tol_feas and dres <= tol_feas and gap_ok:
+            x_out[:] = x
+            return 0, it
+        farkas = np.dot(beq, y) + np.dot(h, z)
+        if farkas < 0.0 and np.max(np.abs(rx - q)) <= -TOL_INFEASIBLE * farkas:
+            return 3, it  # (rx − q = Cᵀy + Gᵀz)
+        mu = gap / degree
+        _nt_scaling(s, z, nlin, off, w, wbar, eta)
+        if not _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
+            return 2, it
+        _scale(z, lam, nlin, off, w, wbar, eta, False)  # λ = W z
+        # predictor: d_s = −λ∘λ, so bz = −r_z + s and Δs = −s − W² Δz
+        _, _, dza = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry, s - rz,
+                               tol_x, tol_z)  # fmt: skip
+        _w2(dza, tmp2, nlin, off, w, wbar, eta, False)
+        dsa = -s - tmp2
+        alpha = min(1.0, _max_step(s, dsa, nlin, off), _max_step(z, dza, nlin, off))
+        sigma = (1.0 - alpha) ** 3
+        # corrector: d_s = −λ∘λ − (W⁻¹Δs_a)∘(WΔz_a) + σμe
+        _scale(dza, tmp, nlin, off, w, wbar, eta, False)  # W Δz_a
+        _scale(dsa, tmp2, nlin, off, w, wbar, eta, True)  # W⁻¹ Δs_a
+        _circ(tmp2, tmp, ds, nlin, off)
+        _circ(lam, lam, tmp, nlin, off)
+        ds += tmp
+        ds *= -1.0
+        for i in range(nlin):
+            ds[i] += sigma * mu
+        for c in range(nsoc):
+            ds[off[c]] += sigma * mu
+        _arrow_solve(lam, ds, tmp, nlin, off)  # λ \ d_s
+        _scale(tmp, tmp2, nlin, off, w, wbar, eta, False)  # W (λ \ d_s)
+        dx, dy, dz = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry,
+                                -rz - tmp2, tol_x, tol_z)  # fmt: skip
+        _w2(dz, tmp, nlin, off, w, wbar, eta, False)
+        dsv = tmp2 - tmp  # Δs = W (λ \ d_s) − W² Δz
+        alpha = min(1.0, STEP_FRACTION * min(_max_step(s, dsv, nlin, off),
+                                             _max_step(z, dz, nlin, off)))  # fmt: skip
+        stalled = stalled + 1 if alpha < STALL_STEP else 0
+        if not alpha > 1e-10 or stalled >= STALL_ITERATIONS:
+            return 1, it
+        x += alpha * dx
+        y += alpha * dy
+        z += alpha * dz
+        s += alpha * dsv
+    return 1, max_iter
+
+
+# -- the order of the variables ---------------------------------------------------------------
+
+
+@lru_cache(maxsize=64)
+def _ordering(key: tuple) -> tuple[Array, int] | None:
+    """(position of each variable, half-bandwidth) for one sparsity pattern, or None."""
+    shape, indptr, indices, nlin, dims = key
+    m, n = shape
+    cols = np.frombuffer(indices, np.int32)
+    G = sp.csr_array((np.ones(len(cols)), cols, np.frombuffer(indptr, np.int32)), shape=(m, n))
+    # which variables meet in one cone (a linear row is a cone of its own)
+    group = np.r_[np.arange(nlin), nlin + np.repeat(np.arange(len(dims)), dims)]
+    B = sp.csr_array((np.ones(m), (group, np.arange(m))), shape=(group[-1] + 1 if m else 0, m))
+    incidence = (B @ G).astype(bool).astype(float)
+    pattern = sp.csr_array(incidence.T @ incidence)
+    order = reverse_cuthill_mckee(pattern, symmetric_mode=True)
+    position = np.empty(n, dtype=np.int64)
+    position[order] = np.arange(n)
+    rows, cols = pattern.nonzero()
+    bw = int(np.max(np.abs(position[rows] - position[cols]), initial=0))
+    if bw > MAX_BANDWIDTH:
+        return None
+    return position, bw
+
+
+def solve_banded(A, b, q, zero, nonneg, soc_dims):
+    """The solver as :data:`formfly.guidance.program.CONIC_SOLVERS` calls it:
+    min qᵀx s.t. b − A x ∈ {0}^zero × R₊^nonneg × SOC(soc_dims…) →
+    (status in CVXPY's words, x or None, solve time in s).
+
+    ``solver_error`` when the program is not of its kind (more than :data:`MAX_DENSE_ROWS`
+    equations, H not banded within :data:`MAX_BANDWIDTH`) or the factorization fails;
+    ``user_limit`` when it has not converged in :data:`MAX_ITERATIONS` (an infeasible
+    program ends so: this solver certifies nothing)."""
+    t0 = time.perf_counter()
+    A = sp.csr_array(A)
+    if zero > MAX_DENSE_ROWS:
+        return "solver_error", None, time.perf_counter() - t0
+    ineq = A[zero:]
+    ineq.sort_indices()
+    dims = np.asarray(soc_dims, dtype=np.int64)
+    key = (ineq.shape, ineq.indptr.astype(np.int32).tobytes(),
+           ineq.indices.astype(np.int32).tobytes(), int(nonneg), tuple(dims.tolist()))  # fmt: skip
+    found = _ordering(key)
+    if found is None:
+        return "solver_error", None, time.perf_counter() - t0
+    position, bw = found
+    h = np.asarray(b[zero:], dtype=float)
+    rows, nlin, dims = _presolve(ineq, h, int(nonneg), dims)
+    G = ineq[rows]
+    G.eliminate_zeros()
+    h = h[rows]
+    off = (nlin + np.r_[0, np.cumsum(dims)]).astype(np.int64)
+    Gp, Gi, Gx = G.indptr.astype(np.int64), position[G.indices], G.data.astype(float)
+    Gt = sp.csr_array((Gx, Gi, Gp), shape=G.shape).T.tocsr()
+    Gt.sort_indices()
+    C = np.zeros((zero, A.shape[1]))
+    C[:, position] = A[:zero].toarray()
+    qp = np.empty(len(q))
+    qp[position] = q
+    x = np.empty(len(q))
+    code, _ = _ipm(
+        (Gp, Gi, Gx, Gt.indptr.astype(np.int64), Gt.indices.astype(np.int64), Gt.data), h, C,
+        np.asarray(b[:zero], dtype=float), qp, nlin, off, bw, MAX_ITERATIONS, TOL_FEAS,
+        TOL_GAP_ABS, TOL_GAP_REL, x,
+    )  # fmt: skip
+    status = _CODES[int(code)]
+    return status, (x[position] if code == 0 else None), time.perf_counter() - t0
+
+
+def _presolve(G: sp.csr_array, h: Array, nlin: int, dims: NDArray[np.int64]):
+    """The rows in solving order: the linear rows, then the first row of every second-order
+    cone whose other rows are all zero (|0| ≤ t is t ≥ 0: a linear row; the program's nodes
+    without an initial-attitude cone), then the other cones. (rows, linear count, dims)."""
+    nonzero = np.r_[0, np.cumsum(G.data != 0)][G.indptr]
+    live = (np.diff(nonzero) > 0) | (h != 0)
+    if len(dims) == 0:
+        return np.arange(G.shape[0]), nlin, dims
+    first = nlin + np.r_[0, np.cumsum(dims)[:-1]]
+    trivial = np.add.reduceat(live[nlin:].astype(np.int64), first - nlin) == live[first]
+    cone = np.repeat(np.arange(len(dims)), dims)
+    rows = np.r_[np.arange(nlin), first[trivial], nlin + np.flatnonzero(~trivial[cone])]
+    return rows, nlin + int(trivial.sum()), dims[~trivial]
