@@ -8,7 +8,8 @@ successive linearization (same number of iterations) and must reach the same obj
 formfly: vectorized RK4 discretization, condensed program built once and re-solved with new
 numbers — assembled directly in the solver's conic form (``backend = "direct"``, the default)
 or through CVXPY Parameters (``backend = "cvxpy"``, the reference formulation); a re-plan
-re-uses the last linearization. Both backends are timed in the same run.
+re-uses the last linearization. The direct program is timed with each solver first (formfly's
+banded interior point, the default; Clarabel, the default before it; QOCO), all in one run.
 
 Run: ``python benchmarks/bench_guidance.py``.
 """
@@ -128,12 +129,13 @@ def main() -> None:
     scn = load_scenario("wu2010")
     print("formfly guidance benchmark, paper scenario (N = 200, wu2010, zoh), medians")
     ours = {}
-    # the direct program with Clarabel (the default), through CVXPY, and with QOCO first at
-    # the direct program's solver seam (Clarabel after it: QOCO certifies no infeasibility)
+    # the direct program with formfly's banded solver first (the default), with Clarabel
+    # first and QOCO first at the same seam, and through CVXPY (Clarabel)
     variants = {
-        "direct": PlanOptions(),
-        "cvxpy": PlanOptions(backend="cvxpy"),
+        "banded": PlanOptions(),
+        "clarabel": PlanOptions(solvers=("CLARABEL", "ECOS")),
         "qoco": PlanOptions(solvers=("QOCO", "CLARABEL")),
+        "cvxpy": PlanOptions(backend="cvxpy"),
     }
     for backend, options in variants.items():
         get_program.cache_clear()
@@ -147,24 +149,20 @@ def main() -> None:
         re, t_re = timed(lambda p=planner, s=starts: p.replan(next(s)), repeat=15)
         o = ours[backend].summary
         print(
-            f"backend {backend:6s}: first plan of a session {t_cold * 1e3:6.0f} ms   "
+            f"{backend:8s}: first plan of a session {t_cold * 1e3:6.0f} ms   "
             f"warm plan ({o['iterations']} linearizations) {t_warm * 1e3:6.1f} ms "
             f"(solver {o['solve_time_s'] * 1e3:.1f} ms)   re-plan {t_re * 1e3:5.1f} ms "
             f"(consistent={re.summary['consistent']})   objective {o['objective_mps']:.9f} m/s"
         )
         ours[backend] = (ours[backend], t_warm, t_re)
-    (direct, t_d, re_d), (cvx, t_c, re_c) = ours["direct"], ours["cvxpy"]
-    qoco, t_q, re_q = ours["qoco"]
-    print(
-        f"qoco against clarabel (direct): warm plan x{t_d / t_q:.2f}, re-plan x{re_d / re_q:.2f},"
-        f" objectives agree to "
-        f"{abs(qoco.summary['objective_mps'] / direct.summary['objective_mps'] - 1):.1e}"
-    )
-    rel = abs(direct.summary["objective_mps"] - cvx.summary["objective_mps"])
-    print(
-        f"direct against cvxpy: warm plan x{t_c / t_d:.1f}, re-plan x{re_c / re_d:.1f}, "
-        f"objectives agree to {rel / cvx.summary['objective_mps']:.1e}"
-    )
+    direct, t_d, re_d = ours["banded"]
+    for name in ("clarabel", "qoco", "cvxpy"):
+        other, t_o, re_o = ours[name]
+        rel = abs(other.summary["objective_mps"] / direct.summary["objective_mps"] - 1)
+        print(
+            f"banded against {name}: warm plan x{t_o / t_d:.2f}, re-plan x{re_o / re_d:.2f}, "
+            f"objectives agree to {rel:.1e}"
+        )
 
     iters = direct.summary["iterations"]
     ref = ReferencePlanner(scn)

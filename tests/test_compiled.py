@@ -33,6 +33,40 @@ def test_compiled_push_is_the_reference(grid, seed, hold, k_start):
 
 
 @settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["zoh", "foh"]), st.integers(0, 39))
+def test_compiled_discretization_is_the_vectorized_one(grid, seed, hold, k_start):
+    """The variational equations of every interval (compiled, interval by interval) against
+    the numpy reference (vectorized over the intervals): Φ_k, Γ⁻_k, Γ⁺_k to rounding, and the
+    condensed terminal map of both; random thrusts and states, both holds, any start node."""
+    from formfly.guidance.discretize import condense, discretize, discretize_reference
+
+    g, scn = grid
+    rng = np.random.default_rng(seed)
+    n = g.N if hold == "zoh" else g.N + 1
+    a = rng.uniform(-5e-3, 5e-3, size=(n, 3))
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] + rng.normal(0.0, [10.0] * 3 + [0.01] * 3)
+    x_ref = push(g, x0, a, hold)
+    fast, slow = (
+        discretize(g, x_ref, a, hold, k_start),
+        discretize_reference(g, x_ref, a, hold, k_start),
+    )
+    for name in ("Phi", "Gamma_minus", "Gamma_plus"):
+        f, s = getattr(fast, name), getattr(slow, name)
+        np.testing.assert_allclose(f, s, rtol=1e-12, atol=1e-12 * np.max(np.abs(s)))
+    # the condensed map against its recursion written out: Ψ_N = I, Ψ_k = Ψ_{k+1} Φ_k
+    G, psi = np.zeros((n, 6, 3)), np.eye(6)
+    for k in range(g.N - 1, k_start - 1, -1):
+        G[k] += psi @ slow.Gamma_minus[k]
+        if hold == "foh":
+            G[k + 1] += psi @ slow.Gamma_plus[k]
+        psi = psi @ slow.Phi[k]
+    tmap = condense(fast)
+    G = G.transpose(1, 0, 2).reshape(6, 3 * n)
+    np.testing.assert_allclose(tmap.G, G, rtol=1e-11, atol=1e-12 * np.max(np.abs(G)))
+    np.testing.assert_allclose(tmap.Psi0, psi, rtol=1e-11, atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.booleans(), st.booleans())
 def test_compiled_plant_step_is_the_reference(grid, seed, misaligned, extra):
     """One attitude step of the 13-state plant: thrust, torque, a misaligned thruster and an

@@ -7,6 +7,9 @@ them:
   through the nonlinear relative dynamics (Wu et al. 2010, Eq. 1–4, or with J2), RK4;
 * :func:`rk4_coupled_compiled` — :func:`formfly.simulation.rk4_coupled`: the 13-state coupled
   model (Eq. 1–10) of the plant over one attitude step, RK4;
+* :func:`discretize_rk4` and :func:`condense_compiled` —
+  :func:`formfly.guidance.discretize.discretize` and :func:`~formfly.guidance.discretize.condense`:
+  the variational equations of every interval and the terminal map they condense to;
 * :func:`rk4_state_stm` — the navigation filter's generic RK4 of the relative state and its
   transition matrix through the model's ``rhs`` and ``jacobian``
   (:class:`formfly.navigation.RelativeNavigationFilter`).
@@ -196,34 +199,129 @@ def relative_jacobian_row(x: Array, f: Array, out: Array) -> None:
     """∂ẋ/∂x of :func:`relative_rhs_row` into ``out`` (6, 6), frame row f (10,); the same as
     :func:`formfly.core.dynamics.relative_jacobian`: A = [[0, I], [∇g − [ω̇×] − [ω×]², −2[ω×]]]."""
     R, w, wd, mu, wx, wdx, c2 = f[0], f[1], f[2], f[3], f[4], f[5], f[6]
-    p = np.array([R + x[0], x[1], x[2]])
-    rho2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+    p0, p1, p2 = R + x[0], x[1], x[2]
+    rho2 = p0 * p0 + p1 * p1 + p2 * p2
     g = -mu / (rho2 * math.sqrt(rho2))
-    G = np.empty((3, 3))
+    out[:, :] = 0.0
+    # ∇g = g (I − 3 p pᵀ/ρ²), written into the lower-left block (allocation-free: this runs
+    # four times per RK4 step of every interval's variational equations)
     for i in range(3):
+        pi = p0 if i == 0 else (p1 if i == 1 else p2)
         for j in range(3):
-            G[i, j] = g * ((1.0 if i == j else 0.0) - 3.0 * p[i] * p[j] / rho2)
+            pj = p0 if j == 0 else (p1 if j == 1 else p2)
+            out[3 + i, j] = g * ((1.0 if i == j else 0.0) - 3.0 * pi * pj / rho2)
     if c2 != 0.0:
-        k = f[7:10]
+        k0, k1, k2 = f[7], f[8], f[9]
         fj = -c2 / rho2**2.5
-        zk = p[0] * k[0] + p[1] * k[1] + p[2] * k[2]
+        zk = p0 * k0 + p1 * k1 + p2 * k2
         s = 1.0 - 5.0 * zk * zk / rho2
         for i in range(3):
-            bracket = s * p[i] + 2.0 * zk * k[i]
+            pi = p0 if i == 0 else (p1 if i == 1 else p2)
+            ki = k0 if i == 0 else (k1 if i == 1 else k2)
+            bracket = s * pi + 2.0 * zk * ki
             for j in range(3):
-                ds = -10.0 * (zk * k[j] / rho2 - (zk * zk / (rho2 * rho2)) * p[j])
-                inner = (s if i == j else 0.0) + p[i] * ds + 2.0 * k[i] * k[j]
-                inner -= 5.0 * bracket * p[j] / rho2
-                G[i, j] += fj * inner
-    W = np.array([[0.0, -w, 0.0], [w, 0.0, -wx], [0.0, wx, 0.0]])  # [ω×], ω = [ω_x, 0, ω_o]
-    Wd = np.array([[0.0, -wd, 0.0], [wd, 0.0, -wdx], [0.0, wdx, 0.0]])
-    out[:, :] = 0.0
+                pj = p0 if j == 0 else (p1 if j == 1 else p2)
+                kj = k0 if j == 0 else (k1 if j == 1 else k2)
+                ds = -10.0 * (zk * kj / rho2 - (zk * zk / (rho2 * rho2)) * pj)
+                inner = (s if i == j else 0.0) + pi * ds + 2.0 * ki * kj
+                inner -= 5.0 * bracket * pj / rho2
+                out[3 + i, j] += fj * inner
+    # − [ω̇×] − [ω×]², ω = [ω_x, 0, ω_o]; −2[ω×] in the lower-right block
+    out[3, 0] += w * w
+    out[3, 1] += wd
+    out[3, 2] -= w * wx
+    out[4, 0] -= wd
+    out[4, 1] += w * w + wx * wx
+    out[4, 2] += wdx
+    out[5, 0] -= wx * w
+    out[5, 1] -= wdx
+    out[5, 2] += wx * wx
+    out[3, 4] = 2.0 * w
+    out[4, 3] = -2.0 * w
+    out[4, 5] = 2.0 * wx
+    out[5, 4] = -2.0 * wx
     for i in range(3):
         out[i, 3 + i] = 1.0
-        for j in range(3):
-            ww = W[i, 0] * W[0, j] + W[i, 1] * W[1, j] + W[i, 2] * W[2, j]
-            out[3 + i, j] = G[i, j] - Wd[i, j] - ww
-            out[3 + i, 3 + j] = -2.0 * W[i, j]
+
+
+@njit(cache=True)
+def _variational(y, u, lam, f, dy, A):
+    """The derivative of y = [x (6), Φ (36), Γ⁻ (18), Γ⁺ (18)] (row-major): ẋ = f(x, u),
+    Φ̇ = A Φ, Γ̇⁻ = A Γ⁻ + (1 − λ) B, Γ̇⁺ = A Γ⁺ + λ B, B = [0; I], A = ∂f/∂x."""
+    relative_rhs_row(y[:6], u[0], u[1], u[2], f, dy[:6])
+    relative_jacobian_row(y[:6], f, A)
+    # A = [[0, I], [A21, A22]]: the products by rows of blocks, without temporaries
+    for base, cols in ((6, 6), (42, 3), (60, 3)):
+        for i in range(3):  # top rows: the lower rows of the matrix
+            for j in range(cols):
+                dy[base + i * cols + j] = y[base + (3 + i) * cols + j]
+        for i in range(3, 6):
+            for j in range(cols):
+                acc = 0.0
+                for r in range(6):
+                    acc += A[i, r] * y[base + r * cols + j]
+                dy[base + i * cols + j] = acc
+    for c in range(3):
+        dy[42 + (3 + c) * 3 + c] += 1.0 - lam
+        dy[60 + (3 + c) * 3 + c] += lam
+
+
+@njit(cache=True)
+def discretize_rk4(
+    F: Array, x_ref: Array, a: Array, foh: bool, k_start: int, N: int, m: int, h: float,
+    Phi: Array, Gm: Array, Gp: Array,
+) -> None:  # fmt: skip
+    """:func:`formfly.guidance.discretize.discretize_reference`, compiled: for every interval
+    k ≥ k_start the state and the variational equations from x_ref[k] over ``m`` RK4 steps of
+    h (thrust a[k] held, or interpolated to a[k + 1] with ``foh``), into Phi (N, 6, 6), Gm and
+    Gp (N, 6, 3): Φ_k and the weights of a_k and a_{k+1}. F: frame rows at every half step."""
+    n = 78  # x (6), Φ (36), Γ⁻ (18), Γ⁺ (18)
+    Y, Z = np.empty(n), np.empty(n)
+    K = np.empty((4, n))
+    A = np.empty((6, 6))
+    u = np.empty(3)
+    for k in range(k_start, N):
+        nxt = k + 1 if foh else k
+        Y[:] = 0.0
+        Y[:6] = x_ref[k]
+        for c in range(6):
+            Y[6 + 7 * c] = 1.0
+        for j in range(m):
+            i = 2 * (k * m + j)
+            for st in range(4):
+                lam = (j + (0.0, 0.5, 0.5, 1.0)[st]) / m
+                for c in range(3):
+                    u[c] = a[k, c] + lam * (a[nxt, c] - a[k, c])
+                d = (0.0, 0.5 * h, 0.5 * h, h)[st]
+                for c in range(n):
+                    Z[c] = Y[c] + d * K[st - 1, c] if st else Y[c]
+                _variational(Z, u, lam, F[i + (0, 1, 1, 2)[st]], K[st], A)
+            w = h / 6.0
+            for c in range(n):
+                Y[c] += w * (K[0, c] + 2.0 * K[1, c] + 2.0 * K[2, c] + K[3, c])
+        for r in range(6):
+            for c in range(6):
+                Phi[k, r, c] = Y[6 + 6 * r + c]
+            for c in range(3):
+                Gm[k, r, c] = Y[42 + 3 * r + c]
+                Gp[k, r, c] = Y[60 + 3 * r + c]
+
+
+@njit(cache=True)
+def condense_compiled(
+    Phi: Array, Gm: Array, Gp: Array, foh: bool, k_start: int, G: Array, psi: Array
+) -> None:
+    """:func:`formfly.guidance.discretize.condense`'s recursion, compiled: Ψ_N = I,
+    Ψ_k = Ψ_{k+1} Φ_k, G_k += Ψ_{k+1} Γ⁻_k (+ G_{k+1} += Ψ_{k+1} Γ⁺_k with foh), into G
+    (n_controls, 6, 3, zeroed by the caller) and psi (6, 6: Ψ at k_start)."""
+    psi[:, :] = 0.0
+    for c in range(6):
+        psi[c, c] = 1.0
+    for k in range(Phi.shape[0] - 1, k_start - 1, -1):
+        G[k] += psi @ Gm[k]
+        if foh:
+            G[k + 1] += psi @ Gp[k]
+        psi[:, :] = psi @ Phi[k]
 
 
 @njit(cache=True)

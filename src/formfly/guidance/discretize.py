@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from formfly.core.compiled import push_rk4
+from formfly.core.compiled import condense_compiled, discretize_rk4, push_rk4
 from formfly.core.dynamics import _relative_rhs_one, relative_jacobian, relative_rhs
 from formfly.geometry import Formation, FrameTable
 
@@ -184,6 +184,28 @@ class Discretization:
 def discretize(
     grid: Grid, x_ref: Array, a_ref: Array, hold: str, k_start: int = 0
 ) -> Discretization:
+    """Exact discretization of the dynamics linearized along a reference: the RK4 of the
+    variational equations of every interval, compiled (:func:`formfly.core.compiled.
+    discretize_rk4`; :func:`discretize_reference` is the same arithmetic in numpy, vectorized
+    over the intervals, and tested equal).
+
+    Parameters and returns: those of :func:`discretize_reference`.
+    """
+    N = grid.N
+    a_ref = np.asarray(a_ref, dtype=float)
+    x_ref = np.asarray(x_ref, dtype=float)
+    Phi = np.broadcast_to(np.eye(6), (N, 6, 6)).copy()
+    Gm, Gp = np.zeros((N, 6, 3)), np.zeros((N, 6, 3))
+    discretize_rk4(grid.frame.array, x_ref, a_ref, hold == "foh", int(k_start), N,
+                   grid.substeps, grid.Ts / grid.substeps, Phi, Gm, Gp)  # fmt: skip
+    if hold == "zoh":
+        Gm, Gp = Gm + Gp, np.zeros_like(Gp)  # a constant thrust weighs (1 − λ) + λ = 1
+    return Discretization(hold, x_ref, a_ref, Phi, Gm, Gp, k_start)
+
+
+def discretize_reference(
+    grid: Grid, x_ref: Array, a_ref: Array, hold: str, k_start: int = 0
+) -> Discretization:
     """Exact discretization of the dynamics linearized along a reference, all intervals at once.
 
     Parameters
@@ -288,15 +310,12 @@ def condense(disc: Discretization) -> TerminalMap:
     From ``disc.k_start`` on; ``Psi0`` is then Ψ at that node, the sensitivity of x_N to the
     state there.
     """
-    N = disc.Phi.shape[0]
     nu = disc.a_ref.shape[0]
     G = np.zeros((nu, 6, 3))
-    psi = np.eye(6)
-    for k in range(N - 1, disc.k_start - 1, -1):
-        G[k] += psi @ disc.Gamma_minus[k]
-        if disc.hold == "foh":
-            G[k + 1] += psi @ disc.Gamma_plus[k]
-        psi = psi @ disc.Phi[k]
+    psi = np.empty((6, 6))
+    condense_compiled(np.ascontiguousarray(disc.Phi), np.ascontiguousarray(disc.Gamma_minus),
+                      np.ascontiguousarray(disc.Gamma_plus), disc.hold == "foh",
+                      int(disc.k_start), G, psi)  # fmt: skip
     a_ref = disc.a_ref.copy()
     a_ref[: disc.k_start] = 0.0  # flown nodes have zero columns in G and no say in x_N
     return TerminalMap(
