@@ -60,6 +60,20 @@ def test_compiled_discretization_is_the_vectorized_one(grid, seed, hold, k_start
         if hold == "foh":
             G[k + 1] += psi @ slow.Gamma_plus[k]
         psi = psi @ slow.Phi[k]
+    # and the discrete linear model's states against theirs
+    from formfly.guidance.discretize import linear_states
+
+    da = rng.uniform(-1e-3, 1e-3, size=a.shape)
+    dx0 = rng.normal(0.0, [1.0] * 3 + [1e-3] * 3)
+    x, dx = [x_ref[k_start] + dx0], dx0.copy()
+    for k in range(k_start, g.N):
+        dx = slow.Phi[k] @ dx + slow.Gamma_minus[k] @ da[k]
+        if hold == "foh":
+            dx = dx + slow.Gamma_plus[k] @ da[k + 1]
+        x.append(x_ref[k + 1] + dx)
+    ours = linear_states(fast, x_ref[k_start] + dx0, a + da)
+    assert np.all(np.isnan(ours[:k_start]))
+    np.testing.assert_allclose(ours[k_start:], np.array(x), rtol=1e-12, atol=1e-9)
     tmap = condense(fast)
     G = G.transpose(1, 0, 2).reshape(6, 3 * n)
     np.testing.assert_allclose(tmap.G, G, rtol=1e-11, atol=1e-12 * np.max(np.abs(G)))

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formfly.attitude.pointing import TargetState
-from formfly.core.attitude import attitude_matrix, xi_matrix
+from formfly.core.attitude import attitude_matrix, cross, xi_matrix
 
 Array = NDArray[np.float64]
 
@@ -105,9 +105,7 @@ def sliding_mode_torque(
             c = c_hat * rate_cap
     s = (w - target.omega) + c
     theta = np.clip(s / np.asarray(epsilon, dtype=float), -1.0, 1.0)
-    torque = np.cross(w, J @ w) + J @ (
-        target.omega_dot - c_dot - np.asarray(G, dtype=float) @ theta
-    )
+    torque = cross(w, J @ w) + J @ (target.omega_dot - c_dot - np.asarray(G, dtype=float) @ theta)
     torque_limited = False
     if torque_max is not None:
         clipped = np.clip(torque, -torque_max, torque_max)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formfly.core.attitude import attitude_matrix, body_minus_x_axis, rotated
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis, cross, rotated
 from formfly.geometry import Formation, KeplerOrbit
 
 Array = NDArray[np.float64]
@@ -302,7 +302,7 @@ class PointingSchedule:
         M = attitude_matrix(q)
         w_rel = M @ seg.axis * (seg.angle * s_dot)  # relative to RM, target axes
         omega = w_rel + M @ w_f
-        omega_dot = -np.cross(w_rel, omega) + M @ (seg.axis * (seg.angle * s_ddot) + wd_f)
+        omega_dot = -cross(w_rel, omega) + M @ (seg.axis * (seg.angle * s_ddot) + wd_f)
         rate_rm = seg.axis * (seg.angle * s_dot)
         return TargetState(q, omega, omega_dot, body_minus_x_axis(q), rate_rm)
 

@@ -49,6 +49,14 @@ def cross_matrix(w: ArrayLike) -> Array:
     )
 
 
+def cross(u: ArrayLike, v: ArrayLike) -> Array:
+    """u × v of two (3,) vectors, written out (numpy's cross costs ~20 µs on two 3-vectors:
+    the closed loop calls this thousands of times per run). Stacks: :func:`numpy.cross`."""
+    u1, u2, u3 = np.asarray(u, dtype=float).tolist()
+    v1, v2, v3 = np.asarray(v, dtype=float).tolist()
+    return np.array([u2 * v3 - u3 * v2, u3 * v1 - u1 * v3, u1 * v2 - u2 * v1])
+
+
 def attitude_matrix(q: ArrayLike) -> Array:
     """Attitude matrix M(q̄) = (q4² − qᵀq) I₃ + 2 q qᵀ − 2 q4 [q×] (Wu et al. 2010, Eq. 10).
 
@@ -94,6 +102,9 @@ def xi_matrix(q: ArrayLike) -> Array:
     (..., 4, 3) ndarray
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:  # one quaternion: the matrix written out
+        q1, q2, q3, q4 = q.tolist()
+        return np.array([[q4, -q3, q2], [q3, q4, -q1], [-q2, q1, q4], [-q1, -q2, -q3]])
     v = q[..., :3]
     top = q[..., 3][..., None, None] * np.eye(3) + cross_matrix(v)
     return np.concatenate([top, -v[..., None, :]], axis=-2)

@@ -325,6 +325,32 @@ def condense_compiled(
 
 
 @njit(cache=True)
+def linear_states_compiled(
+    Phi: Array, Gm: Array, Gp: Array, foh: bool, k0: int, x_ref: Array, dx0: Array, da: Array,
+    out: Array,
+) -> None:  # fmt: skip
+    """:func:`formfly.guidance.discretize.linear_states`'s recursion, compiled:
+    δx_{k+1} = Φ_k δx_k + Γ⁻_k δa_k (+ Γ⁺_k δa_{k+1}), node states x̄_k + δx_k into out
+    (N + 1, 6) from row k0."""
+    dx, nx = dx0.copy(), np.empty(6)
+    for c in range(6):
+        out[k0, c] = x_ref[k0, c] + dx[c]
+    for k in range(k0, Phi.shape[0]):
+        for r in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += Phi[k, r, c] * dx[c]
+            for c in range(3):
+                acc += Gm[k, r, c] * da[k, c]
+                if foh:
+                    acc += Gp[k, r, c] * da[k + 1, c]
+            nx[r] = acc
+        dx[:] = nx
+        for c in range(6):
+            out[k + 1, c] = x_ref[k + 1, c] + dx[c]
+
+
+@njit(cache=True)
 def _state_stm_derivatives(x, phi, a, f, tau, dx, dphi, A):
     """ẋ and φ̇ = A φ; with a thrust bias (tau > 0) x = [r, v, p], the thrust a + |a| p and
     ṗ = −p / tau (a first-order Gauss–Markov bias, the filter's augmented state)."""

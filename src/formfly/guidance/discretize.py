@@ -42,7 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from formfly.core.compiled import condense_compiled, discretize_rk4, push_rk4
+from formfly.core.compiled import (
+    condense_compiled,
+    discretize_rk4,
+    linear_states_compiled,
+    push_rk4,
+)
 from formfly.core.dynamics import _relative_rhs_one, relative_jacobian, relative_rhs
 from formfly.geometry import Formation, FrameTable
 
@@ -330,12 +335,12 @@ def condense(disc: Discretization) -> TerminalMap:
 def linear_states(disc: Discretization, x0: Array, a_nodes: Array) -> Array:
     """Node states of the discrete linear model: δx_{k+1} = Φ_k δx_k + Γ⁻_k δa_k + Γ⁺_k δa_{k+1}."""
     N, k0 = disc.Phi.shape[0], disc.k_start
-    da = np.asarray(a_nodes, dtype=float) - disc.a_ref
+    da = np.ascontiguousarray(np.asarray(a_nodes, dtype=float) - disc.a_ref)
     dx = np.asarray(x0, dtype=float) - disc.x_ref[k0]
-    out = [np.full(6, np.nan)] * k0 + [disc.x_ref[k0] + dx]
-    for k in range(k0, N):
-        dx = disc.Phi[k] @ dx + disc.Gamma_minus[k] @ da[k]
-        if disc.hold == "foh":
-            dx = dx + disc.Gamma_plus[k] @ da[k + 1]
-        out.append(disc.x_ref[k + 1] + dx)
-    return np.array(out)
+    out = np.full((N + 1, 6), np.nan)
+    linear_states_compiled(
+        np.ascontiguousarray(disc.Phi), np.ascontiguousarray(disc.Gamma_minus),
+        np.ascontiguousarray(disc.Gamma_plus), disc.hold == "foh", int(k0),
+        np.ascontiguousarray(disc.x_ref), dx, da, out,
+    )  # fmt: skip
+    return out
