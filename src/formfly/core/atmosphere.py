@@ -13,6 +13,9 @@ variation, so densities are nominal (mean) values.
 
 from __future__ import annotations
 
+import bisect
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -61,6 +64,7 @@ VALLADO_EXPONENTIAL_TABLE = np.array(
 _BASE_M = VALLADO_EXPONENTIAL_TABLE[:, 0] * 1e3
 _RHO0 = VALLADO_EXPONENTIAL_TABLE[:, 1]
 _SCALE_M = VALLADO_EXPONENTIAL_TABLE[:, 2] * 1e3
+_BASE_LIST, _RHO0_LIST, _SCALE_LIST = _BASE_M.tolist(), _RHO0.tolist(), _SCALE_M.tolist()
 
 
 def exponential_density(altitude_m: ArrayLike) -> Array:
@@ -139,6 +143,14 @@ def drag_acceleration(
     r = np.asarray(r_eci, dtype=float)
     v = np.asarray(v_eci, dtype=float)
     b = np.asarray(ballistic_coefficient_m2_kg, dtype=float)
+    if r.ndim == 1 and v.ndim == 1 and b.ndim == 0:  # one state (the plant, every step)
+        x, y, z = r.tolist()
+        vx, vy, vz = v[0] + omega_earth * y, v[1] - omega_earth * x, float(v[2])
+        h = math.sqrt(x * x + y * y + z * z) - R_EARTH
+        k = min(max(bisect.bisect_right(_BASE_LIST, h) - 1, 0), len(_BASE_LIST) - 1)
+        rho = _RHO0_LIST[k] * math.exp(-(h - _BASE_LIST[k]) / _SCALE_LIST[k])
+        f = -0.5 * rho * float(b) * math.sqrt(vx * vx + vy * vy + vz * vz)
+        return np.array([f * vx, f * vy, f * vz])
     # v − ω_⊕ẑ × r, written out (np.cross costs more than the rest on one state)
     v_rel = np.stack(
         [v[..., 0] + omega_earth * r[..., 1], v[..., 1] - omega_earth * r[..., 0], v[..., 2]],

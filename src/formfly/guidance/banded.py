@@ -72,6 +72,10 @@ REFINEMENT_STEPS = 2
 #: ... while the unreduced residual is above this fraction of the feasibility tolerance (so
 #: the direction's error cannot hold the residuals above it).
 REFINE_BELOW = 0.1
+#: ... once μ is below this fraction of the first iteration's (before, the unreduced
+#: residual of a direction is ~1e-13 of its right-hand side: measured on the paper's programs,
+#: it reaches the refinement's threshold only below 1e-5).
+REFINE_BELOW_MU = 1e-3
 #: A dual iterate (y, z) with |Cᵀy + Gᵀz| ≤ this · |beqᵀy + hᵀz|, beqᵀy + hᵀz < 0, z in the
 #: cone, certifies primal infeasibility (Farkas; Clarabel's default relative tolerance).
 TOL_INFEASIBLE = 1e-8
@@ -423,15 +427,15 @@ def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz):
 
 
 @njit(cache=True, error_model="numpy")
-def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, tol_x, tol_z):
+def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, tol_x, tol_z, refine):
     """:func:`_kkt_once`, refined on the unreduced system while its residual is above
     tol_x (the first block, the dual's) or tol_z (the others, the primal's): the normal
     equations lose digits as W spreads near the optimum, and a direction's error is left in
-    the residual it was to remove."""
+    the residual it was to remove. At most ``refine`` steps (0: none checked)."""
     Gp, Gi, Gx, Tp, Ti, Tx = G
     dx, dy, dz = _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz)
     ex, ez = np.empty(len(bx)), np.empty(len(bz))
-    for _ in range(REFINEMENT_STEPS):
+    for _ in range(refine):
         _gx(Tp, Ti, Tx, dz, ex)
         ex = bx - C.T @ dy - ex - REGULARIZATION * dx
         ey = by - C @ dx
@@ -490,15 +494,16 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
     scale_q = 1.0
     tol_x, tol_z = REFINE_BELOW * tol_feas * scale_q, REFINE_BELOW * tol_feas * scale_b
     x, y, s = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, np.zeros(n), beq, h,
-                         tol_x, tol_z)  # fmt: skip
+                         tol_x, tol_z, REFINEMENT_STEPS)  # fmt: skip
     s = -s  # (Δz = G x − h)
     _, y, z = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -q, np.zeros(meq),
-                         np.zeros(m), tol_x, tol_z)  # fmt: skip
+                         np.zeros(m), tol_x, tol_z, REFINEMENT_STEPS)  # fmt: skip
     _shift_into_cone(s, nlin, off)
     _shift_into_cone(z, nlin, off)
     lam, ds, tmp, tmp2 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     rz, rx = np.empty(m), np.empty(n)
     stalled = 0
+    mu0 = 1.0
     for it in range(max_iter):
         _gx(Tp, Ti, Tx, z, rx)
         rx += q + C.T @ y
@@ -524,13 +529,17 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
         if farkas < 0.0 and np.max(np.abs(rx - q)) <= -TOL_INFEASIBLE * farkas:
             return 3, it  # (rx − q = Cᵀy + Gᵀz)
         mu = gap / degree
+        if it == 0:
+            mu0 = mu
+        # (the normal equations' error grows as μ falls: none to check while μ is large)
+        refine = REFINEMENT_STEPS if mu < REFINE_BELOW_MU * mu0 else 0
         _nt_scaling(s, z, nlin, off, w, wbar, eta)
         if not _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
             return 2, it
         _scale(z, lam, nlin, off, w, wbar, eta, False)  # λ = W z
         # predictor: d_s = −λ∘λ, so bz = −r_z + s and Δs = −s − W² Δz
         _, _, dza = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry, s - rz,
-                               tol_x, tol_z)  # fmt: skip
+                               tol_x, tol_z, refine)  # fmt: skip
         _w2(dza, tmp2, nlin, off, w, wbar, eta, False)
         dsa = -s - tmp2
         alpha = min(1.0, _max_step(s, dsa, nlin, off), _max_step(z, dza, nlin, off))
@@ -549,7 +558,7 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
         _arrow_solve(lam, ds, tmp, nlin, off)  # λ \ d_s
         _scale(tmp, tmp2, nlin, off, w, wbar, eta, False)  # W (λ \ d_s)
         dx, dy, dz = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry,
-                                -rz - tmp2, tol_x, tol_z)  # fmt: skip
+                                -rz - tmp2, tol_x, tol_z, refine)  # fmt: skip
         _w2(dz, tmp, nlin, off, w, wbar, eta, False)
         dsv = tmp2 - tmp  # Δs = W (λ \ d_s) − W² Δz
         alpha = min(1.0, STEP_FRACTION * min(_max_step(s, dsv, nlin, off),
