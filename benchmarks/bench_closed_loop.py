@@ -91,17 +91,24 @@ def main() -> None:
         return new
 
     sim.MpcGuidance.update = timed_update
+    shipped = sim.MPC_SOLVERS
     try:
         for overrides in ({}, {"navigation.sensor": "relative-gps", "dynamics.j2": True}):
-            times.clear()
-            sim.simulate(scn.with_overrides(overrides))
             label = "paper run" if not overrides else "paper run, J2 and relative GPS"
-            print(
-                f"re-plans of the {label}: {len(times)}, median {np.median(times) * 1e3:.1f} ms, "
-                f"max {max(times) * 1e3:.1f} ms (QOCO first; the live nodes only)"
-            )
+            # the shipped solvers (formfly's banded interior point first), and QOCO first
+            # (the default before it), both on the live nodes only
+            for solvers in (shipped, ("QOCO", "CLARABEL")):
+                sim.MPC_SOLVERS = solvers
+                times.clear()
+                sim.simulate(scn.with_overrides(overrides))
+                print(
+                    f"re-plans of the {label}: {len(times)}, median "
+                    f"{np.median(times) * 1e3:.1f} ms, max {max(times) * 1e3:.1f} ms "
+                    f"({solvers[0]} first)"
+                )
     finally:
         sim.MpcGuidance.update = update
+        sim.MPC_SOLVERS = shipped
     for label, overrides in (
         ("mpc, J2 model and plant", {"dynamics.j2": True}),
         ("mpc, J2 + drag + relative GPS", {"dynamics.j2": True, "dynamics.drag": True,
