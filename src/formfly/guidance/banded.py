@@ -19,10 +19,15 @@ of the list answers) any other.
 Method: the infeasible-start Mehrotra predictor–corrector of CVXOPT's ``coneqp``
 (Vandenberghe 2010, "The CVXOPT linear and quadratic cone program solvers", §7–8) for the
 linear objective, with NT scaling recomputed from (s, z) at every iteration, and its
-initial point (two least-squares solves with W = I, shifted into the cone). It certifies no
-infeasibility: a program it cannot solve in :data:`MAX_ITERATIONS` ends as ``user_limit``,
-and the caller's next solver (Clarabel) says whether it is infeasible. Every answer is also
-checked by :func:`formfly.guidance.program.constraints_hold`, as every solver's is.
+initial point (two least-squares solves with W = I, shifted into the cone); a proximal
+primal regularization (:data:`REGULARIZATION`) and iterative refinement keep the normal
+equations' factor accurate near the optimum. It has no homogeneous embedding: it says
+``infeasible`` only on a Farkas certificate of its dual iterates (:data:`TOL_INFEASIBLE`);
+a program it cannot solve otherwise (no interior, or an infeasible one whose dual does not
+run off along a certificate) stalls and ends as ``user_limit``, and the caller's next solver
+(Clarabel) answers. Every answer is also checked by
+:func:`formfly.guidance.program.constraints_hold`, as every solver's is. docs/solver.md has
+the measurements.
 
 Limitations: standard form with zero, nonnegative and second-order cones only; no exponential
 or semidefinite cones; the dense rows must be equations (at most :data:`MAX_DENSE_ROWS`).
@@ -598,15 +603,42 @@ def _ordering(key: tuple) -> tuple[Array, int] | None:
     return position, bw
 
 
-def solve_banded(A, b, q, zero, nonneg, soc_dims):
-    """The solver as :data:`formfly.guidance.program.CONIC_SOLVERS` calls it:
-    min qᵀx s.t. b − A x ∈ {0}^zero × R₊^nonneg × SOC(soc_dims…) →
-    (status in CVXPY's words, x or None, solve time in s).
+def solve_banded(
+    A: sp.sparray,
+    b: Array,
+    q: Array,
+    zero: int,
+    nonneg: int,
+    soc_dims: tuple[int, ...],
+) -> tuple[str, Array | None, float]:
+    """Solve min qᵀx s.t. b − A x ∈ {0}^zero × R₊^nonneg × SOC(d₁) × …, the standard form
+    :data:`formfly.guidance.program.CONIC_SOLVERS` hands its solvers.
 
-    ``solver_error`` when the program is not of its kind (more than :data:`MAX_DENSE_ROWS`
-    equations, H not banded within :data:`MAX_BANDWIDTH`) or the factorization fails;
-    ``user_limit`` when it has not converged in :data:`MAX_ITERATIONS` (an infeasible
-    program ends so: this solver certifies nothing)."""
+    Parameters
+    ----------
+    A : (m, n) sparse array
+        Constraint matrix, its rows in cone order (equations first).
+    b : (m,) array
+    q : (n,) array
+        Linear objective.
+    zero, nonneg : int
+        Number of equations and of nonnegative rows.
+    soc_dims : tuple of int
+        Sizes of the second-order cones that follow.
+
+    Returns
+    -------
+    status : str
+        In CVXPY's words. ``optimal``; ``infeasible`` (a Farkas certificate);
+        ``user_limit`` (no convergence: a stall or :data:`MAX_ITERATIONS`); or
+        ``solver_error``: the program is not of its kind (more than :data:`MAX_DENSE_ROWS`
+        equations, or H not banded within :data:`MAX_BANDWIDTH`), or the factorization
+        failed.
+    x : (n,) array or None
+        The solution when optimal.
+    seconds : float
+        Wall time of the call.
+    """
     t0 = time.perf_counter()
     A = sp.csr_array(A)
     if zero > MAX_DENSE_ROWS:
