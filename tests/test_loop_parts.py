@@ -60,6 +60,69 @@ def test_a_node_after_a_coast_is_reached_from_the_burn_before_it(on, k_start, gr
             assert np.allclose(origins[j], d0) and half[j] == half0[j]
 
 
+@given(
+    st.lists(st.booleans(), min_size=2, max_size=40),
+    st.integers(0, 10),
+    st.integers(0, 40),
+    st.floats(0.001, 0.2),
+    unit3,
+)
+def test_a_trim_node_is_reached_from_the_node_before_it(on, k_start, chain_from, growth, d0):
+    """turn_origins with a chained phase: from ``chain_from`` on, node j whose previous node
+    j − 1 ≥ k_start burns turns from j − 1's direction by one node's growth; the coasts'
+    rule and d₀'s hold for every other node, as without the phase."""
+    n = len(on)
+    rng = np.random.default_rng(n + chain_from)
+    dirs = rng.normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    burns = np.where(np.array(on)[:, None], dirs, 0.0)
+    d0 = _unit(d0)
+    half0 = (np.arange(n) - k_start + 0.5) * growth
+    plain = turn_origins(half0, d0, k_start, growth, burns)
+    origins, half = turn_origins(half0, d0, k_start, growth, burns, chain_from)
+    for j in range(n):
+        if j >= chain_from and j - 1 >= k_start and on[j - 1]:
+            assert np.allclose(origins[j], dirs[j - 1]) and half[j] == pytest.approx(growth)
+        else:
+            assert np.allclose(origins[j], plain[0][j]) and half[j] == plain[1][j]
+
+
+def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
+    """The loop's trim phase (its last nodes at 30 % of a_max) follows its burn node by node.
+    Two draws of the 1000-draw Monte Carlo (seed 1: runs 773 and 868, relative GPS, J2, drag)
+    ended 6.4 and 10.9 boxes out: their last re-plans turned the trim 5–6° per node against
+    the plan's 3.2° (the paper's pair limit is slack on nodes below their σ̃), the body
+    followed late, and the trim's 5° pointing gate dropped the thrust. Now both land, and
+    every consistent plan the loop flies keeps each pointed trim node within one node's
+    turn (at its rung's rate) of the node before."""
+    from formfly.montecarlo import draw, run_seed
+
+    plans = []
+    real = MpcGuidance.update
+
+    def recording(self, node, x, axis):
+        new = real(self, node, x, axis)
+        if new is not None and new.summary.get("consistent"):
+            # (each rung plans at its own rate: rungs 1–3 with the whole ω_max)
+            plans.append((self.trim_node, self.ladder[self.rung].theta_cone, new.a))
+        return new
+
+    monkeypatch.setattr(MpcGuidance, "update", recording)
+    for run in (773, 868):
+        overrides, disturbances, _ = draw(paper, run_seed(1, run))
+        result = simulate(formfly.load_scenario("wu2010", overrides), disturbances=disturbances)
+        assert result.summary["landed"], run
+    worst = []
+    for trim, theta, a in plans:
+        norms = np.linalg.norm(a, axis=1)
+        pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+        for j in range(trim, len(a)):
+            if pointed[j] and pointed[j - 1]:
+                turn = math.acos(np.clip(a[j] @ a[j - 1] / (norms[j] * norms[j - 1]), -1, 1))
+                worst.append(turn - theta)
+    assert len(worst) > 20 and max(worst) <= 1e-3  # the planner's reach tolerance, rad
+
+
 def test_a_plan_turns_the_body_between_burns_no_faster_than_it_can(paper):
     """Across a coast the body turns from the last node it points at to the next: a plan whose
     next burn lies further than the coast's turn allows is not flyable, whatever the cones

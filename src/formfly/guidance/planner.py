@@ -203,6 +203,7 @@ def live_data(data: ProgramData) -> ProgramData:
         d_goal=goal if goal is None or np.ndim(goal) == 1 else cut(goal),
         burns=cut(data.burns),
         sigma_cap=cut(data.sigma_cap),
+        chain_from=None if data.chain_from is None else max(0, data.chain_from - k),
     )
 
 
@@ -353,9 +354,11 @@ class Planner:
         self.n = n_controls(g.N, self.hold)
         self.threshold = THRUST_ON_FRACTION * g.a_max_mps2
         self._sigma_cap = None
+        self._chain_from = None  # the trim phase's first node: its burn followed node by node
         if self.options.trim_nodes > 0:
             self._sigma_cap = np.ones(self.n)
             self._sigma_cap[max(0, self.n - self.options.trim_nodes) :] = self.options.trim_fraction
+            self._chain_from = max(0, self.n - self.options.trim_nodes)
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
         self._last_tmap = None
 
@@ -369,6 +372,7 @@ class Planner:
         k_start: int,
         previous: Array | None,
         exact_pass: int,
+        chain: bool = False,
     ) -> ProgramData:
         g = self.scenario.guidance
         successive = TURN_LIMITS[form].successive  # (exact: margins, and the last iterate's axes)
@@ -388,6 +392,10 @@ class Planner:
             theta_cone=self.theta_cone * (1.0 - EXACT_MARGIN) if successive else self.theta_cone,
             cone_cap=self._cone_cap(k_start),
             sigma_cap=self._sigma_cap,
+            # the trim's chained cones follow this plan's own previous iterate only: a stale
+            # reference's trim directions could make infeasible a program the next iterate
+            # satisfies
+            chain_from=self._chain_from if chain else None,
         )
         if successive:
             data.directions = node_directions(previous, self.threshold)
@@ -430,7 +438,7 @@ class Planner:
         cap = self._cone_cap(k_start)
         half = reach_angles(len(a), k_start, self.theta_cone, cap)
         burns = self._burns(a) if cap is None else None
-        origins, half = turn_origins(half, d0, k_start, self.theta_cone, burns)
+        origins, half = turn_origins(half, d0, k_start, self.theta_cone, burns, self._chain_from)
         reach = np.minimum(half, math.pi)
         cos = np.einsum("ij,ij->i", a, origins) / np.maximum(norms, 1e-300)
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
@@ -506,7 +514,8 @@ class Planner:
             if self.turn.successive and solution is None and reference is None:
                 form = self.turn.start_from
             previous = solution.a if solution is not None else a_ref
-            data = self._data(tmap, None, form, d0, k_start, previous, exact_pass)
+            chain = solution is not None and self._chain_from is not None
+            data = self._data(tmap, None, form, d0, k_start, previous, exact_pass, chain=chain)
             exact_pass += TURN_LIMITS[form].successive
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s

@@ -207,6 +207,10 @@ class ProgramData:
     cone_cap: float | None = None
     #: (n,) caps on σ̃_k = σ_k / a_max (a terminal trim phase: a gentle final approach); None: 1
     sigma_cap: Array | None = None
+    #: First node of a chained phase (the terminal trim), None: none. There a node whose
+    #: predecessor burns in the previous iterate is reached from that node's direction, by one
+    #: node's turn (see :func:`turn_origins`)
+    chain_from: int | None = None
 
 
 @dataclass
@@ -548,7 +552,7 @@ def scaled_numbers(
         half = reach_angles(n, data.k_start, growth, data.cone_cap)
         # (the trim phase's cap keeps every node near the axis now: no coast's cone there)
         burns = data.burns if data.cone_cap is None else None
-        origins, half = turn_origins(half, data.d0, data.k_start, growth, burns)
+        origins, half = turn_origins(half, data.d0, data.k_start, growth, burns, data.chain_from)
         axes, radius, constrained = reachable_cones(half, origins, data.d_goal)
         cone = live & constrained
         v.D0 = np.where(cone[:, None], axes, 0.0)
@@ -869,7 +873,12 @@ def reach_angles(n: int, k_start: int, growth: float, cap: float | None = None) 
 
 
 def turn_origins(
-    half: Array, d0: Array, k_start: int, growth: float, burns: Array | None
+    half: Array,
+    d0: Array,
+    k_start: int,
+    growth: float,
+    burns: Array | None,
+    chain_from: int | None = None,
 ) -> tuple[Array, Array]:
     """Where each node's turn starts from, and how far it can have got: (origins, ψ).
 
@@ -882,6 +891,13 @@ def turn_origins(
     it a plan could end a burn late and still turn 110° in a coast that allows 90° (measured:
     the next re-plan found that burn out of reach, and the next, until no rung but the last
     could land).
+
+    From ``chain_from`` on (the terminal trim phase), a node whose predecessor j − 1 ≥ k_start
+    burns is reached from j − 1's direction, by one node's ``growth``: the body follows the
+    burn node by node. The paper's pair limit does not hold there: on the trim's small thrust
+    a node a little below its σ̃ may turn by half again the limit (measured: 4.5–6° per node
+    against 3.2°, which the body followed too late for the trim's 5° pointing gate; the
+    dropped thrust ended 1000-draw Monte Carlo runs 2.5–11 boxes out).
 
     Parameters
     ----------
@@ -896,6 +912,8 @@ def turn_origins(
     burns : (n, 3) array, optional
         Unit directions of the burning nodes (zero rows: not burning), e.g. the previous
         iterate's; None: every node is reached from d₀.
+    chain_from : int, optional
+        First node of the chained phase; None: none.
 
     Returns
     -------
@@ -914,6 +932,10 @@ def turn_origins(
     gap = (before >= k_start) & (before < nodes - 1)
     origins[gap] = burns[before[gap]]
     half[gap] = (nodes[gap] - before[gap]) * growth
+    if chain_from is not None:
+        chained = (nodes >= chain_from) & (before >= k_start) & (before == nodes - 1)
+        origins[chained] = burns[before[chained]]
+        half[chained] = growth
     return origins, half
 
 
