@@ -514,8 +514,8 @@ class Planner:
             if self.turn.successive and solution is None and reference is None:
                 form = self.turn.start_from
             previous = solution.a if solution is not None else a_ref
-            chain = solution is not None and self._chain_from is not None
-            data = self._data(tmap, None, form, d0, k_start, previous, exact_pass, chain=chain)
+            data = self._data(tmap, None, form, d0, k_start, previous, exact_pass,
+                              chain=solution is not None)  # fmt: skip
             exact_pass += TURN_LIMITS[form].successive
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s

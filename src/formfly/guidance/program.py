@@ -929,13 +929,12 @@ def turn_origins(
     on = (np.linalg.norm(burns, axis=1) > 0.5) & (nodes >= k_start)
     last = np.maximum.accumulate(np.where(on, nodes, -1))
     before = np.r_[-1, last[:-1]]  # the last burning node strictly before j
-    gap = (before >= k_start) & (before < nodes - 1)
-    origins[gap] = burns[before[gap]]
-    half[gap] = (nodes[gap] - before[gap]) * growth
+    # after a coast; and in the chained phase also right after a burning node (j − i = 1)
+    follows = (before >= k_start) & (before < nodes - 1)
     if chain_from is not None:
-        chained = (nodes >= chain_from) & (before >= k_start) & (before == nodes - 1)
-        origins[chained] = burns[before[chained]]
-        half[chained] = growth
+        follows |= (before >= k_start) & (nodes >= chain_from)
+    origins[follows] = burns[before[follows]]
+    half[follows] = (nodes[follows] - before[follows]) * growth
     return origins, half
 
 
