@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import math
 import time
-from functools import lru_cache
-
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
@@ -215,84 +213,123 @@ def _shift_into_cone(x, nlin, off):
 
 
 @njit(cache=True, error_model="numpy")
-def _blocks(Gp, Gi, Gx, off):
-    """Each second-order cone's rows as a small dense block A_c (d × its variables, sorted
-    by position) and K_c = A_cᵀ J A_c, J = diag(−1, 1, …, 1): H's share of cone c is then
-    η⁻² (2 u uᵀ + K_c), u = A_cᵀ ŵ (W⁻² = η⁻²(2ŵŵᵀ − J), ŵ = J w̄)."""
+def _pattern(Gp, Gi, nlin, off, bw):
+    """Where each product of H = Gᵀ W⁻² G lands, from G's pattern alone (rows in solving
+    order, columns already in band order). The band is stored flat: band[j, d] = H[j + d, j]
+    at j (bw + 1) + d.
+
+    Per linear row, the pairs (r ≤ p) of its entries (``lin_p``, ``lin_r``) and the flat
+    index ``lin_idx`` their product Gx_p Gx_r adds to. Per cone c, its ``count[c]`` distinct variables (sorted)
+    and the block A_c stored by variable at ``astart[c]`` (``a_pos[p]``: where entry p
+    goes); its pairs (a ≥ b) at ``pstart[c]``, their flat indices ``pidx``."""
     nsoc = len(off) - 1
-    lstart = np.zeros(nsoc + 1, dtype=np.int64)
+    width = bw + 1
+    lin_start = np.zeros(nlin + 1, dtype=np.int64)
+    for i in range(nlin):
+        k = Gp[i + 1] - Gp[i]
+        lin_start[i + 1] = lin_start[i] + k * (k + 1) // 2
+    lin_idx = np.empty(lin_start[-1], dtype=np.int64)
+    lin_p = np.empty(lin_start[-1], dtype=np.int64)
+    lin_r = np.empty(lin_start[-1], dtype=np.int64)
+    for i in range(nlin):
+        t = lin_start[i]
+        for p in range(Gp[i], Gp[i + 1]):
+            for r in range(Gp[i], p + 1):
+                hi, lo = max(Gi[p], Gi[r]), min(Gi[p], Gi[r])
+                lin_idx[t], lin_p[t], lin_r[t] = lo * width + (hi - lo), p, r
+                t += 1
+    vstart = np.zeros(nsoc + 1, dtype=np.int64)
     for c in range(nsoc):
-        lstart[c + 1] = lstart[c] + (Gp[off[c + 1]] - Gp[off[c]])  # (an upper bound)
-    lcols = np.empty(lstart[-1], dtype=np.int64)
+        vstart[c + 1] = vstart[c] + (Gp[off[c + 1]] - Gp[off[c]])  # (an upper bound)
+    cols = np.empty(vstart[-1], dtype=np.int64)
     count = np.zeros(nsoc, dtype=np.int64)
     for c in range(nsoc):  # the cone's distinct variables, sorted (insertion)
-        base, k = lstart[c], 0
+        base, k = vstart[c], 0
         for p in range(Gp[off[c]], Gp[off[c + 1]]):
             col, seen = Gi[p], False
             for t in range(k):
-                if lcols[base + t] == col:
+                if cols[base + t] == col:
                     seen = True
                     break
             if not seen:
                 t = k
-                while t > 0 and lcols[base + t - 1] > col:
-                    lcols[base + t] = lcols[base + t - 1]
+                while t > 0 and cols[base + t - 1] > col:
+                    cols[base + t] = cols[base + t - 1]
                     t -= 1
-                lcols[base + t] = col
+                cols[base + t] = col
                 k += 1
         count[c] = k
     astart = np.zeros(nsoc + 1, dtype=np.int64)
-    kstart = np.zeros(nsoc + 1, dtype=np.int64)
+    pstart = np.zeros(nsoc + 1, dtype=np.int64)
     for c in range(nsoc):
         astart[c + 1] = astart[c] + (off[c + 1] - off[c]) * count[c]
-        kstart[c + 1] = kstart[c] + count[c] * count[c]
-    ablk = np.zeros(astart[-1])
-    kblk = np.zeros(kstart[-1])
+        pstart[c + 1] = pstart[c] + count[c] * (count[c] + 1) // 2
+    a_pos = np.full(len(Gi), -1, dtype=np.int64)
+    pidx = np.empty(pstart[-1], dtype=np.int64)
     for c in range(nsoc):
-        nl, base = count[c], lstart[c]
+        nl, base, d = count[c], vstart[c], off[c + 1] - off[c]
         for i in range(off[c], off[c + 1]):
             for p in range(Gp[i], Gp[i + 1]):
                 for t in range(nl):
-                    if lcols[base + t] == Gi[p]:
-                        ablk[astart[c] + (i - off[c]) * nl + t] += Gx[p]
+                    if cols[base + t] == Gi[p]:
+                        a_pos[p] = astart[c] + t * d + (i - off[c])
                         break
-        for i in range(off[c + 1] - off[c]):
-            sign = -1.0 if i == 0 else 1.0
-            row = astart[c] + i * nl
-            for a in range(nl):
-                va = sign * ablk[row + a]
-                if va != 0.0:
-                    for b in range(nl):
-                        kblk[kstart[c] + a * nl + b] += va * ablk[row + b]
-    return lstart, count, lcols, astart, ablk, kstart, kblk
+        t = pstart[c]
+        for a in range(nl):
+            for b in range(a + 1):
+                pa, pb = cols[base + a], cols[base + b]
+                pidx[t] = pb * width + (pa - pb)
+                t += 1
+    return lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx
 
 
 @njit(cache=True, error_model="numpy")
-def _assemble(band, Gp, Gi, Gx, nlin, w, off, wbar, eta, blocks):
-    """band (band[j, d] = H[j + d, j], the lower band by columns) = Gᵀ W⁻² G."""
-    lstart, count, lcols, astart, ablk, kstart, kblk = blocks
-    band[:, :] = 0.0
+def _values(Gx, off, pattern, lin_val, ablk, kval):
+    """The numbers of one solve the assembly reuses at every iteration: each linear pair's
+    Gx_p Gx_r, each cone's block A_c and the constant K_c = A_cᵀ J A_c (J = diag(−1, 1, …,
+    1)) of its pairs: H's share of cone c is η_c⁻² (2 u uᵀ + K_c), u = A_cᵀ ŵ, ŵ = J w̄
+    (W⁻² = η⁻²(2ŵŵᵀ − J))."""
+    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
+    for t in range(len(lin_val)):
+        lin_val[t] = Gx[lin_p[t]] * Gx[lin_r[t]]
+    ablk[:] = 0.0
+    for p in range(len(Gx)):
+        if a_pos[p] >= 0:
+            ablk[a_pos[p]] += Gx[p]
+    for c in range(len(off) - 1):
+        nl, d, ab, t = count[c], off[c + 1] - off[c], astart[c], pstart[c]
+        for a in range(nl):
+            for b in range(a + 1):
+                acc = -ablk[ab + a * d] * ablk[ab + b * d]
+                for i in range(1, d):
+                    acc += ablk[ab + a * d + i] * ablk[ab + b * d + i]
+                kval[t] = acc
+                t += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _assemble(flat, nlin, w, off, wbar, eta, pattern, lin_val, ablk, kval, u):
+    """The band of H = Gᵀ W⁻² G, flat (:func:`_pattern`)."""
+    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
+    flat[:] = 0.0
     for i in range(nlin):
         f = 1.0 / (w[i] * w[i])
-        for p in range(Gp[i], Gp[i + 1]):
-            for r in range(Gp[i], Gp[i + 1]):
-                a, b = Gi[p], Gi[r]
-                if a >= b:
-                    band[b, a - b] += f * Gx[p] * Gx[r]
-    u = np.empty(max(1, np.max(count)) if len(count) else 1)
+        for t in range(lin_start[i], lin_start[i + 1]):
+            flat[lin_idx[t]] += f * lin_val[t]
     for c in range(len(off) - 1):
-        nl, lo, d = count[c], off[c], off[c + 1] - off[c]
+        nl, lo, d, ab = count[c], off[c], off[c + 1] - off[c], astart[c]
         e2 = 1.0 / (eta[c] * eta[c])
         for a in range(nl):
-            acc = wbar[lo] * ablk[astart[c] + a]
+            acc = wbar[lo] * ablk[ab + a * d]
             for i in range(1, d):
-                acc -= wbar[lo + i] * ablk[astart[c] + i * nl + a]
+                acc -= wbar[lo + i] * ablk[ab + a * d + i]
             u[a] = acc
+        t = pstart[c]
         for a in range(nl):
-            pa = lcols[lstart[c] + a]
+            ua = 2.0 * e2 * u[a]
             for b in range(a + 1):
-                pb = lcols[lstart[c] + b]
-                band[pb, pa - pb] += e2 * (2.0 * u[a] * u[b] + kblk[kstart[c] + a * nl + b])
+                flat[pidx[t]] += ua * u[b] + e2 * kval[t]
+                t += 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -461,8 +498,8 @@ def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, tol_x, tol_z,
 
 
 @njit(cache=True, error_model="numpy")
-def _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
-    _assemble(band, G[0], G[1], G[2], nlin, w, off, wbar, eta, blocks)
+def _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
+    _assemble(band.reshape(-1), nlin, w, off, wbar, eta, pattern, lin_val, ablk, kval, u)
     band[:, 0] += REGULARIZATION
     if not _cholesky(band):
         return False
@@ -470,7 +507,8 @@ def _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
 
 
 @njit(cache=True, error_model="numpy")
-def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out):
+def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel,
+         x_out):
     """The predictor–corrector loop on min qᵀx s.t. C x = beq, G x + s = h, s ∈ K; the
     last iterate in x_out. Returns (code, iterations); code 0 optimal, 1 no convergence,
     2 numerical failure, 3 infeasible (a Farkas certificate). (Only integers come back:
@@ -480,7 +518,10 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
     n, m, meq = len(q), len(h), C.shape[0]
     nsoc = len(off) - 1
     degree = nlin + nsoc
-    blocks = _blocks(Gp, Gi, Gx, off)
+    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
+    lin_val, ablk, kval = np.empty(len(lin_idx)), np.empty(astart[-1]), np.empty(pstart[-1])
+    u = np.empty(max(1, np.max(count)) if nsoc else 1)
+    _values(Gx, off, pattern, lin_val, ablk, kval)
     band = np.zeros((n, bw + 1))
     V = np.zeros((n, meq))
     S = np.zeros((meq, meq))
@@ -491,7 +532,7 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
         wbar[off[c]] = 1.0
     eta = np.ones(nsoc)
     x = np.zeros(n)
-    if not _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
+    if not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
         return 2, 0
     scale_b = max(1.0, np.max(np.abs(h)), np.max(np.abs(beq)) if meq else 1.0)
     # (the dual residual absolute: program units are of order one, and a residual scaled by
@@ -539,12 +580,12 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
         # (the normal equations' error grows as μ falls: none to check while μ is large)
         refine = REFINEMENT_STEPS if mu < REFINE_BELOW_MU * mu0 else 0
         _nt_scaling(s, z, nlin, off, w, wbar, eta)
-        if not _factor(band, C, V, S, G, nlin, off, w, wbar, eta, blocks):
+        if not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
             return 2, it
         _scale(z, lam, nlin, off, w, wbar, eta, False)  # λ = W z
         # predictor: d_s = −λ∘λ, so bz = −r_z + s and Δs = −s − W² Δz
         _, _, dza = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry, s - rz,
-                               tol_x, tol_z, refine)  # fmt: skip
+                               tol_x, tol_z, 0)  # fmt: skip
         _w2(dza, tmp2, nlin, off, w, wbar, eta, False)
         dsa = -s - tmp2
         alpha = min(1.0, _max_step(s, dsa, nlin, off), _max_step(z, dza, nlin, off))
@@ -578,20 +619,73 @@ def _ipm(G, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x
     return 1, max_iter
 
 
-# -- the order of the variables ---------------------------------------------------------------
+# -- the order of the variables and the program's structure ----------------------------------
 
 
-@lru_cache(maxsize=64)
-def _ordering(key: tuple) -> tuple[Array, int] | None:
-    """(position of each variable, half-bandwidth) for one sparsity pattern, or None."""
-    shape, indptr, indices, nlin, dims = key
-    m, n = shape
-    cols = np.frombuffer(indices, np.int32)
-    G = sp.csr_array((np.ones(len(cols)), cols, np.frombuffer(indptr, np.int32)), shape=(m, n))
+class _Structure:
+    """What one sparsity pattern fixes, found once: the variables' order (reverse
+    Cuthill–McKee on the cones' incidence), the presolved rows, and index maps that take the
+    numbers of a solve (A's CSC data, b, q) straight to the solver's arrays, so a re-solve of
+    the same pattern builds no sparse matrix."""
+
+    def __init__(self, A: sp.csc_array, live: NDArray[np.bool_], zero: int, nonneg: int,
+                 dims: NDArray[np.int64], position: NDArray[np.int64], bw: int) -> None:  # fmt: skip
+        m, n = A.shape
+        self.bw, self.position, self.zero = bw, position, zero
+        # A with each entry's index in A.data as its value: every map below is read off
+        # the matrices the pipeline makes from it (exact: indices < 2⁵³)
+        tagged = sp.csr_array(sp.csc_array((np.arange(1.0, A.nnz + 1.0), A.indices, A.indptr),
+                                           shape=(m, n)))  # fmt: skip
+        tagged.sort_indices()
+        rows, self.nlin, self.dims = _presolve(tagged[zero:], live[zero:], nonneg, dims)
+        self.rows = rows + zero  # (rows of b)
+        G = tagged[self.rows]
+        self.off = (self.nlin + np.r_[0, np.cumsum(self.dims)]).astype(np.int64)
+        self.Gp, self.Gi = G.indptr.astype(np.int64), position[G.indices].astype(np.int64)
+        self.g_entry = G.data.astype(np.int64) - 1
+        Gt = sp.csr_array((G.data, self.Gi, self.Gp), shape=G.shape).T.tocsr()
+        Gt.sort_indices()
+        self.Tp, self.Ti = Gt.indptr.astype(np.int64), Gt.indices.astype(np.int64)
+        self.t_entry = Gt.data.astype(np.int64) - 1
+        self.pattern = _pattern(self.Gp, self.Gi, self.nlin, self.off, bw)
+        E = tagged[:zero].tocoo()
+        self.c_row, self.c_col = E.row, position[E.col]
+        self.c_entry = E.data.astype(np.int64) - 1
+
+
+#: Structures by pattern (a campaign's programs have a few shapes each).
+_STRUCTURES: dict[tuple, _Structure | None] = {}
+_MAX_STRUCTURES = 64
+
+
+def _structure(A: sp.csc_array, b: Array, zero: int, nonneg: int, dims: NDArray[np.int64]):
+    """The :class:`_Structure` of A's pattern (None: H is not banded within
+    :data:`MAX_BANDWIDTH`)."""
+    # a cone row is live if it has a nonzero coefficient or a nonzero b (the presolve)
+    live = np.zeros(A.shape[0], dtype=bool)
+    live[A.indices[A.data != 0]] = True
+    live |= b != 0
+    key = (A.shape, A.indptr.tobytes(), A.indices.tobytes(), live.tobytes(), zero, nonneg,
+           dims.tobytes())  # fmt: skip
+    if key in _STRUCTURES:
+        return _STRUCTURES[key]
+    found = _ordering(A, zero, nonneg, dims)
+    structure = None if found is None else _Structure(A, live, zero, nonneg, dims, *found)
+    if len(_STRUCTURES) >= _MAX_STRUCTURES:
+        _STRUCTURES.pop(next(iter(_STRUCTURES)))
+    _STRUCTURES[key] = structure
+    return structure
+
+
+def _ordering(A: sp.csc_array, zero: int, nlin: int, dims: NDArray[np.int64]):
+    """(position of each variable, half-bandwidth) for A's cone rows, or None."""
+    G = sp.csr_array(A)[zero:]
+    m, n = G.shape
     # which variables meet in one cone (a linear row is a cone of its own)
     group = np.r_[np.arange(nlin), nlin + np.repeat(np.arange(len(dims)), dims)]
     B = sp.csr_array((np.ones(m), (group, np.arange(m))), shape=(group[-1] + 1 if m else 0, m))
-    incidence = (B @ G).astype(bool).astype(float)
+    incidence = (B @ sp.csr_array((np.ones(G.nnz), G.indices, G.indptr), shape=(m, n)))
+    incidence = incidence.astype(bool).astype(float)
     pattern = sp.csr_array(incidence.T @ incidence)
     order = reverse_cuthill_mckee(pattern, symmetric_mode=True)
     position = np.empty(n, dtype=np.int64)
@@ -617,7 +711,8 @@ def solve_banded(
     Parameters
     ----------
     A : (m, n) sparse array
-        Constraint matrix, its rows in cone order (equations first).
+        Constraint matrix, its rows in cone order (equations first). CSC is taken as it is
+        (a CSC ``A`` of a pattern met before costs no set-up).
     b : (m,) array
     q : (n,) array
         Linear objective.
@@ -640,47 +735,36 @@ def solve_banded(
         Wall time of the call.
     """
     t0 = time.perf_counter()
-    A = sp.csr_array(A)
     if zero > MAX_DENSE_ROWS:
         return "solver_error", None, time.perf_counter() - t0
-    ineq = A[zero:]
-    ineq.sort_indices()
-    dims = np.asarray(soc_dims, dtype=np.int64)
-    key = (ineq.shape, ineq.indptr.astype(np.int32).tobytes(),
-           ineq.indices.astype(np.int32).tobytes(), int(nonneg), tuple(dims.tolist()))  # fmt: skip
-    found = _ordering(key)
-    if found is None:
+    A = A if isinstance(A, sp.csc_array) and A.has_canonical_format else sp.csc_array(A)
+    if not A.has_canonical_format:
+        A.sum_duplicates()
+    b = np.asarray(b, dtype=float)
+    st = _structure(A, b, int(zero), int(nonneg), np.asarray(soc_dims, dtype=np.int64))
+    if st is None:
         return "solver_error", None, time.perf_counter() - t0
-    position, bw = found
-    h = np.asarray(b[zero:], dtype=float)
-    rows, nlin, dims = _presolve(ineq, h, int(nonneg), dims)
-    G = ineq[rows]
-    G.eliminate_zeros()
-    h = h[rows]
-    off = (nlin + np.r_[0, np.cumsum(dims)]).astype(np.int64)
-    Gp, Gi, Gx = G.indptr.astype(np.int64), position[G.indices], G.data.astype(float)
-    Gt = sp.csr_array((Gx, Gi, Gp), shape=G.shape).T.tocsr()
-    Gt.sort_indices()
+    data = A.data.astype(float, copy=False)
     C = np.zeros((zero, A.shape[1]))
-    C[:, position] = A[:zero].toarray()
+    C[st.c_row, st.c_col] = data[st.c_entry]
     qp = np.empty(len(q))
-    qp[position] = q
+    qp[st.position] = q
     x = np.empty(len(q))
     code, _ = _ipm(
-        (Gp, Gi, Gx, Gt.indptr.astype(np.int64), Gt.indices.astype(np.int64), Gt.data), h, C,
-        np.asarray(b[:zero], dtype=float), qp, nlin, off, bw, MAX_ITERATIONS, TOL_FEAS,
-        TOL_GAP_ABS, TOL_GAP_REL, x,
+        (st.Gp, st.Gi, data[st.g_entry], st.Tp, st.Ti, data[st.t_entry]), st.pattern,
+        b[st.rows], C,
+        b[:zero], qp, st.nlin, st.off, st.bw, MAX_ITERATIONS, TOL_FEAS, TOL_GAP_ABS,
+        TOL_GAP_REL, x,
     )  # fmt: skip
     status = _CODES[int(code)]
-    return status, (x[position] if code == 0 else None), time.perf_counter() - t0
+    return status, (x[st.position] if code == 0 else None), time.perf_counter() - t0
 
 
-def _presolve(G: sp.csr_array, h: Array, nlin: int, dims: NDArray[np.int64]):
+def _presolve(G: sp.csr_array, live: NDArray[np.bool_], nlin: int, dims: NDArray[np.int64]):
     """The rows in solving order: the linear rows, then the first row of every second-order
     cone whose other rows are all zero (|0| ≤ t is t ≥ 0: a linear row; the program's nodes
-    without an initial-attitude cone), then the other cones. (rows, linear count, dims)."""
-    nonzero = np.r_[0, np.cumsum(G.data != 0)][G.indptr]
-    live = (np.diff(nonzero) > 0) | (h != 0)
+    without an initial-attitude cone), then the other cones. ``live``: the rows with a
+    nonzero coefficient or right-hand side. (rows, linear count, dims)."""
     if len(dims) == 0:
         return np.arange(G.shape[0]), nlin, dims
     first = nlin + np.r_[0, np.cumsum(dims)[:-1]]
