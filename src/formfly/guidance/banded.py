@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
@@ -218,10 +219,11 @@ def _pattern(Gp, Gi, nlin, off, bw):
     order, columns already in band order). The band is stored flat: band[j, d] = H[j + d, j]
     at j (bw + 1) + d.
 
-    Per linear row, the pairs (r ≤ p) of its entries (``lin_p``, ``lin_r``) and the flat
-    index ``lin_idx`` their product Gx_p Gx_r adds to. Per cone c, its ``count[c]`` distinct variables (sorted)
-    and the block A_c stored by variable at ``astart[c]`` (``a_pos[p]``: where entry p
-    goes); its pairs (a ≥ b) at ``pstart[c]``, their flat indices ``pidx``."""
+    Per linear row (from ``lin_start``), the pairs (r ≤ p) of its entries (``lin_p``,
+    ``lin_r``) and the flat index ``lin_idx`` their product Gx_p Gx_r adds to. Per cone c,
+    its ``count[c]`` distinct variables (sorted) and the block A_c stored by variable at
+    ``astart[c]`` (``a_pos[p]``: where entry p goes); its pairs (a ≥ b) at ``pstart[c]``,
+    their flat indices ``pidx``. Returned in that order (a tuple numba passes on)."""
     nsoc = len(off) - 1
     width = bw + 1
     lin_start = np.zeros(nlin + 1, dtype=np.int64)
@@ -289,7 +291,8 @@ def _values(Gx, off, pattern, lin_val, ablk, kval):
     Gx_p Gx_r, each cone's block A_c and the constant K_c = A_cᵀ J A_c (J = diag(−1, 1, …,
     1)) of its pairs: H's share of cone c is η_c⁻² (2 u uᵀ + K_c), u = A_cᵀ ŵ, ŵ = J w̄
     (W⁻² = η⁻²(2ŵŵᵀ − J))."""
-    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
+    lin_p, lin_r, count, astart, a_pos, pstart = (pattern[2], pattern[3], pattern[4],
+                                                  pattern[5], pattern[6], pattern[7])  # fmt: skip
     for t in range(len(lin_val)):
         lin_val[t] = Gx[lin_p[t]] * Gx[lin_r[t]]
     ablk[:] = 0.0
@@ -310,7 +313,8 @@ def _values(Gx, off, pattern, lin_val, ablk, kval):
 @njit(cache=True, error_model="numpy")
 def _assemble(flat, nlin, w, off, wbar, eta, pattern, lin_val, ablk, kval, u):
     """The band of H = Gᵀ W⁻² G, flat (:func:`_pattern`)."""
-    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
+    lin_start, lin_idx, count = pattern[0], pattern[1], pattern[4]
+    astart, pstart, pidx = pattern[5], pattern[7], pattern[8]
     flat[:] = 0.0
     for i in range(nlin):
         f = 1.0 / (w[i] * w[i])
@@ -507,8 +511,7 @@ def _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval
 
 
 @njit(cache=True, error_model="numpy")
-def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel,
-         x_out):
+def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out):
     """The predictor–corrector loop on min qᵀx s.t. C x = beq, G x + s = h, s ∈ K; the
     last iterate in x_out. Returns (code, iterations); code 0 optimal, 1 no convergence,
     2 numerical failure, 3 infeasible (a Farkas certificate). (Only integers come back:
@@ -518,8 +521,9 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
     n, m, meq = len(q), len(h), C.shape[0]
     nsoc = len(off) - 1
     degree = nlin + nsoc
-    lin_start, lin_idx, lin_p, lin_r, count, astart, a_pos, pstart, pidx = pattern
-    lin_val, ablk, kval = np.empty(len(lin_idx)), np.empty(astart[-1]), np.empty(pstart[-1])
+    count = pattern[4]
+    lin_val = np.empty(len(pattern[1]))
+    ablk, kval = np.empty(pattern[5][-1]), np.empty(pattern[7][-1])
     u = np.empty(max(1, np.max(count)) if nsoc else 1)
     _values(Gx, off, pattern, lin_val, ablk, kval)
     band = np.zeros((n, bw + 1))
@@ -629,7 +633,8 @@ class _Structure:
     the same pattern builds no sparse matrix."""
 
     def __init__(self, A: sp.csc_array, live: NDArray[np.bool_], zero: int, nonneg: int,
-                 dims: NDArray[np.int64], position: NDArray[np.int64], bw: int) -> None:  # fmt: skip
+                 dims: NDArray[np.int64], position: NDArray[np.int64],
+                 bw: int) -> None:  # fmt: skip
         m, n = A.shape
         self.bw, self.position, self.zero = bw, position, zero
         # A with each entry's index in A.data as its value: every map below is read off
@@ -684,7 +689,7 @@ def _ordering(A: sp.csc_array, zero: int, nlin: int, dims: NDArray[np.int64]):
     # which variables meet in one cone (a linear row is a cone of its own)
     group = np.r_[np.arange(nlin), nlin + np.repeat(np.arange(len(dims)), dims)]
     B = sp.csr_array((np.ones(m), (group, np.arange(m))), shape=(group[-1] + 1 if m else 0, m))
-    incidence = (B @ sp.csr_array((np.ones(G.nnz), G.indices, G.indptr), shape=(m, n)))
+    incidence = B @ sp.csr_array((np.ones(G.nnz), G.indices, G.indptr), shape=(m, n))
     incidence = incidence.astype(bool).astype(float)
     pattern = sp.csr_array(incidence.T @ incidence)
     order = reverse_cuthill_mckee(pattern, symmetric_mode=True)
