@@ -94,6 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
     _executor_args(p)
     p.add_argument("--runs", type=_positive_int, required=True, help="number of draws")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    p = commands.add_parser(
+        "export-solver",
+        help="flight-style C code of the closed loop's plan solver for the scenario's shape",
+    )
+    _scenario_args(p)
+    p.add_argument("--out", metavar="DIR", required=True, help="folder for the C code")
+    p.add_argument(
+        "--build",
+        action="store_true",
+        help="also compile it with the system's C compiler and run its example (the "
+        "scenario's first plan, checked against the Python solver, timed)",
+    )
     return parser
 
 
@@ -298,6 +310,51 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_export_solver(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from formfly.export import ExportError, compiler, export_solver, run_example
+    from formfly.simulation import InfeasiblePlan
+
+    scenario = _load(args)
+    if args.build and compiler() is None:
+        print("formfly: error: --build: no C compiler found (set CC, or install cc, gcc or "
+              "clang)", file=sys.stderr)  # fmt: skip
+        return EXIT_BAD_INPUT
+    out = Path(args.out)
+    args.out_path = out
+    try:
+        summary = export_solver(scenario, out)
+        if args.build:
+            summary["example"] = run_example(out)
+    except InfeasiblePlan as exc:
+        status = exc.plan.status
+        print(f"formfly: {status}: {exc.plan.message or status}", file=sys.stderr)
+        return EXIT_INFEASIBLE if status == "infeasible" else EXIT_NUMERICAL
+    except ExportError as exc:
+        print(f"formfly: export-solver: {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    if args.json:
+        print(dumps(summary))
+    else:
+        print(
+            f"export-solver {scenario.name}: C solver of the {summary['nodes']}-node plan program "
+            f"({summary['variables']} variables, {summary['rows']} rows, half-bandwidth "
+            f"{summary['half_bandwidth']}, static workspace "
+            f"{summary['workspace_bytes'] / 1024:.0f} KiB); files in {out}"
+        )
+        if "example" in summary:
+            ex = summary["example"]
+            print(
+                f"  built and run: {ex['status']} in {ex['iterations']} iterations, objective "
+                f"{ex['objective']:.9g} (Python {summary['objective']:.9g}), "
+                f"{ex['solve_ms']:.2f} ms per solve"
+            )
+    if "example" in summary and not summary["example"]["matches"]:
+        return EXIT_NUMERICAL
+    return EXIT_OK
+
+
 def _resumed_text(resumed: int, total: int, out) -> str:
     return (
         f"  resumed: {resumed} of {total} points were already in {out}/results.csv and were "
@@ -317,6 +374,7 @@ _COMMANDS = {
     "run": _cmd_run,
     "study": _cmd_study,
     "montecarlo": _cmd_montecarlo,
+    "export-solver": _cmd_export_solver,
 }
 
 

@@ -1,0 +1,153 @@
+"""The exported C solver (``formfly export-solver``): compiled with the system's compiler and
+called from Python, it gives the Python planner's plans, on the loop's own programs and on a
+family of initial states and attitudes; its solve calls no allocator."""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import formfly.simulation as simulation
+from formfly import load_scenario
+from formfly.cli import main
+from formfly.export import ExportedSolver, compiler, export_solver, recording_programs
+from formfly.guidance import banded
+from formfly.guidance.program import CONIC_SOLVERS, register_solver
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler on this machine")
+
+
+class _FirstPlanOnly(Exception):
+    """Stops a run once its first plan is made (the progress callback raises it)."""
+
+
+def _first_plan_programs(scenario):
+    """The programs of the closed loop's first plan of ``scenario`` (its successive
+    iterates), without flying the run."""
+
+    def stop(step, total):
+        raise _FirstPlanOnly
+
+    with recording_programs() as seen:
+        try:
+            simulation.simulate(scenario, progress=stop)
+        except _FirstPlanOnly:
+            pass
+    return seen
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    info = export_solver(load_scenario("wu2010"), out)
+    return out, info, ExportedSolver(out)
+
+
+def _thrust_scale(program):
+    """σ̃_max of the program (the b of its σ̃ ≤ σ̃_max rows), for thrust tolerances."""
+    return float(np.max(program.b[program.zero : program.zero + program.nonneg]))
+
+
+def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
+    """Every program of the exported shape met by the first plans of 8 scenarios (the paper's
+    and seven with seeded random initial attitudes and start offsets up to 20 %): the C
+    solver answers optimal, with the Python banded solver's objective to 1e-9 and its
+    variables to 1e-6 σ̃_max; and Clarabel's objective to 1e-6."""
+    _out, info, solver = exported
+    base = load_scenario("wu2010")
+    rng = np.random.default_rng(7)
+    scenarios = [base]
+    for _ in range(7):
+        q = rng.normal(size=4)
+        scale = 1.0 + rng.uniform(-0.2, 0.2, size=3)
+        scenarios.append(
+            base.with_overrides(
+                {
+                    "deputy.q0": (q / np.linalg.norm(q)).tolist(),
+                    "deputy.r0_m": (np.asarray(base.deputy.r0_m) * scale).tolist(),
+                }
+            )
+        )
+    checked = 0
+    for scn in scenarios:
+        for program in _first_plan_programs(scn):
+            if program.status != "optimal" or not solver.fits(
+                program.A, program.zero, program.nonneg, program.soc_dims
+            ):
+                continue
+            status, x, _ = solver(*program.args())
+            assert status == "optimal"
+            py_status, x_py, _ = banded.solve_banded(*program.args())
+            ref_status, x_ref, _ = CONIC_SOLVERS["CLARABEL"](*program.args())
+            assert py_status == ref_status == "optimal"
+            q = program.q
+            assert q @ x == pytest.approx(q @ x_py, rel=1e-9)
+            assert q @ x == pytest.approx(q @ x_ref, rel=1e-6)
+            assert np.max(np.abs(x - x_py)) <= 1e-6 * _thrust_scale(program)
+            checked += 1
+    assert checked >= 8, checked
+    assert info["programs_of_this_shape_in_the_run"] >= 1
+
+
+def test_the_loop_flies_the_c_solvers_first_plan(exported, monkeypatch):
+    """The closed loop with the C solver first on its list: the same first plan (thrust to
+    1e-6 a_max) and the same landing as with the Python solver."""
+    _out, _info, solver = exported
+    scenario = load_scenario("wu2010")
+    reference = simulation.simulate(scenario)
+    register_solver("EXPORTED_TEST", solver)
+    try:
+        monkeypatch.setattr(simulation, "MPC_SOLVERS", ("EXPORTED_TEST", *simulation.MPC_SOLVERS))
+        with_c = simulation.simulate(scenario)
+    finally:
+        CONIC_SOLVERS.pop("EXPORTED_TEST")
+    a_max = scenario.guidance.a_max_mps2
+    assert np.max(np.abs(with_c.first_plan.a - reference.first_plan.a)) <= 1e-6 * a_max
+    assert with_c.landed and reference.landed
+    assert with_c.summary["delta_v_mps"] == pytest.approx(
+        reference.summary["delta_v_mps"], rel=1e-6
+    )
+
+
+def test_a_program_of_another_shape_is_declined(exported):
+    """A program with one node fewer is not the exported shape: ``solver_error``, so the
+    planner's next solver answers."""
+    _out, _info, solver = exported
+    shorter = load_scenario("wu2010").with_overrides({"guidance.N": 199})
+    program = next(p for p in _first_plan_programs(shorter) if p.status == "optimal")
+    assert not solver.fits(program.A, program.zero, program.nonneg, program.soc_dims)
+    assert solver(*program.args())[0] == "solver_error"
+
+
+def test_the_solve_calls_no_allocator_and_the_example_checks_itself(exported):
+    """Flight-code property: the compiled solver's undefined symbols include no allocator
+    (malloc, calloc, realloc, free) and no I/O; its example (the first plan, solved 50
+    times) exits 0 only when it matches the Python objective."""
+    out, info, _solver = exported
+    undefined = subprocess.run(
+        ["nm", "-u", str(out / "formfly_solver.o")], capture_output=True, text=True, check=True
+    ).stdout.split()
+    forbidden = {"malloc", "calloc", "realloc", "free", "printf", "fopen", "fwrite", "puts"}
+    assert not forbidden & {name.split("@")[0] for name in undefined}, undefined
+    from formfly.export import run_example
+
+    example = run_example(out)
+    assert example["matches"] and example["status"] == "optimal"
+    assert example["objective"] == pytest.approx(info["objective"], rel=1e-9)
+
+
+def test_export_solver_command(tmp_path, capsys):
+    """``formfly export-solver --build --json``: the files, the example built and matching;
+    bad input exits 2 with one line."""
+    out = tmp_path / "c"
+    status = main(["export-solver", "--out", str(out), "--build", "--json"])
+    captured = capsys.readouterr()
+    assert status == 0
+    summary = json.loads(captured.out)
+    assert summary["example"]["matches"] and summary["nodes"] == 200
+    for name in summary["files"]:
+        assert (out / name).exists(), name
+    status = main(["export-solver", "--out", str(tmp_path / "d"), "--set", "guidance.N=-3"])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "guidance.N" in err
