@@ -42,6 +42,13 @@ static double dxv[N], dyv[MEQ1], dzv[M], dsv[M];
 /* the Newton solves' own */
 static double kt[M], kf[N], ex[N], ey[MEQ1], ez[M], gdx[M], cx[N], cy[MEQ1], cz[M];
 
+/* Each cone's end as this solve's numbers have it: a cone whose rows after the first are
+ * all zero (no coefficient, zero b: the plan's nodes without an initial-attitude cone) is
+ * the linear row t >= 0, and is solved as one (the Python solver's presolve, without
+ * changing the shape). Its other rows stay exactly zero in every vector (all start zeroed;
+ * no kernel writes them). */
+static int cone_end[NSOC1];
+
 static double max2(double a, double b) { return a > b ? a : b; }
 static double min2(double a, double b) { return a < b ? a : b; }
 
@@ -51,7 +58,7 @@ static double min2(double a, double b) { return a < b ? a : b; }
 static void nt_scaling(const double *s, const double *z) {
     for (int i = 0; i < NLIN; i++) w[i] = sqrt(s[i] / z[i]);
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double ss = s[a] * s[a], zz = z[a] * z[a];
         for (int i = a + 1; i < b; i++) {
             ss -= s[i] * s[i];
@@ -73,7 +80,7 @@ static void scale(const double *v, double *out, int inverse) {
     for (int i = 0; i < NLIN; i++) out[i] = inverse ? v[i] / w[i] : v[i] * w[i];
     double sign = inverse ? -1.0 : 1.0;
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double dot = 0.0;
         for (int i = a + 1; i < b; i++) dot += wbar[i] * v[i];
         double f = inverse ? 1.0 / eta[c] : eta[c];
@@ -87,7 +94,7 @@ static void scale(const double *v, double *out, int inverse) {
 static void circ(const double *u, const double *v, double *out) {
     for (int i = 0; i < NLIN; i++) out[i] = u[i] * v[i];
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double dot = 0.0;
         for (int i = a; i < b; i++) dot += u[i] * v[i];
         for (int i = a + 1; i < b; i++) out[i] = u[a] * v[i] + v[a] * u[i];
@@ -99,7 +106,7 @@ static void circ(const double *u, const double *v, double *out) {
 static void arrow_solve(const double *l, const double *v, double *out) {
     for (int i = 0; i < NLIN; i++) out[i] = v[i] / l[i];
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double det = l[a] * l[a], dot = 0.0;
         for (int i = a + 1; i < b; i++) {
             det -= l[i] * l[i];
@@ -117,7 +124,7 @@ static double max_step(const double *x, const double *dx) {
     for (int i = 0; i < NLIN; i++)
         if (dx[i] < 0.0) alpha = min2(alpha, -x[i] / dx[i]);
     for (int c = 0; c < NSOC; c++) {
-        int p = ff_off[c], q = ff_off[c + 1];
+        int p = ff_off[c], q = cone_end[c];
         double a = dx[p] * dx[p], b = x[p] * dx[p], cc = x[p] * x[p];
         for (int i = p + 1; i < q; i++) {
             a -= dx[i] * dx[i];
@@ -140,7 +147,7 @@ static void shift_into_cone(double *x) {
     double worst = -HUGE_VAL;
     for (int i = 0; i < NLIN; i++) worst = max2(worst, -x[i]);
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double r = 0.0;
         for (int i = a + 1; i < b; i++) r += x[i] * x[i];
         worst = max2(worst, sqrt(r) - x[a]);
@@ -298,7 +305,7 @@ static void w2(const double *v, double *out, int inverse) {
     for (int i = 0; i < NLIN; i++) out[i] = inverse ? v[i] / (w[i] * w[i]) : v[i] * w[i] * w[i];
     double sign = inverse ? -1.0 : 1.0;
     for (int c = 0; c < NSOC; c++) {
-        int a = ff_off[c], b = ff_off[c + 1];
+        int a = ff_off[c], b = cone_end[c];
         double f = inverse ? 1.0 / (eta[c] * eta[c]) : eta[c] * eta[c];
         double dot = wbar[a] * v[a];
         for (int i = a + 1; i < b; i++) dot += sign * wbar[i] * v[i];
@@ -506,6 +513,16 @@ static int ipm(int *iterations) {
     return FF_NO_CONVERGENCE;
 }
 
+static void clear(double *v, int n) {
+    for (int i = 0; i < n; i++) v[i] = 0.0;
+}
+
+/* every row-sized vector to zero (the dead rows of a cone stay so) */
+static void clear_vectors(void) {
+    double *rows[] = {wbar, zv, sv, lam, ds, tmp, tmp2, rz, bzv, dzv, dsv, kt, ez, gdx, cz};
+    for (unsigned k = 0; k < sizeof rows / sizeof rows[0]; k++) clear(rows[k], M);
+}
+
 /* -- the interface ------------------------------------------------------------------------ */
 
 int formfly_solve(const double *A_data, const double *b, const double *q, double *x,
@@ -524,6 +541,15 @@ int formfly_solve(const double *A_data, const double *b, const double *q, double
         CeqT[ff_c_col[t] * MEQ1 + ff_c_row[t]] = A_data[ff_c_entry[t]];
     }
     for (int j = 0; j < N; j++) qp[ff_position[j]] = q[j];
+    for (int c = 0; c < NSOC; c++) {
+        int live = 0;
+        for (int i = ff_off[c] + 1; i < ff_off[c + 1] && !live; i++) {
+            live = h[i] != 0.0;
+            for (int p = ff_Gp[i]; p < ff_Gp[i + 1]; p++) live |= Gx[p] != 0.0;
+        }
+        cone_end[c] = live ? ff_off[c + 1] : ff_off[c] + 1;
+    }
+    clear_vectors();
     int status = ipm(&its);
     if (iterations) *iterations = its;
     if (status == FF_OPTIMAL)
