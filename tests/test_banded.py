@@ -238,3 +238,39 @@ def test_a_program_without_a_band_is_declined():
     q = rng.normal(size=n)
     status, x, _ = banded.solve_banded(A, b, q, 0, 0, (n + 1,))
     assert status == "solver_error" and x is None
+
+
+def _scipy_bandwidth(A, zero, nlin, dims):
+    """SciPy's reverse Cuthill–McKee on the variables' adjacency (two variables of one
+    linear row or cone are neighbours), and the half-bandwidth it gives."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    G = sp.csr_array(A)[zero:]
+    m, n = G.shape
+    group = np.r_[np.arange(nlin), nlin + np.repeat(np.arange(len(dims)), dims)]
+    B = sp.csr_array((np.ones(m), (group, np.arange(m))), shape=(group[-1] + 1, m))
+    incidence = (B @ sp.csr_array((np.ones(G.nnz), G.indices, G.indptr), shape=(m, n))) != 0
+    pattern = sp.csr_array(incidence.T.astype(float) @ incidence.astype(float))
+    order = reverse_cuthill_mckee(pattern, symmetric_mode=True)
+    position = np.empty(n, dtype=np.int64)
+    position[order] = np.arange(n)
+    rows, cols = pattern.nonzero()
+    return pattern, int(np.max(np.abs(position[rows] - position[cols])))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_ordering_is_a_permutation_as_narrow_as_scipys(seed):
+    """formfly's compiled Cuthill–McKee (no adjacency matrix built) on random node-chained
+    programs: a permutation of the variables; its half-bandwidth, recomputed here from the
+    variables' adjacency, is what it reports and no wider than SciPy's
+    ``reverse_cuthill_mckee`` on the same graph."""
+    rng = np.random.default_rng(seed)
+    A, _, _, zero, nonneg, dims = _chain_program(rng, int(rng.integers(5, 150)), 0.5)
+    A = sp.csc_array(A)
+    dims = np.asarray(dims, dtype=np.int64)
+    position, bw = banded._ordering(A, zero, nonneg, dims)
+    assert np.array_equal(np.sort(position), np.arange(A.shape[1]))
+    pattern, bw_scipy = _scipy_bandwidth(A, zero, nonneg, dims)
+    rows, cols = pattern.nonzero()
+    assert bw == int(np.max(np.abs(position[rows] - position[cols])))
+    assert bw <= bw_scipy

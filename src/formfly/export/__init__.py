@@ -339,7 +339,7 @@ dependency beyond `<math.h>`.
 
 - Program: min qᵀx subject to b − A x ∈ {{0}}^{zero} × R₊^{nonneg} × {nsoc} second-order cones;
   A is {m} × {n} with {nnz} entries in a fixed CSC pattern (`pattern.npz`: `indptr`, `indices`).
-  It is the closed loop's plan program of this scenario at N = {nodes} nodes.
+  It is a plan program of the closed loop of `{name}`{at_nodes}.
 - Call: `int formfly_solve(const double *A_data, const double *b, const double *q, double *x,
   int *iterations)` (`formfly_solver.h`): `A_data` the {nnz} numbers of A in the pattern's
   order. Returns 0 optimal, 1 no convergence, 2 numerical failure, 3 infeasible.
@@ -352,8 +352,8 @@ dependency beyond `<math.h>`.
 def export_solver(scenario: Any, out: Path | str) -> dict[str, Any]:
     """Write the C solver of the scenario's closed-loop plan program into ``out``.
 
-    The shape is that of the loop's first plan (the scenario's N nodes); another horizon is
-    another scenario (``guidance.N``).
+    The shape is that of the loop's first plan (the scenario's N nodes); a re-plan with
+    fewer nodes left is another shape (:func:`write_solver` writes any program's).
 
     Parameters
     ----------
@@ -367,49 +367,69 @@ def export_solver(scenario: Any, out: Path | str) -> dict[str, Any]:
         What was written (also ``export.json``): the shape, its sizes, the workspace, the
         Python solver's objective on the first plan, the files.
     """
-    from formfly import __version__
-
     scenario = scenario.with_overrides({"guidance.mode": "mpc"})
     programs = loop_programs(scenario)
     solved = [p for p in programs if p.status == "optimal"]
     if not solved:
         raise ExportError("the scenario's closed loop solved no program")
     chosen = solved[0]
-    n_target = scenario.guidance.N
-    shape = Shape.of(chosen)
-    status, x, _ = banded.solve_banded(*chosen.args())
+    info = write_solver(chosen, out, scenario.name, nodes=scenario.guidance.N)
+    info["programs_of_this_shape_in_the_run"] = sum(p.same_shape(chosen) for p in programs)
+    Path(out, "export.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    return info
+
+
+def write_solver(
+    program: ConicData, out: Path | str, label: str, nodes: int | None = None
+) -> dict[str, Any]:
+    """Write the C solver of ``program``'s shape into ``out`` (the files of
+    :data:`EXPORT_FILES`), with ``program`` as the example's data.
+
+    Parameters
+    ----------
+    program : ConicData
+        One program of the shape (e.g. from :func:`loop_programs`).
+    out : path
+        Folder (created).
+    label : str
+        What the shape is of (the scenario's name), for the headers.
+    nodes : int, optional
+        The program's node count, for the README and ``export.json``.
+    """
+    from formfly import __version__
+
+    shape = Shape.of(program)
+    status, x, _ = banded.solve_banded(*program.args())
     if status != "optimal":
         raise ExportError(f"formfly's banded solver does not solve the program ({status})")
-    objective = float(chosen.q @ x)
+    objective = float(program.q @ x)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     source = resources.files("formfly.export")
     for name in ("formfly_solver.c", "formfly_solver.h"):
         (out / name).write_text(source.joinpath(name).read_text(encoding="utf-8"),
                                 encoding="utf-8")  # fmt: skip
-    (out / "formfly_problem.h").write_text(shape.header(scenario.name), encoding="utf-8")
-    (out / "formfly_example_data.h").write_text(_example_data(chosen, objective), "utf-8")
+    (out / "formfly_problem.h").write_text(shape.header(label), encoding="utf-8")
+    (out / "formfly_example_data.h").write_text(_example_data(program, objective), "utf-8")
     (out / "formfly_example.c").write_text(_EXAMPLE_C, encoding="utf-8")
     (out / "Makefile").write_text(_MAKEFILE.format(cflags=" ".join(CFLAGS)), encoding="utf-8")
-    np.savez(out / "pattern.npz", indptr=chosen.A.indptr, indices=chosen.A.indices,
-             shape=np.asarray(chosen.A.shape), zero=chosen.zero, nonneg=chosen.nonneg,
-             soc_dims=np.asarray(chosen.soc_dims))  # fmt: skip
-    st = shape.structure
+    np.savez(out / "pattern.npz", indptr=program.A.indptr, indices=program.A.indices,
+             shape=np.asarray(program.A.shape), zero=program.zero, nonneg=program.nonneg,
+             soc_dims=np.asarray(program.soc_dims))  # fmt: skip
     workspace = _workspace_bytes(shape)
     info = {
-        "scenario": scenario.name,
+        "scenario": label,
         "formfly": __version__,
-        "nodes": n_target,
-        "variables": int(chosen.A.shape[1]),
-        "rows": int(chosen.A.shape[0]),
-        "nonzeros": int(chosen.A.nnz),
-        "equations": chosen.zero,
-        "nonnegative_rows": chosen.nonneg,
-        "second_order_cones": len(chosen.soc_dims),
-        "half_bandwidth": st.bw,
+        "nodes": nodes,
+        "variables": int(program.A.shape[1]),
+        "rows": int(program.A.shape[0]),
+        "nonzeros": int(program.A.nnz),
+        "equations": program.zero,
+        "nonnegative_rows": program.nonneg,
+        "second_order_cones": len(program.soc_dims),
+        "half_bandwidth": shape.structure.bw,
         "workspace_bytes": workspace,
         "objective": objective,
-        "programs_of_this_shape_in_the_run": sum(p.same_shape(chosen) for p in programs),
         "settings": {
             "tol_feas": banded.TOL_FEAS,
             "tol_gap_abs": banded.TOL_GAP_ABS,
@@ -420,9 +440,10 @@ def export_solver(scenario: Any, out: Path | str) -> dict[str, Any]:
     }
     (out / "export.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     readme = _README.format(
-        name=scenario.name, version=__version__, zero=chosen.zero, nonneg=chosen.nonneg,
-        nsoc=len(chosen.soc_dims), m=chosen.A.shape[0], n=chosen.A.shape[1],
-        nnz=chosen.A.nnz, nodes=n_target, kib=workspace / 1024,
+        name=label, version=__version__, zero=program.zero, nonneg=program.nonneg,
+        nsoc=len(program.soc_dims), m=program.A.shape[0], n=program.A.shape[1],
+        nnz=program.A.nnz, kib=workspace / 1024,
+        at_nodes=f" with {nodes} nodes" if nodes is not None else "",
     )  # fmt: skip
     (out / "README.md").write_text(readme, encoding="utf-8")
     return info

@@ -42,7 +42,6 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 from numpy.typing import NDArray
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 Array = NDArray[np.float64]
 
@@ -637,25 +636,65 @@ class _Structure:
                  bw: int) -> None:  # fmt: skip
         m, n = A.shape
         self.bw, self.position, self.zero = bw, position, zero
-        # A with each entry's index in A.data as its value: every map below is read off
-        # the matrices the pipeline makes from it (exact: indices < 2⁵³)
-        tagged = sp.csr_array(sp.csc_array((np.arange(1.0, A.nnz + 1.0), A.indices, A.indptr),
-                                           shape=(m, n)))  # fmt: skip
-        tagged.sort_indices()
-        rows, self.nlin, self.dims = _presolve(tagged[zero:], live[zero:], nonneg, dims)
-        self.rows = rows + zero  # (rows of b)
-        G = tagged[self.rows]
+        rows, self.nlin, self.dims = _presolve(m - zero, live[zero:], nonneg, dims)
+        self.rows = (rows + zero).astype(np.int64)  # (rows of b)
         self.off = (self.nlin + np.r_[0, np.cumsum(self.dims)]).astype(np.int64)
-        self.Gp, self.Gi = G.indptr.astype(np.int64), position[G.indices].astype(np.int64)
-        self.g_entry = G.data.astype(np.int64) - 1
-        Gt = sp.csr_array((G.data, self.Gi, self.Gp), shape=G.shape).T.tocsr()
-        Gt.sort_indices()
-        self.Tp, self.Ti = Gt.indptr.astype(np.int64), Gt.indices.astype(np.int64)
-        self.t_entry = Gt.data.astype(np.int64) - 1
+        nnz = A.nnz
+        self.Gp, self.Tp = np.empty(len(rows) + 1, np.int64), np.empty(n + 1, np.int64)
+        self.Gi, self.g_entry = np.empty(nnz, np.int64), np.empty(nnz, np.int64)
+        self.Ti, self.t_entry = np.empty(nnz, np.int64), np.empty(nnz, np.int64)
+        c_row, c_col, c_entry = (np.empty(nnz, np.int64) for _ in range(3))
+        nc = _index_maps(A.indptr.astype(np.int64), A.indices.astype(np.int64), m, zero,
+                         self.rows, position, self.Gp, self.Gi, self.g_entry, self.Tp,
+                         self.Ti, self.t_entry, c_row, c_col, c_entry)  # fmt: skip
+        ng = self.Gp[-1]
+        self.Gi, self.g_entry = self.Gi[:ng], self.g_entry[:ng]
+        self.Ti, self.t_entry = self.Ti[:ng], self.t_entry[:ng]
+        self.c_row, self.c_col, self.c_entry = c_row[:nc], c_col[:nc], c_entry[:nc]
         self.pattern = _pattern(self.Gp, self.Gi, self.nlin, self.off, bw)
-        E = tagged[:zero].tocoo()
-        self.c_row, self.c_col = E.row, position[E.col]
-        self.c_entry = E.data.astype(np.int64) - 1
+
+
+@njit(cache=True, error_model="numpy")
+def _index_maps(Ap, Ai, m, zero, rows, position, Gp, Gi, g_entry, Tp, Ti, t_entry,
+                c_row, c_col, c_entry):  # fmt: skip
+    """From A's CSC pattern: G (the cone rows ``rows``, in that order; columns in band
+    positions, entries in A's column order) as CSR with each entry's index in A's data;
+    Gᵀ the same way (rows ascending within a column); the equations' entries. Returns the
+    equations' entry count."""
+    n = len(Ap) - 1
+    rowpos = np.full(m, -1, dtype=np.int64)
+    for k in range(len(rows)):
+        rowpos[rows[k]] = k
+    Gp[:] = 0
+    Tp[:] = 0
+    nc = 0
+    for j in range(n):
+        for p in range(Ap[j], Ap[j + 1]):
+            k = rowpos[Ai[p]]
+            if k >= 0:
+                Gp[k + 1] += 1
+                Tp[position[j] + 1] += 1
+            elif Ai[p] < zero:
+                c_row[nc], c_col[nc], c_entry[nc] = Ai[p], position[j], p
+                nc += 1
+    for k in range(len(rows)):
+        Gp[k + 1] += Gp[k]
+    for j in range(n):
+        Tp[j + 1] += Tp[j]
+    fill = Gp[:-1].copy()
+    for j in range(n):
+        for p in range(Ap[j], Ap[j + 1]):
+            k = rowpos[Ai[p]]
+            if k >= 0:
+                Gi[fill[k]], g_entry[fill[k]] = position[j], p
+                fill[k] += 1
+    tfill = Tp[:-1].copy()
+    for k in range(len(rows)):  # (rows ascending within each column of Gᵀ)
+        for t in range(Gp[k], Gp[k + 1]):
+            c = Gi[t]
+            Ti[tfill[c]], t_entry[tfill[c]] = k, g_entry[t]
+            tfill[c] += 1
+    return nc
 
 
 #: Structures by pattern (a campaign's programs have a few shapes each).
@@ -684,22 +723,111 @@ def _structure(A: sp.csc_array, b: Array, zero: int, nonneg: int, dims: NDArray[
 
 def _ordering(A: sp.csc_array, zero: int, nlin: int, dims: NDArray[np.int64]):
     """(position of each variable, half-bandwidth) for A's cone rows, or None."""
-    G = sp.csr_array(A)[zero:]
-    m, n = G.shape
-    # which variables meet in one cone (a linear row is a cone of its own)
-    group = np.r_[np.arange(nlin), nlin + np.repeat(np.arange(len(dims)), dims)]
-    B = sp.csr_array((np.ones(m), (group, np.arange(m))), shape=(group[-1] + 1 if m else 0, m))
-    incidence = B @ sp.csr_array((np.ones(G.nnz), G.indices, G.indptr), shape=(m, n))
-    incidence = incidence.astype(bool).astype(float)
-    pattern = sp.csr_array(incidence.T @ incidence)
-    order = reverse_cuthill_mckee(pattern, symmetric_mode=True)
+    m, n = A.shape
+    group = np.full(m, -1, dtype=np.int64)  # the equations are no group: the Schur part
+    group[zero : zero + nlin] = np.arange(nlin)
+    group[zero + nlin :] = nlin + np.repeat(np.arange(len(dims)), dims)
     position = np.empty(n, dtype=np.int64)
-    position[order] = np.arange(n)
-    rows, cols = pattern.nonzero()
-    bw = int(np.max(np.abs(position[rows] - position[cols]), initial=0))
+    bw = _cuthill_mckee(A.indptr.astype(np.int64), A.indices.astype(np.int64), group,
+                        nlin + len(dims), position)  # fmt: skip
     if bw > MAX_BANDWIDTH:
         return None
-    return position, bw
+    return position, int(bw)
+
+
+@njit(cache=True, error_model="numpy")
+def _cuthill_mckee(Ap, Ai, group, ngroups, position):
+    """Reverse Cuthill–McKee on the graph whose nodes are the variables and whose edges join
+    two variables of one group (a linear row, or a cone); ``position`` gets each variable's
+    place. Returns the half-bandwidth of the normal matrix in that order. (The algorithm of
+    SciPy's ``reverse_cuthill_mckee``: components in order of their lowest-degree variable,
+    breadth first, each node's new neighbours by increasing degree; here without building
+    the variables' adjacency matrix.)"""
+    n = len(Ap) - 1
+    # the variables of each group (columns ascending, repeats dropped)
+    gcount = np.zeros(ngroups + 1, dtype=np.int64)
+    last = np.full(ngroups, -1, dtype=np.int64)
+    for j in range(n):
+        for p in range(Ap[j], Ap[j + 1]):
+            g = group[Ai[p]]
+            if g >= 0 and last[g] != j:
+                last[g] = j
+                gcount[g + 1] += 1
+    gstart = np.cumsum(gcount)
+    gvars = np.empty(gstart[-1], dtype=np.int64)
+    fill = gstart[:-1].copy()
+    last[:] = -1
+    for j in range(n):
+        for p in range(Ap[j], Ap[j + 1]):
+            g = group[Ai[p]]
+            if g >= 0 and last[g] != j:
+                last[g] = j
+                gvars[fill[g]] = j
+                fill[g] += 1
+    # the groups of each variable
+    vcount = np.zeros(n + 1, dtype=np.int64)
+    for t in range(len(gvars)):
+        vcount[gvars[t] + 1] += 1
+    vstart = np.cumsum(vcount)
+    vgroups = np.empty(vstart[-1], dtype=np.int64)
+    vfill = vstart[:-1].copy()
+    for g in range(ngroups):
+        for t in range(gstart[g], gstart[g + 1]):
+            v = gvars[t]
+            vgroups[vfill[v]] = g
+            vfill[v] += 1
+    # degree: distinct neighbours, itself included (the pattern's row count)
+    mark = np.full(n, -1, dtype=np.int64)
+    degree = np.zeros(n, dtype=np.int64)
+    for v in range(n):
+        mark[v] = v
+        d = 1
+        for t in range(vstart[v], vstart[v + 1]):
+            g = vgroups[t]
+            for r in range(gstart[g], gstart[g + 1]):
+                u = gvars[r]
+                if mark[u] != v:
+                    mark[u] = v
+                    d += 1
+        degree[v] = d
+    by_degree = np.argsort(degree, kind="mergesort")
+    order = np.empty(n, dtype=np.int64)
+    visited = np.zeros(n, dtype=np.bool_)
+    head = tail = 0
+    for start in by_degree:
+        if visited[start]:
+            continue
+        visited[start] = True
+        order[tail] = start
+        tail += 1
+        while head < tail:
+            v = order[head]
+            head += 1
+            first = tail
+            for t in range(vstart[v], vstart[v + 1]):
+                g = vgroups[t]
+                for r in range(gstart[g], gstart[g + 1]):
+                    u = gvars[r]
+                    if not visited[u]:
+                        visited[u] = True
+                        # insert by degree among this node's new neighbours (stable)
+                        k = tail
+                        while k > first and degree[order[k - 1]] > degree[u]:
+                            order[k] = order[k - 1]
+                            k -= 1
+                        order[k] = u
+                        tail += 1
+    for k in range(n):
+        position[order[n - 1 - k]] = k
+    bw = 0
+    for g in range(ngroups):
+        lo, hi = n, -1
+        for r in range(gstart[g], gstart[g + 1]):
+            lo = min(lo, position[gvars[r]])
+            hi = max(hi, position[gvars[r]])
+        if hi >= 0:
+            bw = max(bw, hi - lo)
+    return bw
 
 
 def solve_banded(
@@ -765,13 +893,14 @@ def solve_banded(
     return status, (x[st.position] if code == 0 else None), time.perf_counter() - t0
 
 
-def _presolve(G: sp.csr_array, live: NDArray[np.bool_], nlin: int, dims: NDArray[np.int64]):
+def _presolve(m: int, live: NDArray[np.bool_], nlin: int, dims: NDArray[np.int64]):
     """The rows in solving order: the linear rows, then the first row of every second-order
     cone whose other rows are all zero (|0| ≤ t is t ≥ 0: a linear row; the program's nodes
     without an initial-attitude cone), then the other cones. ``live``: the rows with a
-    nonzero coefficient or right-hand side. (rows, linear count, dims)."""
+    nonzero coefficient or right-hand side; ``m`` the cone rows' count. (rows, linear
+    count, dims)."""
     if len(dims) == 0:
-        return np.arange(G.shape[0]), nlin, dims
+        return np.arange(m), nlin, dims
     first = nlin + np.r_[0, np.cumsum(dims)[:-1]]
     trivial = np.add.reduceat(live[nlin:].astype(np.int64), first - nlin) == live[first]
     cone = np.repeat(np.arange(len(dims)), dims)
