@@ -44,7 +44,8 @@ def main() -> None:
     print("exported C solver against the Python solvers, paper run (wu2010, mpc); ms per solve")
     print(
         f"{'program':>18s} {'nodes':>5s} {'C (example)':>12s} {'C via ctypes':>13s} "
-        f"{'banded numba':>13s} {'QOCO':>7s} {'Clarabel':>9s} {'rel. objective':>15s}"
+        f"{'banded numba':>13s} {'QOCO':>7s} {'Clarabel':>9s} {'iterations':>10s} "
+        f"{'rel. objective':>15s}"
     )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,7 +65,8 @@ def main() -> None:
                 label += f" ({status})"
             print(
                 f"{label:>18s} {nodes:5d} {c_ms:12.2f} {c_py * 1e3:13.2f} "
-                f"{t_banded * 1e3:13.2f} {t_qoco * 1e3:7.2f} {t_clar * 1e3:9.2f} {rel:15.1e}"
+                f"{t_banded * 1e3:13.2f} {t_qoco * 1e3:7.2f} {t_clar * 1e3:9.2f} "
+                f"{solver.iterations:10d} {rel:15.1e}"
             )
             rows.append((k, c_ms, c_py, t_banded))
     re = rows[1:]

@@ -441,17 +441,22 @@ def _gx(Gp, Gi, Gx, x, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz):
-    """Solve Cᵀ Δy + Gᵀ Δz = bx, C Δx = by, G Δx − W² Δz = bz: (Δx, Δy, Δz)."""
+def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f):
+    """Solve Cᵀ Δy + Gᵀ Δz = bx, C Δx = by, G Δx − W² Δz = bz into (dx, dy, dz); t (rows)
+    and f (variables) are scratch."""
     Gp, Gi, Gx, Tp, Ti, Tx = G
-    m, meq = len(bz), C.shape[0]
-    t = np.empty(m)
+    n, m, meq = len(bx), len(bz), len(by)
     _w2(bz, t, nlin, off, w, wbar, eta, True)
-    f = np.empty(len(bx))
     _gx(Tp, Ti, Tx, t, f)
-    f += bx  # bx + Gᵀ W⁻² bz
+    for j in range(n):
+        f[j] += bx[j]  # bx + Gᵀ W⁻² bz
     _forward(L, f)
-    dy = V.T @ f - by
+    for r in range(meq):
+        dy[r] = -by[r]
+    for j in range(n):  # dy = Vᵀ f − by
+        fj = f[j]
+        for r in range(meq):
+            dy[r] += V[j, r] * fj
     for i in range(meq):  # S⁻¹ by its factor
         acc = dy[i]
         for k in range(i):
@@ -462,42 +467,61 @@ def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz):
         for k in range(i + 1, meq):
             acc -= S[k, i] * dy[k]
         dy[i] = acc / S[i, i]
-    dx = f - V @ dy
+    for j in range(n):  # dx = f − V dy
+        acc = f[j]
+        for r in range(meq):
+            acc -= V[j, r] * dy[r]
+        dx[j] = acc
     _backward(L, dx)
     _gx(Gp, Gi, Gx, dx, t)
-    t -= bz
-    dz = np.empty(m)
+    for i in range(m):
+        t[i] -= bz[i]
     _w2(t, dz, nlin, off, w, wbar, eta, True)
-    return dx, dy, dz
 
 
 @njit(cache=True, error_model="numpy")
-def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, tol_x, tol_z, refine):
+def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, tol_x, tol_z,
+               refine, work):  # fmt: skip
     """:func:`_kkt_once`, refined on the unreduced system while its residual is above
     tol_x (the first block, the dual's) or tol_z (the others, the primal's): the normal
     equations lose digits as W spreads near the optimum, and a direction's error is left in
-    the residual it was to remove. At most ``refine`` steps (0: none checked)."""
+    the residual it was to remove. At most ``refine`` steps (0: none checked). ``work``:
+    scratch (rows, variables, then the residual and the correction)."""
     Gp, Gi, Gx, Tp, Ti, Tx = G
-    dx, dy, dz = _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz)
-    ex, ez = np.empty(len(bx)), np.empty(len(bz))
+    t, f, ex, ey, ez, gdx, cx, cy, cz = work
+    n, m, meq = len(bx), len(bz), len(by)
+    _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f)
     for _ in range(refine):
         _gx(Tp, Ti, Tx, dz, ex)
-        ex = bx - C.T @ dy - ex - REGULARIZATION * dx
-        ey = by - C @ dx
+        for j in range(n):
+            cty = 0.0
+            for r in range(meq):
+                cty += C[r, j] * dy[r]
+            ex[j] = bx[j] - cty - ex[j] - REGULARIZATION * dx[j]
+        err_z = 0.0
+        for r in range(meq):
+            acc = by[r]
+            for j in range(n):
+                acc -= C[r, j] * dx[j]
+            ey[r] = acc
+            err_z = max(err_z, abs(acc))
         _w2(dz, ez, nlin, off, w, wbar, eta, False)
-        gdx = np.empty(len(bz))
         _gx(Gp, Gi, Gx, dx, gdx)
-        ez += bz - gdx
-        err_z = np.max(np.abs(ez))
-        if len(ey):
-            err_z = max(err_z, np.max(np.abs(ey)))
-        if np.max(np.abs(ex)) <= tol_x and err_z <= tol_z:
+        err_x = 0.0
+        for i in range(m):
+            ez[i] += bz[i] - gdx[i]
+            err_z = max(err_z, abs(ez[i]))
+        for j in range(n):
+            err_x = max(err_x, abs(ex[j]))
+        if err_x <= tol_x and err_z <= tol_z:
             break
-        cx, cy, cz = _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, ex, ey, ez)
-        dx += cx
-        dy += cy
-        dz += cz
-    return dx, dy, dz
+        _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, ex, ey, ez, cx, cy, cz, t, f)
+        for j in range(n):
+            dx[j] += cx[j]
+        for r in range(meq):
+            dy[r] += cy[r]
+        for i in range(m):
+            dz[i] += cz[i]
 
 
 @njit(cache=True, error_model="numpy")
@@ -510,12 +534,21 @@ def _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval
 
 
 @njit(cache=True, error_model="numpy")
+def _max_abs(v):
+    out = 0.0
+    for i in range(len(v)):
+        out = max(out, abs(v[i]))
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out):
     """The predictor–corrector loop on min qᵀx s.t. C x = beq, G x + s = h, s ∈ K; the
     last iterate in x_out. Returns (code, iterations); code 0 optimal, 1 no convergence,
-    2 numerical failure, 3 infeasible (a Farkas certificate). (Only integers come back:
-    boxing a returned array calls into Python, where a Ctrl-C's KeyboardInterrupt would be
-    lost inside numba.)"""
+    2 numerical failure, 3 infeasible (a Farkas certificate). Its memory is allocated once,
+    here: the iterations allocate nothing. (Only integers come back: boxing a returned
+    array calls into Python, where a Ctrl-C's KeyboardInterrupt would be lost inside
+    numba.)"""
     Gp, Gi, Gx, Tp, Ti, Tx = G
     n, m, meq = len(q), len(h), C.shape[0]
     nsoc = len(off) - 1
@@ -528,42 +561,56 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
     band = np.zeros((n, bw + 1))
     V = np.zeros((n, meq))
     S = np.zeros((meq, meq))
+    work = (np.empty(m), np.empty(n), np.empty(n), np.empty(meq), np.empty(m), np.empty(m),
+            np.empty(n), np.empty(meq), np.empty(m))  # fmt: skip
+    x, y, z, s = np.zeros(n), np.zeros(meq), np.zeros(m), np.zeros(m)
+    dx, dy, dz, dsv = np.empty(n), np.empty(meq), np.empty(m), np.empty(m)
+    bx, by, bz = np.zeros(n), np.zeros(meq), np.zeros(m)
+    lam, ds, tmp, tmp2 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    rx, ry, rz = np.empty(n), np.empty(meq), np.empty(m)
     # the start: least squares with W = I (w = 1, w̄ = e, η = 1), shifted into the cone
     w = np.ones(nlin)
     wbar = np.zeros(m)
     for c in range(nsoc):
         wbar[off[c]] = 1.0
     eta = np.ones(nsoc)
-    x = np.zeros(n)
     if not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
         return 2, 0
-    scale_b = max(1.0, np.max(np.abs(h)), np.max(np.abs(beq)) if meq else 1.0)
+    scale_b = max(1.0, _max_abs(h), _max_abs(beq) if meq else 1.0)
     # (the dual residual absolute: program units are of order one, and a residual scaled by
     # a large penalty in q would let the optimum slip by xᵀ r_x)
-    scale_q = 1.0
-    tol_x, tol_z = REFINE_BELOW * tol_feas * scale_q, REFINE_BELOW * tol_feas * scale_b
-    x, y, s = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, np.zeros(n), beq, h,
-                         tol_x, tol_z, REFINEMENT_STEPS)  # fmt: skip
-    s = -s  # (Δz = G x − h)
-    _, y, z = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -q, np.zeros(meq),
-                         np.zeros(m), tol_x, tol_z, REFINEMENT_STEPS)  # fmt: skip
+    tol_x, tol_z = REFINE_BELOW * tol_feas, REFINE_BELOW * tol_feas * scale_b
+    _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, beq, h, x, y, s, tol_x, tol_z,
+               REFINEMENT_STEPS, work)  # fmt: skip
+    s *= -1.0  # (Δz = G x − h)
+    for j in range(n):
+        bx[j] = -q[j]
+    _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, y, z, tol_x, tol_z,
+               REFINEMENT_STEPS, work)  # fmt: skip
     _shift_into_cone(s, nlin, off)
     _shift_into_cone(z, nlin, off)
-    lam, ds, tmp, tmp2 = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    rz, rx = np.empty(m), np.empty(n)
     stalled = 0
     mu0 = 1.0
     for it in range(max_iter):
         _gx(Tp, Ti, Tx, z, rx)
-        rx += q + C.T @ y
-        ry = C @ x - beq
+        for j in range(n):
+            cty = 0.0
+            for r in range(meq):
+                cty += C[r, j] * y[r]
+            rx[j] += q[j] + cty
+        for r in range(meq):
+            acc = -beq[r]
+            for j in range(n):
+                acc += C[r, j] * x[j]
+            ry[r] = acc
         _gx(Gp, Gi, Gx, x, rz)
-        rz += s - h
+        for i in range(m):
+            rz[i] += s[i] - h[i]
         gap = np.dot(s, z)
         pcost = np.dot(q, x)
         dcost = -np.dot(beq, y) - np.dot(h, z)
-        pres = max(np.max(np.abs(ry)) if meq else 0.0, np.max(np.abs(rz))) / scale_b
-        dres = np.max(np.abs(rx)) / scale_q
+        pres = max(_max_abs(ry), _max_abs(rz)) / scale_b
+        dres = _max_abs(rx)
         # the gap both as sᵀz and as the costs' difference (which also carries the
         # residuals: a dual residual scaled by a large |q| alone would pass a wrong x)
         size = max(1.0, min(abs(pcost), abs(dcost)))
@@ -575,8 +622,12 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
             x_out[:] = x
             return 0, it
         farkas = np.dot(beq, y) + np.dot(h, z)
-        if farkas < 0.0 and np.max(np.abs(rx - q)) <= -TOL_INFEASIBLE * farkas:
-            return 3, it  # (rx − q = Cᵀy + Gᵀz)
+        if farkas < 0.0:
+            worst = 0.0  # |Cᵀy + Gᵀz| = |rx − q|
+            for j in range(n):
+                worst = max(worst, abs(rx[j] - q[j]))
+            if worst <= -TOL_INFEASIBLE * farkas:
+                return 3, it
         mu = gap / degree
         if it == 0:
             mu0 = mu
@@ -586,39 +637,53 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
         if not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
             return 2, it
         _scale(z, lam, nlin, off, w, wbar, eta, False)  # λ = W z
-        # predictor: d_s = −λ∘λ, so bz = −r_z + s and Δs = −s − W² Δz
-        _, _, dza = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry, s - rz,
-                               tol_x, tol_z, 0)  # fmt: skip
-        _w2(dza, tmp2, nlin, off, w, wbar, eta, False)
-        dsa = -s - tmp2
-        alpha = min(1.0, _max_step(s, dsa, nlin, off), _max_step(z, dza, nlin, off))
+        # predictor: d_s = −λ∘λ, so bz = −r_z + s and Δs = −s − W² Δz (not refined: it only
+        # sets σ and the second-order term)
+        for j in range(n):
+            bx[j] = -rx[j]
+        for r in range(meq):
+            by[r] = -ry[r]
+        for i in range(m):
+            bz[i] = s[i] - rz[i]
+        _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz,
+                   tol_x, tol_z, 0, work)  # fmt: skip
+        _w2(dz, tmp2, nlin, off, w, wbar, eta, False)
+        for i in range(m):
+            dsv[i] = -s[i] - tmp2[i]
+        alpha = min(1.0, _max_step(s, dsv, nlin, off), _max_step(z, dz, nlin, off))
         sigma = (1.0 - alpha) ** 3
         # corrector: d_s = −λ∘λ − (W⁻¹Δs_a)∘(WΔz_a) + σμe
-        _scale(dza, tmp, nlin, off, w, wbar, eta, False)  # W Δz_a
-        _scale(dsa, tmp2, nlin, off, w, wbar, eta, True)  # W⁻¹ Δs_a
+        _scale(dz, tmp, nlin, off, w, wbar, eta, False)  # W Δz_a
+        _scale(dsv, tmp2, nlin, off, w, wbar, eta, True)  # W⁻¹ Δs_a
         _circ(tmp2, tmp, ds, nlin, off)
         _circ(lam, lam, tmp, nlin, off)
-        ds += tmp
-        ds *= -1.0
+        for i in range(m):
+            ds[i] = -(ds[i] + tmp[i])
         for i in range(nlin):
             ds[i] += sigma * mu
         for c in range(nsoc):
             ds[off[c]] += sigma * mu
         _arrow_solve(lam, ds, tmp, nlin, off)  # λ \ d_s
         _scale(tmp, tmp2, nlin, off, w, wbar, eta, False)  # W (λ \ d_s)
-        dx, dy, dz = _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, -rx, -ry,
-                                -rz - tmp2, tol_x, tol_z, refine)  # fmt: skip
+        for i in range(m):
+            bz[i] = -rz[i] - tmp2[i]
+        _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz,
+                   tol_x, tol_z, refine, work)  # fmt: skip
         _w2(dz, tmp, nlin, off, w, wbar, eta, False)
-        dsv = tmp2 - tmp  # Δs = W (λ \ d_s) − W² Δz
+        for i in range(m):
+            dsv[i] = tmp2[i] - tmp[i]  # Δs = W (λ \ d_s) − W² Δz
         alpha = min(1.0, STEP_FRACTION * min(_max_step(s, dsv, nlin, off),
                                              _max_step(z, dz, nlin, off)))  # fmt: skip
         stalled = stalled + 1 if alpha < STALL_STEP else 0
         if not alpha > 1e-10 or stalled >= STALL_ITERATIONS:
             return 1, it
-        x += alpha * dx
-        y += alpha * dy
-        z += alpha * dz
-        s += alpha * dsv
+        for j in range(n):
+            x[j] += alpha * dx[j]
+        for r in range(meq):
+            y[r] += alpha * dy[r]
+        for i in range(m):
+            z[i] += alpha * dz[i]
+            s[i] += alpha * dsv[i]
     return 1, max_iter
 
 
