@@ -2,10 +2,11 @@
 programs: the paper run's first plan (N = 200) and each of its re-plans, every re-plan's shape
 exported and compiled on its own (a shrinking horizon changes the shape).
 
-For each program: the C solve as the exported example times it (no Python in the loop, mean
-of 50), the C solve called from Python through ctypes (with the gather of A's numbers), and in
-the same run formfly's banded solver in numba, QOCO and Clarabel called directly. Needs a C
-compiler (``cc``).
+For each program: the C solve as the exported example times it (no Python in the loop: the
+mean of 50 solves, best of 5 runs), the C solve called from Python through ctypes (with the
+gather of A's numbers), and in the same run formfly's banded solver in numba, QOCO and
+Clarabel called directly (each the best of 7, or of 3 for the last two: this machine's
+speed varies by tens of percent from one minute to the next). Needs a C compiler (``cc``).
 
 Run: ``python benchmarks/bench_export.py``.
 """
@@ -53,7 +54,7 @@ def main() -> None:
             nodes = (program.A.shape[1] - 6) // 4
             folder = Path(tmp) / f"p{k}"
             info = write_solver(program, folder, "wu2010", nodes=nodes)
-            c_ms = statistics.median(run_example(folder)["solve_ms"] for _ in range(5))
+            c_ms = min(run_example(folder)["solve_ms"] for _ in range(5))
             solver = ExportedSolver(folder)
             (status, x, _), c_py, _ = best_of(lambda s=solver, p=program: s(*p.args()))
             _, t_banded, _ = best_of(lambda p=program: banded.solve_banded(*p.args()))
