@@ -115,8 +115,12 @@ def _nt_scaling(s, z, nlin, off, w, wbar, eta):
 @njit(cache=True, error_model="numpy")
 def _scale(v, out, nlin, off, w, wbar, eta, inverse):
     """out = W v (inverse: W⁻¹ v); W = η W̄, W̄ = [[w̄₀, w̄₁ᵀ], [w̄₁, I + w̄₁w̄₁ᵀ/(1 + w̄₀)]]."""
-    for i in range(nlin):
-        out[i] = v[i] / w[i] if inverse else v[i] * w[i]
+    if inverse:  # (the branch outside the loops: numba does not unswitch them)
+        for i in range(nlin):
+            out[i] = v[i] / w[i]
+    else:
+        for i in range(nlin):
+            out[i] = v[i] * w[i]
     for c in range(len(off) - 1):
         a, b = off[c], off[c + 1]
         sign = -1.0 if inverse else 1.0
@@ -416,8 +420,12 @@ def _schur(L, C, V, S):
 @njit(cache=True, error_model="numpy")
 def _w2(v, out, nlin, off, w, wbar, eta, inverse):
     """out = W² v (inverse: W⁻² v) in one pass: W̄² = 2w̄w̄ᵀ − J, W̄⁻² = 2ŵŵᵀ − J."""
-    for i in range(nlin):
-        out[i] = v[i] / (w[i] * w[i]) if inverse else v[i] * w[i] * w[i]
+    if inverse:
+        for i in range(nlin):
+            out[i] = v[i] / (w[i] * w[i])
+    else:
+        for i in range(nlin):
+            out[i] = v[i] * w[i] * w[i]
     sign = -1.0 if inverse else 1.0
     for c in range(len(off) - 1):
         a, b = off[c], off[c + 1]
