@@ -60,7 +60,8 @@ def main() -> None:
             _, t_banded, _ = best_of(lambda p=program: banded.solve_banded(*p.args()))
             _, t_qoco, _ = best_of(lambda p=program: CONIC_SOLVERS["QOCO"](*p.args()), 3)
             _, t_clar, _ = best_of(lambda p=program: CONIC_SOLVERS["CLARABEL"](*p.args()), 3)
-            rel = abs(program.q @ x - info["objective"]) / max(1.0, abs(info["objective"]))
+            rel = (abs(program.q @ x - info["objective"]) / max(1.0, abs(info["objective"]))
+                   if x is not None else float("nan"))  # fmt: skip
             label = "first plan" if k == 0 else f"re-plan {k}"
             if status != "optimal":
                 label += f" ({status})"

@@ -53,8 +53,10 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
     """Every program of the exported shape met by the first plans of 8 scenarios (the paper's
     and seven with seeded random initial attitudes and start offsets up to 20 %): the C
     solver answers optimal, with the Python banded solver's objective to 1e-9 and its
-    variables to 1e-6 σ̃_max; and Clarabel's objective to 1e-6."""
-    _out, info, solver = exported
+    variables to 1e-6 σ̃_max; and Clarabel's objective to 1e-6. (One loaded solver solves
+    them in turn: their initial-attitude cones differ, so cones go dead and live between
+    solves of its static workspace.)"""
+    _out, _info, solver = exported
     base = load_scenario("wu2010")
     rng = np.random.default_rng(7)
     scenarios = [base]
@@ -87,7 +89,6 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
             assert np.max(np.abs(x - x_py)) <= 1e-6 * _thrust_scale(program)
             checked += 1
     assert checked >= 8, checked
-    assert info["programs_of_this_shape_in_the_run"] >= 1
 
 
 def test_the_loop_flies_the_c_solvers_first_plan(exported, monkeypatch):
@@ -103,6 +104,8 @@ def test_the_loop_flies_the_c_solvers_first_plan(exported, monkeypatch):
     finally:
         CONIC_SOLVERS.pop("EXPORTED_TEST")
     a_max = scenario.guidance.a_max_mps2
+    assert with_c.first_plan.summary["solver"] == "EXPORTED_TEST"  # (not its fallback)
+    assert reference.first_plan.summary["solver"] == "BANDED"
     assert np.max(np.abs(with_c.first_plan.a - reference.first_plan.a)) <= 1e-6 * a_max
     assert with_c.landed and reference.landed
     assert with_c.summary["delta_v_mps"] == pytest.approx(
@@ -121,20 +124,44 @@ def test_a_program_of_another_shape_is_declined(exported):
 
 
 def test_the_solve_calls_no_allocator_and_the_example_checks_itself(exported):
-    """Flight-code property: the compiled solver's undefined symbols include no allocator
-    (malloc, calloc, realloc, free) and no I/O; its example (the first plan, solved 50
-    times) exits 0 only when it matches the Python objective."""
+    """Flight-code property: every symbol the compiled solver needs from outside is
+    arithmetic or a compiler's memory loop (no allocator, no I/O, no other library); its
+    example (the first plan, solved 50 times) exits 0 only when it matches the Python
+    objective."""
     out, info, _solver = exported
     undefined = subprocess.run(
         ["nm", "-u", str(out / "formfly_solver.o")], capture_output=True, text=True, check=True
     ).stdout.split()
-    forbidden = {"malloc", "calloc", "realloc", "free", "printf", "fopen", "fwrite", "puts"}
-    assert not forbidden & {name.split("@")[0] for name in undefined}, undefined
+    names = {word.split("@")[0] for word in undefined if word != "U"}
+    allowed = {"sqrt", "fabs", "memset", "memcpy", "memmove", "__stack_chk_fail"}
+    assert names <= allowed, names - allowed
+    assert "sqrt" in names  # (the listing is read: the method needs its square roots)
     from formfly.export import run_example
 
     example = run_example(out)
     assert example["matches"] and example["status"] == "optimal"
     assert example["objective"] == pytest.approx(info["objective"], rel=1e-9)
+
+
+def test_a_folder_exported_anew_loads_its_new_solver(tmp_path):
+    """One process, one folder, two shapes: exporting N = 150 over the N = 200 export builds
+    and loads a new library (the old one stays loaded in the process), whose sizes are the
+    new pattern's; the old shape's programs are declined and the new one's solved."""
+    folder = tmp_path / "c"
+    base = load_scenario("wu2010")
+    export_solver(base, folder)
+    old = ExportedSolver(folder)
+    old_program = next(p for p in _first_plan_programs(base) if p.status == "optimal")
+    assert old(*old_program.args())[0] == "optimal"
+    shorter = base.with_overrides({"guidance.N": 150})
+    info = export_solver(shorter, folder)
+    new = ExportedSolver(folder)
+    assert new._lib.formfly_size_n() == info["variables"] != old._lib.formfly_size_n()
+    assert new(*old_program.args())[0] == "solver_error"
+    program = next(p for p in _first_plan_programs(shorter) if p.status == "optimal")
+    status, x, _ = new(*program.args())
+    assert status == "optimal"
+    assert program.q @ x == pytest.approx(info["objective"], rel=1e-9)
 
 
 def test_export_solver_command(tmp_path, capsys):

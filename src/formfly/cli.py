@@ -321,7 +321,9 @@ def _cmd_export_solver(args: argparse.Namespace) -> int:
         print("formfly: error: --build: no C compiler found (set CC, or install cc, gcc or "
               "clang)", file=sys.stderr)  # fmt: skip
         return EXIT_BAD_INPUT
-    out = Path(args.out)
+    from formfly.output import prepare_out
+
+    out = prepare_out(Path(args.out))  # (an unwritable --out is bad input, before the run)
     args.out_path = out
     try:
         summary = export_solver(scenario, out)
@@ -397,6 +399,8 @@ def _kept(args: argparse.Namespace) -> str:
     out = getattr(args, "out_path", None)
     if out is None:
         return "nothing was written"
+    if args.command == "export-solver":
+        return f"the files in {out} may be incomplete; run it again"
     if args.command in ("study", "montecarlo"):
         return (
             f"the points finished so far are in {out}/results.csv; the same command resumes "

@@ -170,6 +170,8 @@ class Shape:
     @classmethod
     def of(cls, program: ConicData) -> Shape:
         A = program.A
+        if not (isinstance(A, sp.csc_array) and A.has_canonical_format):
+            raise ExportError("the program's matrix is not canonical CSC (sorted, summed)")
         if program.zero > banded.MAX_DENSE_ROWS:
             raise ExportError(f"the program has {program.zero} equations; the banded solver "
                               f"takes at most {banded.MAX_DENSE_ROWS}")  # fmt: skip
@@ -478,15 +480,26 @@ def compiler() -> str | None:
 
 
 def compile_solver(folder: Path | str) -> Path:
-    """Compile an exported folder's solver into a shared library (``libformfly_solver.so``,
-    with the Makefile's flags); returns its path. Raises :class:`ExportError` when no C
-    compiler is found or the build fails."""
+    """Compile an exported folder's solver into a shared library, with the Makefile's flags;
+    returns its path. The library's name carries a digest of its sources and flags
+    (``libformfly_solver-<digest>.so``): a folder exported anew builds and loads a new
+    library, never the one a process already holds for the old shape. Raises
+    :class:`ExportError` when no C compiler is found or the build fails."""
+    import hashlib
+
     folder = Path(folder)
+    sources = [folder / n for n in ("formfly_solver.c", "formfly_solver.h", "formfly_problem.h")]
+    digest = hashlib.sha256(" ".join(CFLAGS).encode())
+    for path in sources:
+        digest.update(path.read_bytes())
+    lib = folder / f"libformfly_solver-{digest.hexdigest()[:16]}.so"
+    if lib.exists():
+        return lib
     cc = compiler()
     if cc is None:
         raise ExportError("no C compiler found (set CC, or install cc, gcc or clang)")
-    obj, lib = folder / "formfly_solver.o", folder / "libformfly_solver.so"
-    for cmd in ([cc, *CFLAGS, "-c", str(folder / "formfly_solver.c"), "-o", str(obj)],
+    obj = folder / "formfly_solver.o"
+    for cmd in ([cc, *CFLAGS, "-c", str(sources[0]), "-o", str(obj)],
                 [cc, "-shared", str(obj), "-o", str(lib), "-lm"]):  # fmt: skip
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
@@ -526,6 +539,16 @@ def run_example(folder: Path | str) -> dict[str, Any]:
     }
 
 
+def _canonical(A: sp.sparray) -> sp.csc_array:
+    """A as CSC with sorted, summed entries (a copy when it was not: the caller's matrix is
+    left as it was)."""
+    A = sp.csc_array(A)
+    if not A.has_canonical_format:
+        A = A.copy()
+        A.sum_duplicates()
+    return A
+
+
 class ExportedSolver:
     """An exported solver, compiled and loaded; call it as a conic solver of the planner's
     seam: ``solver(A, b, q, zero, nonneg, soc_dims) -> (status, x, seconds)``.
@@ -534,10 +557,7 @@ class ExportedSolver:
 
     def __init__(self, folder: Path | str) -> None:
         folder = Path(folder)
-        lib = folder / "libformfly_solver.so"
-        if not lib.exists() or lib.stat().st_mtime < (folder / "formfly_problem.h").stat().st_mtime:
-            lib = compile_solver(folder)
-        self._lib = ctypes.CDLL(str(lib.resolve()))
+        self._lib = ctypes.CDLL(str(compile_solver(folder).resolve()))
         double_p = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
         self._lib.formfly_solve.argtypes = [double_p, double_p, double_p, double_p,
                                             ctypes.POINTER(ctypes.c_int)]  # fmt: skip
@@ -548,10 +568,15 @@ class ExportedSolver:
         self.zero, self.nonneg = int(pattern["zero"]), int(pattern["nonneg"])
         self.soc_dims = tuple(int(d) for d in pattern["soc_dims"])
         self.iterations = 0  #: of the last call
+        built = (self._lib.formfly_size_m(), self._lib.formfly_size_n(),
+                 self._lib.formfly_size_nnz())  # fmt: skip
+        if built != (*self.shape, len(self.indices)):
+            raise ExportError(f"{folder}: the compiled solver's sizes {built} are not those "
+                              f"of pattern.npz {(*self.shape, len(self.indices))}")  # fmt: skip
 
     def fits(self, A: sp.sparray, zero: int, nonneg: int, soc_dims: tuple) -> bool:
         """Whether a program has the exported shape."""
-        A = sp.csc_array(A)
+        A = _canonical(A)
         return (
             A.shape == self.shape
             and (zero, nonneg, tuple(soc_dims)) == (self.zero, self.nonneg, self.soc_dims)
@@ -561,10 +586,9 @@ class ExportedSolver:
 
     def __call__(self, A, b, q, zero, nonneg, soc_dims) -> tuple[str, Array | None, float]:
         t0 = time.perf_counter()
-        A = sp.csc_array(A)
-        if not A.has_canonical_format:
-            A.sum_duplicates()
-        if not self.fits(A, zero, nonneg, soc_dims):
+        A = _canonical(A)
+        m, n = self.shape
+        if not self.fits(A, zero, nonneg, soc_dims) or len(b) != m or len(q) != n:
             return "solver_error", None, time.perf_counter() - t0
         x = np.empty(self.shape[1])
         its = ctypes.c_int(0)

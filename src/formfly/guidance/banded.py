@@ -770,27 +770,48 @@ def _index_maps(Ap, Ai, m, zero, rows, position, Gp, Gi, g_entry, Tp, Ti, t_entr
     return nc
 
 
-#: Structures by pattern (a campaign's programs have a few shapes each).
-_STRUCTURES: dict[tuple, _Structure | None] = {}
+#: Structures by pattern, the most recent last. Each shrinking-horizon re-plan is a new
+#: pattern, and a structure costs about 2.5 kB per node: the cache holds at most
+#: :data:`_MAX_STRUCTURES` of them and at most :data:`_MAX_STRUCTURE_BYTES` in all.
+_STRUCTURES: dict[tuple, tuple[_Structure | None, int]] = {}
 _MAX_STRUCTURES = 64
+_MAX_STRUCTURE_BYTES = 64 * 2**20
+
+
+def _structure_bytes(st: _Structure | None) -> int:
+    if st is None:
+        return 0
+    arrays = [v for v in vars(st).values() if isinstance(v, np.ndarray)]
+    return sum(a.nbytes for a in arrays) + sum(a.nbytes for a in st.pattern)
 
 
 def _structure(A: sp.csc_array, b: Array, zero: int, nonneg: int, dims: NDArray[np.int64]):
     """The :class:`_Structure` of A's pattern (None: H is not banded within
     :data:`MAX_BANDWIDTH`)."""
+    import hashlib
+
     # a cone row is live if it has a nonzero coefficient or a nonzero b (the presolve)
     live = np.zeros(A.shape[0], dtype=bool)
     live[A.indices[A.data != 0]] = True
     live |= b != 0
-    key = (A.shape, A.indptr.tobytes(), A.indices.tobytes(), live.tobytes(), zero, nonneg,
-           dims.tobytes())  # fmt: skip
+    digest = hashlib.blake2b(digest_size=20)
+    for part in (A.indptr, A.indices, live, dims):
+        digest.update(np.ascontiguousarray(part).view(np.uint8))
+        digest.update(str(part.dtype).encode())
+    key = (A.shape, zero, nonneg, len(dims), digest.digest())
     if key in _STRUCTURES:
-        return _STRUCTURES[key]
+        structure, size = _STRUCTURES.pop(key)
+        _STRUCTURES[key] = (structure, size)  # (now the most recent)
+        return structure
     found = _ordering(A, zero, nonneg, dims)
     structure = None if found is None else _Structure(A, live, zero, nonneg, dims, *found)
-    if len(_STRUCTURES) >= _MAX_STRUCTURES:
+    size = _structure_bytes(structure)
+    while _STRUCTURES and (
+        len(_STRUCTURES) >= _MAX_STRUCTURES
+        or sum(v[1] for v in _STRUCTURES.values()) + size > _MAX_STRUCTURE_BYTES
+    ):
         _STRUCTURES.pop(next(iter(_STRUCTURES)))
-    _STRUCTURES[key] = structure
+    _STRUCTURES[key] = (structure, size)
     return structure
 
 
@@ -943,8 +964,9 @@ def solve_banded(
     t0 = time.perf_counter()
     if zero > MAX_DENSE_ROWS:
         return "solver_error", None, time.perf_counter() - t0
-    A = A if isinstance(A, sp.csc_array) and A.has_canonical_format else sp.csc_array(A)
-    if not A.has_canonical_format:
+    A = sp.csc_array(A)
+    if not A.has_canonical_format:  # (summed in a copy: the caller's matrix stays as it was)
+        A = A.copy()
         A.sum_duplicates()
     b = np.asarray(b, dtype=float)
     st = _structure(A, b, int(zero), int(nonneg), np.asarray(soc_dims, dtype=np.int64))
