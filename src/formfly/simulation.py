@@ -100,10 +100,9 @@ POINTING_RATE_FRACTION = 0.95
 REPLAN_BAND = 0.7
 #: Final approach: no re-plan at the last node (it would have one interval to act in).
 MPC_FINAL_NODES = 1
-#: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans
-#: (a relative-GPS Monte Carlo of 100 draws in 1 min 19 s, against 1 min 44 s with QOCO
-#: first and 3 min 35 s with Clarabel, the same hit rate and misses); a program it does not
-#: solve goes to Clarabel, which solves it or says "infeasible".
+#: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans,
+#: 2–3 times faster than QOCO or Clarabel on them with the same answers (README, "Speed");
+#: a program it does not solve goes to Clarabel, which solves it or says "infeasible".
 MPC_SOLVERS = ("BANDED", "CLARABEL")
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
