@@ -15,7 +15,6 @@ from formfly.core.atmosphere import drag_acceleration
 from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones, turn_origins
 from formfly.navigation import chi2_average_bounds
 from formfly.simulation import (
-    MPC_TRIM,
     POINTING_THRESHOLD_FRACTION,
     Disturbances,
     MpcGuidance,
@@ -121,6 +120,37 @@ def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
                 turn = math.acos(np.clip(a[j] @ a[j - 1] / (norms[j] * norms[j - 1]), -1, 1))
                 worst.append(turn - theta)
     assert len(worst) > 20 and max(worst) <= 1e-3  # the planner's reach tolerance, rad
+
+
+def test_a_trim_re_plan_may_point_off_the_body_axis_as_far_as_it_can_turn(paper, monkeypatch):
+    """Re-plans inside the trim phase are held by the chain (each pointed node within one
+    node's turn of the one before, from the body's axis), not by a fixed cone about the axis.
+    Two draws of the 1000-draw Monte Carlo (seed 1: runs 219 and 384) ended 1.03 and 1.14
+    boxes out in velocity when a 2.5° cone held those re-plans: the error to correct lay
+    sideways. Now both land, and some trim re-plan they flew points a node beyond 2.5° from
+    the axis the body had then — within the chain's reach."""
+    from formfly.montecarlo import draw, run_seed
+
+    offsets = []
+    real = MpcGuidance.update
+
+    def recording(self, node, x, axis):
+        new = real(self, node, x, axis)
+        if new is not None and node >= self.trim_node:
+            a = new.a[node:]
+            norms = np.linalg.norm(a, axis=1)
+            pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+            if np.any(pointed):
+                cos = (a[pointed] @ axis) / norms[pointed]
+                offsets.append(float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
+        return new
+
+    monkeypatch.setattr(MpcGuidance, "update", recording)
+    for run in (219, 384):
+        overrides, disturbances, _ = draw(paper, run_seed(1, run))
+        result = simulate(formfly.load_scenario("wu2010", overrides), disturbances=disturbances)
+        assert result.summary["landed"], run
+    assert offsets and max(offsets) > 2.5
 
 
 def test_a_plan_turns_the_body_between_burns_no_faster_than_it_can(paper):
@@ -360,18 +390,18 @@ def test_relative_gps_run_lands_on_the_paper_scenario_with_j2(gps_run):
     assert s["landed"], s["notes"]
 
 
-def test_trim_replan_aims_inside_the_box_and_near_the_axis(paper):
+def test_trim_replan_aims_inside_the_box_within_the_bodys_reach(paper):
     """A re-plan in the trim phase whose 25 % aim is out of reach aims halfway between the
     tightest reachable error and the box's edge: inside the box by a margin, where the
-    fuel-optimal plan to the whole box ends on its edge; and it keeps every node within the
-    trim cone of the axis the body has now."""
+    fuel-optimal plan to the whole box ends on its edge; and every node it points at lies
+    within the body's reach from the axis it has now ((j − k + ½) turns of the plan's rate)."""
     f = formfly.Formation.from_scenario(paper)
     mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
     x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
     plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
     k = paper.guidance.N - 4
     axis = plan.a[k] / np.linalg.norm(plan.a[k])
-    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 2e-3, 0.0]  # 2 mm/s along-track, late
+    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 3e-3, 0.0]  # 3 mm/s along-track, late
     new = mpc.update(k, x, axis)
     assert new is not None and mpc.rung == 2  # the margins' aim is out of reach
 
@@ -382,10 +412,12 @@ def test_trim_replan_aims_inside_the_box_and_near_the_axis(paper):
     assert miss(edge) > 0.99
     assert miss(new) < 0.9
     assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] - 1e-9  # margin costs fuel
-    live = np.linalg.norm(new.a[k:], axis=1) > 1e-9
-    cos = new.a[k:][live] @ axis / np.linalg.norm(new.a[k:][live], axis=1)
-    limit = MPC_TRIM["trim_cone_rad"] + 1e-3
-    assert np.all(np.arccos(np.clip(cos, -1.0, 1.0)) <= limit)
+    a = new.a[k:]
+    norms = np.linalg.norm(a, axis=1)
+    live = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+    angle = np.arccos(np.clip(a[live] @ axis / norms[live], -1.0, 1.0))
+    reach = (np.flatnonzero(live) + 0.5) * mpc.ladder[2].theta_cone + 1e-3
+    assert np.all(angle <= reach)
 
 
 def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):

@@ -53,7 +53,7 @@ The MPC, and why (measured on the robustness family of ``formfly study robustnes
   gives the box up and is counted as such (``replan_box_given_up``). The whole-box rungs aim
   halfway between the tightest reachable terminal error and the box's edge first (a
   fuel-optimal plan ends on its box's edge, with no room for the errors still to come), and
-  trim re-plans stay within ``trim_cone_rad`` of the body axis;
+  the trim phase's burn turns node by node no faster than the plan's rate (:data:`MPC_TRIM`);
 * **thrust projected** on the actual axis, u = m max(0, a_cmdᵀ(−x_b)), none beyond
   :data:`POINTING_GATE_DEG`: a misdirected thruster spends no fuel the wrong way.
 
@@ -113,15 +113,16 @@ POINTING_GATE_DEG = 20.0
 #: thrust across the command, a quarter of the velocity box in 10 s at the trim's 30 % of a_max
 #: (measured: with 20° throughout, 4 % of perfect-navigation Monte Carlo runs ended just out).
 TRIM_GATE_DEG = 5.0
-#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max, and
-#: a re-plan inside it keeps its thrust within half the trim gate of the axis the body has then
-#: (a body that cannot follow the plan at all is still inside the gate)
-#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``,
-#: ``trim_cone_rad``).
+#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max
+#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``). Its
+#: pointed nodes are chained, each within one node's turn of the one before (the planner's
+#: ``turn_origins``), from the body's axis for a re-plan inside it. (A fixed cone of half the
+#: trim gate about the body's axis, ``trim_cone_rad``, kept the zig-zags out before the chain
+#: did; with the chain it only took the authority to correct sideways: 1000 draws with
+#: relative GPS, 963 → 968 landed, and 250 draws of seed 2, 234 → 237, none lost.)
 MPC_TRIM: dict[str, Any] = {
     "trim_nodes": 6,
     "trim_fraction": 0.3,
-    "trim_cone_rad": math.radians(TRIM_GATE_DEG / 2.0),
 }
 
 TRAJECTORY_COLUMNS = [
