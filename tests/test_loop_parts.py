@@ -86,6 +86,29 @@ def test_a_trim_node_is_reached_from_the_node_before_it(on, k_start, chain_from,
             assert np.allclose(origins[j], plain[0][j]) and half[j] == plain[1][j]
 
 
+def _fly_draws(paper, monkeypatch, runs):
+    """Fly draws ``runs`` of the seed-1 Monte Carlo (relative GPS, J2, drag), each asserted
+    to land; returns every re-plan the loop made: (guidance, the rung that answered, node,
+    body axis, plan)."""
+    from formfly.montecarlo import draw, run_seed
+
+    replans = []
+    real = MpcGuidance.update
+
+    def recording(self, node, x, axis):
+        new = real(self, node, x, axis)
+        if new is not None:
+            replans.append((self, self.rung, node, axis, new))
+        return new
+
+    monkeypatch.setattr(MpcGuidance, "update", recording)
+    for run in runs:
+        overrides, disturbances, _ = draw(paper, run_seed(1, run))
+        result = simulate(formfly.load_scenario("wu2010", overrides), disturbances=disturbances)
+        assert result.summary["landed"], run
+    return replans
+
+
 def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
     """The loop's trim phase (its last nodes at 30 % of a_max) follows its burn node by node.
     Two draws of the 1000-draw Monte Carlo (seed 1: runs 773 and 868, relative GPS, J2, drag)
@@ -94,23 +117,12 @@ def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
     followed late, and the trim's 5° pointing gate dropped the thrust. Now both land, and
     every consistent plan the loop flies keeps each pointed trim node within one node's
     turn (at its rung's rate) of the node before."""
-    from formfly.montecarlo import draw, run_seed
-
-    plans = []
-    real = MpcGuidance.update
-
-    def recording(self, node, x, axis):
-        new = real(self, node, x, axis)
-        if new is not None and new.summary.get("consistent"):
-            # (each rung plans at its own rate: rungs 1–3 with the whole ω_max)
-            plans.append((self.trim_node, self.ladder[self.rung].theta_cone, new.a))
-        return new
-
-    monkeypatch.setattr(MpcGuidance, "update", recording)
-    for run in (773, 868):
-        overrides, disturbances, _ = draw(paper, run_seed(1, run))
-        result = simulate(formfly.load_scenario("wu2010", overrides), disturbances=disturbances)
-        assert result.summary["landed"], run
+    # (each rung plans at its own rate: rungs 1–3 with the whole ω_max)
+    plans = [
+        (mpc.trim_node, mpc.ladder[rung].theta_cone, new.a)
+        for mpc, rung, _, _, new in _fly_draws(paper, monkeypatch, (773, 868))
+        if new.summary.get("consistent")
+    ]
     worst = []
     for trim, theta, a in plans:
         norms = np.linalg.norm(a, axis=1)
@@ -129,27 +141,16 @@ def test_a_trim_re_plan_may_point_off_the_body_axis_as_far_as_it_can_turn(paper,
     boxes out in velocity when a 2.5° cone held those re-plans: the error to correct lay
     sideways. Now both land, and some trim re-plan they flew points a node beyond 2.5° from
     the axis the body had then — within the chain's reach."""
-    from formfly.montecarlo import draw, run_seed
-
     offsets = []
-    real = MpcGuidance.update
-
-    def recording(self, node, x, axis):
-        new = real(self, node, x, axis)
-        if new is not None and node >= self.trim_node:
-            a = new.a[node:]
-            norms = np.linalg.norm(a, axis=1)
-            pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
-            if np.any(pointed):
-                cos = (a[pointed] @ axis) / norms[pointed]
-                offsets.append(float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
-        return new
-
-    monkeypatch.setattr(MpcGuidance, "update", recording)
-    for run in (219, 384):
-        overrides, disturbances, _ = draw(paper, run_seed(1, run))
-        result = simulate(formfly.load_scenario("wu2010", overrides), disturbances=disturbances)
-        assert result.summary["landed"], run
+    for mpc, _, node, axis, new in _fly_draws(paper, monkeypatch, (219, 384)):
+        if node < mpc.trim_node:
+            continue
+        a = new.a[node:]
+        norms = np.linalg.norm(a, axis=1)
+        pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+        if np.any(pointed):
+            cos = (a[pointed] @ axis) / norms[pointed]
+            offsets.append(float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
     assert offsets and max(offsets) > 2.5
 
 
