@@ -30,6 +30,7 @@ with QOCO 0.3.2's sources in place it is right but solves the paper's N = 200 pr
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import json
 import re
 import shutil
@@ -106,7 +107,7 @@ def recording_programs():
     seen: list[ConicData] = []
     saved = dict(CONIC_SOLVERS)
 
-    def recorder(name: str, solve: Callable) -> Callable:
+    def recorder(solve: Callable) -> Callable:
         def call(A, b, q, zero, nonneg, soc_dims):
             status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims)
             A = sp.csc_array(A, copy=True)
@@ -119,7 +120,7 @@ def recording_programs():
 
     try:
         for name, solve in saved.items():
-            CONIC_SOLVERS[name] = recorder(name, solve)
+            CONIC_SOLVERS[name] = recorder(solve)
         yield seen
     finally:
         CONIC_SOLVERS.clear()
@@ -485,8 +486,6 @@ def compile_solver(folder: Path | str) -> Path:
     (``libformfly_solver-<digest>.so``): a folder exported anew builds and loads a new
     library, never the one a process already holds for the old shape. Raises
     :class:`ExportError` when no C compiler is found or the build fails."""
-    import hashlib
-
     folder = Path(folder)
     sources = [folder / n for n in ("formfly_solver.c", "formfly_solver.h", "formfly_problem.h")]
     digest = hashlib.sha256(" ".join(CFLAGS).encode())

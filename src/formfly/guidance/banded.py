@@ -35,6 +35,7 @@ or semidefinite cones; the dense rows must be equations (at most :data:`MAX_DENS
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 
@@ -449,9 +450,10 @@ def _gx(Gp, Gi, Gx, x, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f):
-    """Solve Cᵀ Δy + Gᵀ Δz = bx, C Δx = by, G Δx − W² Δz = bz into (dx, dy, dz); t (rows)
-    and f (variables) are scratch."""
+def _kkt_once(L, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f):
+    """Solve Cᵀ Δy + Gᵀ Δz = bx, C Δx = by, G Δx − W² Δz = bz into (dx, dy, dz), C through
+    V = L⁻¹Cᵀ and the Schur factor S (:func:`_schur`); t (rows) and f (variables) are
+    scratch."""
     Gp, Gi, Gx, Tp, Ti, Tx = G
     n, m, meq = len(bx), len(bz), len(by)
     _w2(bz, t, nlin, off, w, wbar, eta, True)
@@ -498,7 +500,7 @@ def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t
     Gp, Gi, Gx, Tp, Ti, Tx = G
     t, f, ex, ey, ez, gdx, cx, cy, cz = work
     n, m, meq = len(bx), len(bz), len(by)
-    _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f)
+    _kkt_once(L, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t, f)
     for _ in range(refine):
         _gx(Tp, Ti, Tx, dz, ex)
         for j in range(n):
@@ -523,7 +525,7 @@ def _kkt_solve(L, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, dy, dz, t
             err_x = max(err_x, abs(ex[j]))
         if err_x <= tol_x and err_z <= tol_z:
             break
-        _kkt_once(L, C, V, S, G, nlin, off, w, wbar, eta, ex, ey, ez, cx, cy, cz, t, f)
+        _kkt_once(L, V, S, G, nlin, off, w, wbar, eta, ex, ey, ez, cx, cy, cz, t, f)
         for j in range(n):
             dx[j] += cx[j]
         for r in range(meq):
@@ -788,8 +790,6 @@ def _structure_bytes(st: _Structure | None) -> int:
 def _structure(A: sp.csc_array, b: Array, zero: int, nonneg: int, dims: NDArray[np.int64]):
     """The :class:`_Structure` of A's pattern (None: H is not banded within
     :data:`MAX_BANDWIDTH`)."""
-    import hashlib
-
     # a cone row is live if it has a nonzero coefficient or a nonzero b (the presolve)
     live = np.zeros(A.shape[0], dtype=bool)
     live[A.indices[A.data != 0]] = True
