@@ -6,7 +6,9 @@ For each program: the C solve as the exported example times it (no Python in the
 mean of 50 solves, best of 5 runs), the C solve called from Python through ctypes (with the
 gather of A's numbers), and in the same run formfly's banded solver in numba, QOCO and
 Clarabel called directly (each the best of 7, or of 3 for the last two: this machine's
-speed varies by tens of percent from one minute to the next). Needs a C compiler (``cc``).
+speed varies by tens of percent from one minute to the next). Every solver stops at the
+loop's relative duality gap (``MPC_GAP_TOLERANCE``, recorded with each program), and the
+first plan is also timed at the solvers' default 1e-7. Needs a C compiler (``cc``).
 
 Run: ``python benchmarks/bench_export.py``.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from formfly import load_scenario
@@ -57,9 +60,15 @@ def main() -> None:
             c_ms = min(run_example(folder)["solve_ms"] for _ in range(5))
             solver = ExportedSolver(folder)
             (status, x, _), c_py, _ = best_of(lambda s=solver, p=program: s(*p.args()))
-            _, t_banded, _ = best_of(lambda p=program: banded.solve_banded(*p.args()))
-            _, t_qoco, _ = best_of(lambda p=program: CONIC_SOLVERS["QOCO"](*p.args()), 3)
-            _, t_clar, _ = best_of(lambda p=program: CONIC_SOLVERS["CLARABEL"](*p.args()), 3)
+            gap = program.gap_tolerance()
+            _, t_banded, _ = best_of(lambda p=program, g=gap: banded.solve_banded(*p.args(), g))
+            _, t_qoco, _ = best_of(
+                lambda p=program, g=gap: CONIC_SOLVERS["QOCO"](*p.args(), tol_gap_rel=g), 3
+            )
+            _, t_clar, _ = best_of(
+                lambda p=program, g=gap: CONIC_SOLVERS["CLARABEL"](*p.args(), tol_gap_rel=g),
+                3,
+            )
             rel = (abs(program.q @ x - info["objective"]) / max(1.0, abs(info["objective"]))
                    if x is not None else float("nan"))  # fmt: skip
             label = "first plan" if k == 0 else f"re-plan {k}"
@@ -79,6 +88,15 @@ def main() -> None:
             f"median {statistics.median(r[3] for r in re) * 1e3:.2f} ms"
         )
     print(f"first plan (N = 200): C {rows[0][1]:.2f} ms, banded numba {rows[0][3] * 1e3:.2f} ms")
+    with tempfile.TemporaryDirectory() as tmp:
+        tight = replace(first, tol_gap_rel=None)
+        write_solver(tight, tmp, "wu2010", nodes=(first.A.shape[1] - 6) // 4)
+        c_ms = min(run_example(tmp)["solve_ms"] for _ in range(5))
+        _, t_banded, _ = best_of(lambda: banded.solve_banded(*tight.args()))
+    print(
+        f"first plan at the default gap {banded.TOL_GAP_REL:.0e} (plans outside the loop): "
+        f"C {c_ms:.2f} ms, banded numba {t_banded * 1e3:.2f} ms"
+    )
 
 
 if __name__ == "__main__":

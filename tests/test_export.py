@@ -53,9 +53,10 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
     """Every program of the exported shape met by the first plans of 8 scenarios (the paper's
     and seven with seeded random initial attitudes and start offsets up to 20 %): the C
     solver answers optimal, with the Python banded solver's objective to 1e-9 and its
-    variables to 1e-6 σ̃_max; and Clarabel's objective to 1e-6. (One loaded solver solves
-    them in turn: their initial-attitude cones differ, so cones go dead and live between
-    solves of its static workspace.)"""
+    variables to 1e-6 σ̃_max (both at the loop's duality gap); and no further above
+    Clarabel's optimum (at 1e-7) than that gap allows, nor below it by more than 1e-6.
+    (One loaded solver solves them in turn: their initial-attitude cones differ, so cones
+    go dead and live between solves of its static workspace.)"""
     _out, _info, solver = exported
     base = load_scenario("wu2010")
     rng = np.random.default_rng(7)
@@ -80,12 +81,15 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
                 continue
             status, x, _ = solver(*program.args())
             assert status == "optimal"
-            py_status, x_py, _ = banded.solve_banded(*program.args())
+            gap = program.gap_tolerance()
+            assert gap == simulation.MPC_GAP_TOLERANCE
+            py_status, x_py, _ = banded.solve_banded(*program.args(), gap)
             ref_status, x_ref, _ = CONIC_SOLVERS["CLARABEL"](*program.args())
             assert py_status == ref_status == "optimal"
             q = program.q
             assert q @ x == pytest.approx(q @ x_py, rel=1e-9)
-            assert q @ x == pytest.approx(q @ x_ref, rel=1e-6)
+            optimum = q @ x_ref
+            assert optimum * (1 - 1e-6) <= q @ x <= optimum * (1 + gap + 1e-6)
             assert np.max(np.abs(x - x_py)) <= 1e-6 * _thrust_scale(program)
             checked += 1
     assert checked >= 8, checked
@@ -141,6 +145,10 @@ def test_the_solve_calls_no_allocator_and_the_example_checks_itself(exported):
     example = run_example(out)
     assert example["matches"] and example["status"] == "optimal"
     assert example["objective"] == pytest.approx(info["objective"], rel=1e-9)
+    # the loop's re-plan, as the loop solves it: its duality gap, in the code and the record
+    assert info["settings"]["tol_gap_rel"] == simulation.MPC_GAP_TOLERANCE
+    define = f"#define FF_TOL_GAP_REL {simulation.MPC_GAP_TOLERANCE!r}\n"
+    assert define in (out / "formfly_problem.h").read_text()
 
 
 def test_a_folder_exported_anew_loads_its_new_solver(tmp_path):

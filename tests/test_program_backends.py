@@ -201,6 +201,66 @@ def test_a_solver_plugs_in_at_one_seam(paper, monkeypatch):
     assert mine.summary["delta_v_mps"] == pytest.approx(plan(paper).summary["delta_v_mps"])
 
 
+def test_a_looser_duality_gap_keeps_the_constraints_and_bounds_the_fuel(paper, monkeypatch):
+    """``gap_tolerance`` (the closed loop's 1e-4) on the family's programs, for each solver
+    that takes it, directly and through CVXPY: the answer passes the a-posteriori check (the
+    feasibility tolerance, and the terminal box, are not loosened), and its fuel lies between
+    the optimum (Clarabel at 1e-7; 1e-6 below it allowed) and the optimum plus the gap. The
+    banded solver stops in fewer iterations. A registered solver without the keyword is
+    still called, at its own tolerance."""
+    from formfly.guidance import banded
+    from formfly.guidance import program as program_module
+
+    gap = 1e-4
+    iterations = {}
+    real_ipm = banded._ipm
+
+    def counting_ipm(*args):
+        code, it = real_ipm(*args)
+        iterations.setdefault(args[12], []).append(it)  # (its tol_rel argument)
+        return code, it
+
+    checked = through_cvxpy = 0
+    for shape, data in _family_programs(paper, monkeypatch):
+        if shape[2] == "exact" or shape[4] == "miss":
+            continue  # (QOCO and ECOS at 1e-7 on their priced buffers: test_banded's family)
+        ref = solve(shape, data, solvers=("CLARABEL",), cached=False)
+        if ref.status != "optimal":
+            continue
+        monkeypatch.setattr(banded, "_ipm", counting_ipm)
+        tight = solve(shape, data, solvers=("BANDED",), cached=False)
+        for solver in ("BANDED", "CLARABEL", "QOCO", "ECOS"):
+            loose = solve(shape, data, solvers=(solver,), cached=False, gap_tolerance=gap)
+            if solver == "BANDED":
+                assert tight.status == loose.status == "optimal"
+            if loose.status != "optimal":  # (QOCO, ECOS "inaccurate": the next solver answers)
+                continue
+            assert (
+                ref.objective * (1 - 1e-6) <= loose.objective <= ref.objective * (1 + gap + 1e-6)
+            ), solver
+            checked += 1
+        monkeypatch.undo()
+        if through_cvxpy < 2:  # (CVXPY's canonicalization is slow: two shapes)
+            via = solve(shape, data, solvers=("CLARABEL",), backend="cvxpy", gap_tolerance=gap)
+            assert via.status == "optimal"
+            assert via.objective <= ref.objective * (1 + gap + 1e-6)
+            through_cvxpy += 1
+    assert checked >= 24
+    assert np.mean(iterations[gap]) < np.mean(iterations[banded.TOL_GAP_REL]) - 3
+
+    handed = []
+
+    def without_keyword(A, b, q, zero, nonneg, soc_dims):
+        handed.append(zero)
+        return program_module.CONIC_SOLVERS["CLARABEL"](A, b, q, zero, nonneg, soc_dims)
+
+    monkeypatch.setattr(program_module, "CONIC_SOLVERS", dict(program_module.CONIC_SOLVERS))
+    program_module.register_solver("plain", without_keyword)
+    assert not program_module.takes_gap_tolerance(without_keyword)
+    mine = plan(paper, options=PlanOptions(solvers=("PLAIN",), gap_tolerance=gap))
+    assert mine.status == "optimal" and mine.summary["solver"] == "PLAIN" and handed
+
+
 def test_a_formulation_is_one_object(paper, monkeypatch):
     """A formulation builds its own constraints in both forms of the program: one registered
     under a new name (here the paper's pairs again) plans the paper scenario exactly as

@@ -104,6 +104,15 @@ MPC_FINAL_NODES = 1
 #: 2–3 times faster than QOCO or Clarabel on them with the same answers (README, "Speed");
 #: a program it does not solve goes to Clarabel, which solves it or says "infeasible".
 MPC_SOLVERS = ("BANDED", "CLARABEL")
+#: The relative duality gap at which the MPC's plans stop (PlanOptions ``gap_tolerance``):
+#: the fuel of a plan is then at most 0.01 % above its optimum, far below what navigation
+#: and execution errors cost, while the feasibility tolerance, and with it the terminal box,
+#: stays that of every plan (1e-7). An interior point's last iterations only close the gap on
+#: the flat fuel optimum: measured on 81 programs of four Monte Carlo runs, 20.2 iterations
+#: on average at 1e-7 and 13.8 at 1e-4, the objective then 0.8–50 ppm above the optimum.
+#: Stopping a re-plan's solver early is standard in fast MPC (Wang & Boyd, "Fast model
+#: predictive control using online optimization", IEEE TCST 2010).
+MPC_GAP_TOLERANCE = 1e-4
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):
@@ -544,7 +553,12 @@ class MpcGuidance:
         full_thrust = scenario.with_overrides(slow)
 
         def planner(scn: Scenario, cone_rate: float | None, **opts: Any) -> Planner:
-            quiet = {"suggest_horizon": False, "diagnose": False, "solvers": MPC_SOLVERS}
+            quiet = {
+                "suggest_horizon": False,
+                "diagnose": False,
+                "solvers": MPC_SOLVERS,
+                "gap_tolerance": MPC_GAP_TOLERANCE,
+            }
             return Planner(
                 scn,
                 options=PlanOptions(

@@ -48,7 +48,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from formfly.guidance import banded
-from formfly.guidance.program import CONIC_SOLVERS
+from formfly.guidance.program import CONIC_SOLVERS, takes_gap_tolerance
 
 Array = NDArray[np.float64]
 
@@ -85,9 +85,15 @@ class ConicData:
     nonneg: int
     soc_dims: tuple[int, ...]
     status: str  #: what the loop's solver answered
+    #: the relative duality gap the loop asked the solver to stop at (None: its default)
+    tol_gap_rel: float | None = None
 
     def args(self) -> tuple:
         return self.A, self.b, self.q, self.zero, self.nonneg, self.soc_dims
+
+    def gap_tolerance(self) -> float:
+        """The relative gap its solver stops at: the loop's, or the banded solver's default."""
+        return banded.TOL_GAP_REL if self.tol_gap_rel is None else float(self.tol_gap_rel)
 
     def same_shape(self, other: ConicData) -> bool:
         return (
@@ -108,12 +114,15 @@ def recording_programs():
     saved = dict(CONIC_SOLVERS)
 
     def recorder(solve: Callable) -> Callable:
-        def call(A, b, q, zero, nonneg, soc_dims):
-            status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims)
+        def call(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
+            gap = {} if tol_gap_rel is None or not takes_gap_tolerance(solve) else {
+                "tol_gap_rel": tol_gap_rel
+            }  # fmt: skip
+            status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims, **gap)
             A = sp.csc_array(A, copy=True)
             seen.append(ConicData(A, np.array(b, dtype=float), np.array(q, dtype=float),
                                   int(zero), int(nonneg), tuple(int(d) for d in soc_dims),
-                                  str(status)))  # fmt: skip
+                                  str(status), tol_gap_rel))  # fmt: skip
             return status, x, seconds
 
         return call
@@ -211,7 +220,7 @@ class Shape:
             "FF_MAX_ITERATIONS": banded.MAX_ITERATIONS,
             "FF_TOL_FEAS": banded.TOL_FEAS,
             "FF_TOL_GAP_ABS": banded.TOL_GAP_ABS,
-            "FF_TOL_GAP_REL": banded.TOL_GAP_REL,
+            "FF_TOL_GAP_REL": p.gap_tolerance(),
             "FF_TOL_INFEASIBLE": banded.TOL_INFEASIBLE,
             "FF_STALL_STEP": banded.STALL_STEP,
             "FF_STALL_ITERATIONS": banded.STALL_ITERATIONS,
@@ -232,7 +241,7 @@ class Shape:
             " * normal matrix half-bandwidth FF_BW */",
         ]
         out += [f"#define {k} {v}" for k, v in sizes.items()]
-        out += ["", "/* the solver's settings (formfly.guidance.banded) */"]
+        out += ["", "/* the solver's settings (formfly.guidance.banded; the loop's duality gap) */"]
         out += [f"#define {k} {v!r}" for k, v in settings.items()]
         out.append("")
         arrays = {
@@ -402,7 +411,7 @@ def write_solver(
     from formfly import __version__
 
     shape = Shape.of(program)
-    status, x, _ = banded.solve_banded(*program.args())
+    status, x, _ = banded.solve_banded(*program.args(), program.gap_tolerance())
     if status != "optimal":
         raise ExportError(f"formfly's banded solver does not solve the program ({status})")
     objective = float(program.q @ x)
@@ -436,7 +445,7 @@ def write_solver(
         "settings": {
             "tol_feas": banded.TOL_FEAS,
             "tol_gap_abs": banded.TOL_GAP_ABS,
-            "tol_gap_rel": banded.TOL_GAP_REL,
+            "tol_gap_rel": program.gap_tolerance(),
             "max_iterations": banded.MAX_ITERATIONS,
         },
         "files": list(EXPORT_FILES),

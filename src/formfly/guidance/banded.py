@@ -931,6 +931,7 @@ def solve_banded(
     zero: int,
     nonneg: int,
     soc_dims: tuple[int, ...],
+    tol_gap_rel: float | None = None,
 ) -> tuple[str, Array | None, float]:
     """Solve min qᵀx s.t. b − A x ∈ {0}^zero × R₊^nonneg × SOC(d₁) × …, the standard form
     :data:`formfly.guidance.program.CONIC_SOLVERS` hands its solvers.
@@ -947,6 +948,10 @@ def solve_banded(
         Number of equations and of nonnegative rows.
     soc_dims : tuple of int
         Sizes of the second-order cones that follow.
+    tol_gap_rel : float, optional
+        Relative duality gap at which it stops (default :data:`TOL_GAP_REL`). The gap
+        bounds how far the objective is above the optimum; the feasibility tolerance
+        (:data:`TOL_FEAS`) does not change with it.
 
     Returns
     -------
@@ -982,7 +987,7 @@ def solve_banded(
         (st.Gp, st.Gi, data[st.g_entry], st.Tp, st.Ti, data[st.t_entry]), st.pattern,
         b[st.rows], C,
         b[:zero], qp, st.nlin, st.off, st.bw, MAX_ITERATIONS, TOL_FEAS, TOL_GAP_ABS,
-        TOL_GAP_REL, x,
+        TOL_GAP_REL if tol_gap_rel is None else float(tol_gap_rel), x,
     )  # fmt: skip
     status = _CODES[int(code)]
     return status, (x[st.position] if code == 0 else None), time.perf_counter() - t0

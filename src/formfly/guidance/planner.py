@@ -270,6 +270,11 @@ class PlanOptions:
     #: (σ above |a| costs little), so without it a trim plan may zig-zag between nodes by
     #: more than the body can follow in the little time left.
     trim_cone_rad: float | None = None
+    #: The relative duality gap at which the solvers stop (None: their settings, 1e-7 of
+    #: the objective). The gap bounds how far a plan's fuel is above the optimum; the
+    #: feasibility tolerance, and so the terminal box, does not change with it. The closed
+    #: loop's plans stop at :data:`formfly.simulation.MPC_GAP_TOLERANCE`.
+    gap_tolerance: float | None = None
 
 
 def _box(scenario: Scenario) -> Array:
@@ -455,9 +460,14 @@ class Planner:
             # shrinking horizon: the nodes already flown are no variables of the program (a
             # direct program of n − k nodes is built in a fraction of a millisecond)
             shape = (self.n - k, self.hold, form, self.respect, o.objective)
-            return _padded(solve(shape, live_data(data), o.scaling, solvers, backend="direct"), k)
+            return _padded(
+                solve(shape, live_data(data), o.scaling, solvers, backend="direct",
+                      gap_tolerance=o.gap_tolerance),
+                k,
+            )  # fmt: skip
         shape = (self.n, self.hold, form, self.respect, o.objective)
-        return solve(shape, data, o.scaling, solvers, backend=o.backend)
+        return solve(shape, data, o.scaling, solvers, backend=o.backend,
+                     gap_tolerance=o.gap_tolerance)  # fmt: skip
 
     def _violations(self, a: Array) -> int:
         theta = include_angles(a, self.threshold)
@@ -718,7 +728,8 @@ class Planner:
         data = self._data(tmap, None, form, d0, k_start, None, 0)
         shape = (self.n, self.hold, form, respect, "fuel")
         o = self.options
-        answer = solve(shape, data, o.scaling, o.solvers, cached=cached, backend=o.backend)
+        answer = solve(shape, data, o.scaling, o.solvers, cached=cached, backend=o.backend,
+                       gap_tolerance=o.gap_tolerance)  # fmt: skip
         return answer.status == "optimal"
 
     def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:

@@ -37,13 +37,14 @@ Formulation, scaling and solver choice are separate steps:
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import cvxpy as cp
@@ -93,6 +94,10 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
     },
     "QOCO": {"abstol": 1e-7, "reltol": 1e-7},
 }
+#: Each solver's name for its relative duality-gap tolerance, which a plan may set apart from
+#: the others (:attr:`~formfly.guidance.planner.PlanOptions.gap_tolerance`): the closed loop's
+#: re-plans stop at a looser gap, the feasibility tolerance kept.
+GAP_SETTING = {"CLARABEL": "tol_gap_rel", "ECOS": "reltol", "QOCO": "reltol"}
 
 
 #: Memory of planning through the direct program (:class:`ConicProgram`), bytes per node and
@@ -497,15 +502,17 @@ class SocpProgram(_ProgramShape):
             warnings.simplefilter("ignore")
             return max(float(np.max(c.violation(), initial=0.0)) for c in self.problem.constraints)
 
-    def run(self, solver: str) -> tuple[str, float | None]:
-        """Solve with ``solver`` through CVXPY: (CVXPY status, solver time in s or None)."""
+    def run(self, solver: str, gap_tolerance: float | None = None) -> tuple[str, float | None]:
+        """Solve with ``solver`` through CVXPY: (CVXPY status, solver time in s or None);
+        ``gap_tolerance``: its relative duality gap (:data:`GAP_SETTING`), if not its default."""
+        options = dict(SOLVER_OPTIONS.get(solver, {}))
+        if gap_tolerance is not None and solver in GAP_SETTING:
+            options[GAP_SETTING[solver]] = gap_tolerance
         try:
             with warnings.catch_warnings():
                 # cvxpy warns on inaccurate solutions; the status says so and is reported
                 warnings.simplefilter("ignore")
-                self.problem.solve(
-                    solver=solver, warm_start=False, **SOLVER_OPTIONS.get(solver, {})
-                )
+                self.problem.solve(solver=solver, warm_start=False, **options)
         except cp.error.SolverError:
             return "solver_error", None
         stats = self.problem.solver_stats
@@ -714,15 +721,20 @@ class ConicProgram(_ProgramShape):
 
     # --- solving and checking ------------------------------------------------------------------
 
-    def run(self, solver: str) -> tuple[str, float | None]:
+    def run(self, solver: str, gap_tolerance: float | None = None) -> tuple[str, float | None]:
         """Solve with ``solver`` called directly (:data:`CONIC_SOLVERS`): (status in CVXPY's
-        words, solver time in s)."""
+        words, solver time in s). ``gap_tolerance``: the relative duality gap to stop at,
+        for a solver that takes ``tol_gap_rel`` (one that does not keeps its own, tighter:
+        :func:`register_solver`)."""
         call = CONIC_SOLVERS.get(solver)
         if call is None:
             raise ValueError(f"solver must be one of {tuple(CONIC_SOLVERS)}, not {solver!r}")
+        settings = {}
+        if gap_tolerance is not None and takes_gap_tolerance(call):
+            settings["tol_gap_rel"] = gap_tolerance
         try:
             status, x, seconds = call(self.matrix(), self.b, self.q, self.zero, self.nonneg,
-                                      self.soc_dims)  # fmt: skip
+                                      self.soc_dims, **settings)  # fmt: skip
         except Exception:  # a solver that raises has not answered: the next one is tried
             return "solver_error", None
         self.x = np.asarray(x, dtype=float) if status in _ANSWERED and x is not None else None
@@ -784,16 +796,32 @@ QOCO_STATUS = {
 # -- the solvers, called directly on the conic form -------------------------------------------
 #: A conic solver: (A, b, q, zero, nonneg, soc_dims) of min qᵀx s.t. b − A x ∈ {0}^zero ×
 #: R₊^nonneg × SOC(soc_dims…) → (status in CVXPY's words, x or None, solver time in s or None).
-ConicSolver = Callable[[sp.csc_array, Array, Array, int, int, tuple], tuple[str, Any, Any]]
+#: One that also takes the keyword ``tol_gap_rel`` (a float: the relative duality gap to stop
+#: at) is handed a plan's :attr:`~formfly.guidance.planner.PlanOptions.gap_tolerance`.
+ConicSolver = Callable[..., tuple[str, Any, Any]]
 
 
-def _clarabel(A, b, q, zero, nonneg, soc_dims):
+@cache
+def takes_gap_tolerance(solve_fn: ConicSolver) -> bool:
+    """Whether a conic solver takes the keyword ``tol_gap_rel`` (or any keyword)."""
+    try:
+        parameters = inspect.signature(solve_fn).parameters.values()
+    except (TypeError, ValueError):  # (a callable without a signature: not handed it)
+        return False
+    return any(
+        p.name == "tol_gap_rel" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters
+    )
+
+
+def _clarabel(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
     import clarabel
 
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     for key, value in SOLVER_OPTIONS.get("CLARABEL", {}).items():
         setattr(settings, key, value)
+    if tol_gap_rel is not None:
+        settings.tol_gap_rel = tol_gap_rel
     cones = [clarabel.ZeroConeT(zero), clarabel.NonnegativeConeT(nonneg)]
     cones += [clarabel.SecondOrderConeT(d) for d in soc_dims]
     P = sp.csc_array((A.shape[1], A.shape[1]))
@@ -802,22 +830,25 @@ def _clarabel(A, b, q, zero, nonneg, soc_dims):
     return status, result.x, float(result.solve_time)
 
 
-def _ecos(A, b, q, zero, nonneg, soc_dims):
+def _ecos(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
     import ecos
 
     dims = {"l": nonneg, "q": list(soc_dims), "e": 0}
     # ECOS takes the equations apart: A_eq x = b_eq
     equations, cones = sp.csc_matrix(A[:zero]), sp.csc_matrix(A[zero:])
-    result = ecos.solve(q, cones, b[zero:], dims, equations, b[:zero], verbose=False)
+    gap = {} if tol_gap_rel is None else {"reltol": tol_gap_rel}
+    result = ecos.solve(q, cones, b[zero:], dims, equations, b[:zero], verbose=False, **gap)
     info = result["info"]
     status = ECOS_STATUS.get(int(info["exitFlag"]), "solver_error")
     return status, result["x"], float(info.get("timing", {}).get("runtime", math.nan))
 
 
-def _qoco(A, b, q, zero, nonneg, soc_dims):
+def _qoco(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
     import qoco
 
-    options = SOLVER_OPTIONS.get("QOCO", {})
+    options = dict(SOLVER_OPTIONS.get("QOCO", {}))
+    if tol_gap_rel is not None:
+        options["reltol"] = tol_gap_rel
     solver = qoco.QOCO()
     equations, cones = sp.csc_matrix(A[:zero]), sp.csc_matrix(A[zero:])
     solver.setup(
@@ -833,10 +864,10 @@ def _qoco(A, b, q, zero, nonneg, soc_dims):
 _DIRECT_ONLY = frozenset({"BANDED"})
 
 
-def _banded(A, b, q, zero, nonneg, soc_dims):
+def _banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
     from formfly.guidance.banded import solve_banded  # (numba compiles it on first use)
 
-    return solve_banded(A, b, q, zero, nonneg, soc_dims)
+    return solve_banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel)
 
 
 #: The solvers :class:`ConicProgram` calls, by name: the one seam a solver plugs in at
@@ -853,7 +884,8 @@ CONIC_SOLVERS: dict[str, ConicSolver] = {
 def register_solver(name: str, solve_fn: ConicSolver) -> None:
     """Make a conic solver available to the direct program under ``name`` (for
     ``PlanOptions.solvers``): it is called as ``solve_fn(A, b, q, zero, nonneg, soc_dims)``
-    and answers (status in CVXPY's words, x, solver time in s); see :data:`ConicSolver`."""
+    and answers (status in CVXPY's words, x, solver time in s); see :data:`ConicSolver`. If
+    it takes the keyword ``tol_gap_rel``, a plan's ``gap_tolerance`` is handed to it."""
     CONIC_SOLVERS[name.upper()] = solve_fn
 
 
@@ -1030,6 +1062,7 @@ def solve(
     solvers: tuple[str, ...] = SOLVERS,
     cached: bool = True,
     backend: str = BACKENDS[0],
+    gap_tolerance: float | None = None,
 ) -> ProgramSolution:
     """Solve the program of a shape for one data set; on a numerical failure, the next solver.
 
@@ -1045,6 +1078,9 @@ def solve(
         build a program for this solve alone.
     backend : str
         One of :data:`BACKENDS`.
+    gap_tolerance : float, optional
+        The relative duality gap the solvers stop at (default: their settings,
+        :data:`SOLVER_OPTIONS`, 1e-7).
 
     Returns
     -------
@@ -1065,7 +1101,7 @@ def solve(
             program = build(*shape, key, backend)
             program.set_data(data, scaling)
         t0 = time.perf_counter()
-        status, seconds = program.run(solver)
+        status, seconds = program.run(solver, gap_tolerance)
         wall = time.perf_counter() - t0
         total += wall if seconds is None or not math.isfinite(seconds) else seconds
         if status == cp.OPTIMAL and not constraints_hold(program, data):
