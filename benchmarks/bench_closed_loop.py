@@ -41,6 +41,10 @@ def reference_step(x, u, torque, rows, h, n, mass, J, J_inv, axis_b=None, a_extr
     return y.tolist(), float(np.max(np.linalg.norm(sol.y[10:13], axis=0)))
 
 
+#: Paper runs whose re-plans are pooled for the median.
+REPEATS = 5
+
+
 def timed(fn):
     t0 = time.perf_counter()
     out = fn()
@@ -80,7 +84,10 @@ def main() -> None:
         f"   delta-v {dv_e:.5f} against {dv_n:.5f} m/s ({100 * (dv_e / dv_n - 1):+.2f} %)   "
         f"landed: {event.summary['landed']} / {every.summary['landed']}"
     )
-    # the re-plans of the paper run, each timed whole (every rung it tried)
+    # the re-plans of the paper run, each timed whole (every rung it tried), pooled over
+    # REPEATS runs (this machine's speed varies by tens of percent from minute to minute):
+    # the shipped path (formfly's banded interior point, warm-started, stopping at the loop's
+    # gap), the same cold at the solvers' default gap (the path before), and QOCO first
     times, update = [], sim.MpcGuidance.update
 
     def timed_update(self, node, x, axis):
@@ -90,25 +97,32 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
         return new
 
+    shipped = (sim.MPC_SOLVERS, sim.MPC_GAP_TOLERANCE, sim.MPC_WARM_START)
+    paths = {
+        "shipped": shipped,
+        "cold, gap 1e-7": (shipped[0], None, False),
+        "QOCO first": (("QOCO", "CLARABEL"), shipped[1], shipped[2]),
+    }
     sim.MpcGuidance.update = timed_update
-    shipped = sim.MPC_SOLVERS
     try:
         for overrides in ({}, {"navigation.sensor": "relative-gps", "dynamics.j2": True}):
             label = "paper run" if not overrides else "paper run, J2 and relative GPS"
-            # the shipped solvers (formfly's banded interior point first), and QOCO first
-            # (the default before it), both on the live nodes only
-            for solvers in (shipped, ("QOCO", "CLARABEL")):
-                sim.MPC_SOLVERS = solvers
-                times.clear()
-                sim.simulate(scn.with_overrides(overrides))
+            for name, (solvers, gap, warm) in paths.items():
+                sim.MPC_SOLVERS, sim.MPC_GAP_TOLERANCE, sim.MPC_WARM_START = solvers, gap, warm
+                pooled, medians = [], []
+                for _ in range(REPEATS if not overrides else 2):
+                    times.clear()
+                    sim.simulate(scn.with_overrides(overrides))
+                    pooled += times
+                    medians.append(np.median(times))
                 print(
-                    f"re-plans of the {label}: {len(times)}, median "
-                    f"{np.median(times) * 1e3:.1f} ms, max {max(times) * 1e3:.1f} ms "
-                    f"({solvers[0]} first)"
+                    f"re-plans of the {label} ({name}): {len(times)} a run, median "
+                    f"{np.median(pooled) * 1e3:.2f} ms (per run {min(medians) * 1e3:.2f}–"
+                    f"{max(medians) * 1e3:.2f}), max {max(pooled) * 1e3:.1f} ms"
                 )
     finally:
         sim.MpcGuidance.update = update
-        sim.MPC_SOLVERS = shipped
+        sim.MPC_SOLVERS, sim.MPC_GAP_TOLERANCE, sim.MPC_WARM_START = shipped
     for label, overrides in (
         ("mpc, J2 model and plant", {"dynamics.j2": True}),
         ("mpc, J2 + drag + relative GPS", {"dynamics.j2": True, "dynamics.drag": True,

@@ -274,3 +274,51 @@ def test_the_ordering_is_a_permutation_as_narrow_as_scipys(seed):
     rows, cols = pattern.nonzero()
     assert bw == int(np.max(np.abs(position[rows] - position[cols])))
     assert bw <= bw_scipy
+
+
+def test_warm_started_replans_reach_the_optimum_in_fewer_iterations(paper, monkeypatch):
+    """The closed loop's re-plans start from the last solve's kept iterate
+    (:class:`banded.WarmStart`). Over the loops of the paper run and of a run with relative
+    GPS navigation and J2 (dozens of re-plans), each program a warm start answered is solved
+    again cold, and by Clarabel at 1e-7: the warm and the cold answers both lie between the
+    optimum (1e-6 below allowed) and the optimum plus the loop's gap, and the warm starts
+    take at least 3 iterations fewer on average than the cold starts of the same programs."""
+    from formfly import simulation
+    from formfly.guidance import program as program_module
+
+    iterations = []
+    real_ipm = banded._ipm
+
+    def counting_ipm(*args):
+        code, it = real_ipm(*args)
+        iterations.append(it)
+        return code, it
+
+    answered = []
+    real_banded = program_module.CONIC_SOLVERS["BANDED"]
+
+    def recording(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None, warm_start=None):
+        out = real_banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel, warm_start)
+        if warm_start is not None and warm_start.warm and out[0] == "optimal":
+            answered.append(((A.copy(), b.copy(), q.copy(), zero, nonneg, soc_dims), out[1],
+                             iterations[-1]))  # fmt: skip
+        return out
+
+    monkeypatch.setattr(banded, "_ipm", counting_ipm)
+    monkeypatch.setitem(program_module.CONIC_SOLVERS, "BANDED", recording)
+    gps = {"navigation.sensor": "relative-gps", "dynamics.j2": True}
+    for over in ({}, gps):
+        assert simulation.simulate(paper.with_overrides(over)).landed
+    gap = simulation.MPC_GAP_TOLERANCE
+    warm, cold = [], []
+    for args, x_warm, warm_iterations in answered:
+        status, x_cold, _ = banded.solve_banded(*args, gap)
+        ref_status, x_ref, _ = CONIC_SOLVERS["CLARABEL"](*args)
+        assert status == ref_status == "optimal"
+        optimum = args[2] @ x_ref
+        for x in (x_warm, x_cold):
+            assert optimum * (1 - 1e-6) <= args[2] @ x <= optimum * (1 + gap + 1e-6)
+        warm.append(warm_iterations)
+        cold.append(iterations[-1])
+    assert len(warm) >= 30
+    assert np.mean(warm) <= np.mean(cold) - 3, (np.mean(warm), np.mean(cold))

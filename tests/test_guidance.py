@@ -334,10 +334,10 @@ def test_numerical_failure_falls_back_to_second_solver(paper, monkeypatch, backe
         monkeypatch.setattr(
             ConicProgram,
             "run",
-            lambda self, solver, gap=None: (
+            lambda self, solver, gap=None, warm=None: (
                 ("solver_error", None)
                 if solver in ("BANDED", "CLARABEL")
-                else real_run(self, solver, gap)
+                else real_run(self, solver, gap, warm)
             ),
         )
     p = plan(paper, options=PlanOptions(backend=backend))

@@ -256,7 +256,7 @@ def test_a_looser_duality_gap_keeps_the_constraints_and_bounds_the_fuel(paper, m
 
     monkeypatch.setattr(program_module, "CONIC_SOLVERS", dict(program_module.CONIC_SOLVERS))
     program_module.register_solver("plain", without_keyword)
-    assert not program_module.takes_gap_tolerance(without_keyword)
+    assert not program_module.takes_keyword(without_keyword, "tol_gap_rel")
     mine = plan(paper, options=PlanOptions(solvers=("PLAIN",), gap_tolerance=gap))
     assert mine.status == "optimal" and mine.summary["solver"] == "PLAIN" and handed
 
@@ -322,3 +322,57 @@ def test_a_replan_without_its_flown_nodes_is_the_same_program(paper):
         assert np.max(np.abs(live.a - full.a)) <= 5e-5 * data.a_max
         assert np.all(live.a[:k] == 0.0)
     assert compared >= 10
+
+
+def test_an_iterate_carries_over_to_the_live_program(paper):
+    """A re-plan's warm start maps the last solve's iterate onto the program of fewer nodes:
+    an answer of the full program (k flown nodes held at zero), carried over to the live
+    program of the same data, has exactly the live program's own slacks, row by row (every
+    block's rows and every variable land where the live program has them), for re-plans
+    early, in the middle and at the end, with and without initial-attitude cones, in
+    wu2010, exact and the closest-approach objective."""
+    from formfly.guidance.banded import Iterate
+    from formfly.guidance.planner import live_data
+
+    checked = 0
+    for over, form, respect, objective in (
+        ({}, "wu2010", True, "fuel"),
+        ({"guidance.N": 150}, "wu2010", False, "fuel"),
+        ({}, "exact", True, "fuel"),
+        ({"guidance.N": 80}, "wu2010", True, "miss"),
+    ):
+        scn = paper.with_overrides(over)
+        options = PlanOptions(objective=objective, diagnose=False, suggest_horizon=False)
+        planner = Planner(scn, formulation=form, respect_initial_attitude=respect,
+                          options=options)  # fmt: skip
+        first = planner.plan()
+        n = planner.n
+        for k in (1, n // 3, n - 2):
+            seen = []
+            real = planner._solve
+
+            def recording(data, f, real=real, seen=seen):
+                seen.append((f, data))
+                return real(data, f)
+
+            planner._solve = recording
+            planner.replan(first.x_flown[k] + np.r_[0.3, -0.1, 0.1, 1e-3, 0, -1e-3], k_start=k)
+            planner._solve = real
+            f, data = seen[0]
+            full = ConicProgram(n, "zoh", f, respect, objective)
+            full.set_data(data, Scaling())
+            live = ConicProgram(n - k, "zoh", f, respect, objective)
+            live.set_data(live_data(data), Scaling())
+            x = np.random.default_rng(k).normal(size=full.nvar)
+            slack = full.b - full.matrix() @ x
+            carried = live.carry_over(Iterate(x, slack, -slack, np.ones(6), 1.0), full)
+            own = live.b - live.matrix() @ carried.x
+            assert np.allclose(carried.s, own, rtol=0, atol=1e-9 * max(1, np.abs(own).max()))
+            assert np.array_equal(carried.z, -carried.s) and np.all(carried.y == 1.0)
+            checked += 1
+    assert checked == 12
+    with pytest.raises(ValueError):
+        ConicProgram(10, "zoh", "wu2010", True).carry_over(
+            Iterate(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(6), 1.0),
+            ConicProgram(12, "zoh", "exact", True),
+        )

@@ -113,6 +113,10 @@ MPC_SOLVERS = ("BANDED", "CLARABEL")
 #: Stopping a re-plan's solver early is standard in fast MPC (Wang & Boyd, "Fast model
 #: predictive control using online optimization", IEEE TCST 2010).
 MPC_GAP_TOLERANCE = 1e-4
+#: Each re-plan starts from the last solve's iterate (PlanOptions ``warm_start``): measured on
+#: the paper run with J2 and relative GPS, 5–16 iterations a solve, 8.3 on average, against
+#: 12–18 and 13.8 from the cold start (docs/solver.md).
+MPC_WARM_START = True
 #: Nodes below this fraction of a_max do not steer the target attitude.
 POINTING_THRESHOLD_FRACTION = 0.05
 #: No thrust while the body −x axis is further than this from the commanded direction (mpc):
@@ -558,6 +562,7 @@ class MpcGuidance:
                 "diagnose": False,
                 "solvers": MPC_SOLVERS,
                 "gap_tolerance": MPC_GAP_TOLERANCE,
+                "warm_start": MPC_WARM_START,
             }
             return Planner(
                 scn,

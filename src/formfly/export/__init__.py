@@ -48,7 +48,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from formfly.guidance import banded
-from formfly.guidance.program import CONIC_SOLVERS, takes_gap_tolerance
+from formfly.guidance.program import CONIC_SOLVERS, takes_keyword
 
 Array = NDArray[np.float64]
 
@@ -114,11 +114,13 @@ def recording_programs():
     saved = dict(CONIC_SOLVERS)
 
     def recorder(solve: Callable) -> Callable:
-        def call(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
-            gap = {} if tol_gap_rel is None or not takes_gap_tolerance(solve) else {
-                "tol_gap_rel": tol_gap_rel
-            }  # fmt: skip
-            status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims, **gap)
+        def call(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None, warm_start=None):
+            settings = {}
+            if tol_gap_rel is not None and takes_keyword(solve, "tol_gap_rel"):
+                settings["tol_gap_rel"] = tol_gap_rel
+            if warm_start is not None and takes_keyword(solve, "warm_start"):
+                settings["warm_start"] = warm_start
+            status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims, **settings)
             A = sp.csc_array(A, copy=True)
             seen.append(ConicData(A, np.array(b, dtype=float), np.array(q, dtype=float),
                                   int(zero), int(nonneg), tuple(int(d) for d in soc_dims),

@@ -38,6 +38,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -83,6 +84,18 @@ REFINE_BELOW_MU = 1e-3
 #: A dual iterate (y, z) with |Cᵀy + Gᵀz| ≤ this · |beqᵀy + hᵀz|, beqᵀy + hᵀz < 0, z in the
 #: cone, certifies primal infeasibility (Farkas; Clarabel's default relative tolerance).
 TOL_INFEASIBLE = 1e-8
+#: A solve keeps its first iterate (after the start) whose gap sᵀz is below this fraction of
+#: the objective, for the next re-plan to start from (:class:`WarmStart`): well centred, and
+#: near enough to the optimum that a re-plan's changed numbers leave it close. (A last
+#: iterate is no start: its slacks and multipliers sit on the cones' boundaries, where the
+#: next steps are blocked.) Measured on 71 successive re-plans of four Monte Carlo runs, at
+#: the loop's gap 1e-4: 13.8 iterations from the cold start, 8.2 from the kept one (each
+#: re-plan started from the last warm-started one's), none failed; 8.2–9.5 for kept gaps
+#: from 1e-3 to 1e-1.
+WARM_KEEP_GAP = 1e-2
+#: ... and its slacks and multipliers, mapped onto the next program, are pushed at least this
+#: far inside their cones (program units; where a re-plan's changed cones left them out).
+WARM_INTERIOR = 1e-3
 
 _CODES = {0: "optimal", 1: "user_limit", 2: "solver_error", 3: "infeasible"}
 
@@ -193,6 +206,20 @@ def _max_step(x, dx, nlin, off):
         if dx[p] < 0.0:
             alpha = min(alpha, -x[p] / dx[p])
     return alpha
+
+
+@njit(cache=True, error_model="numpy")
+def _push_inside(x, nlin, off, margin):
+    """Each linear row at least ``margin``, each cone's x₀ at least |x₁| + ``margin``: a
+    warm start's point inside the cone, changed only where it was not."""
+    for i in range(nlin):
+        x[i] = max(x[i], margin)
+    for c in range(len(off) - 1):
+        a, b = off[c], off[c + 1]
+        r = 0.0
+        for i in range(a + 1, b):
+            r += x[i] * x[i]
+        x[a] = max(x[a], math.sqrt(r) + margin)
 
 
 @njit(cache=True, error_model="numpy")
@@ -552,13 +579,20 @@ def _max_abs(v):
 
 
 @njit(cache=True, error_model="numpy")
-def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out):
+def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, tol_rel, x_out,
+         warm, keep):  # fmt: skip
     """The predictor–corrector loop on min qᵀx s.t. C x = beq, G x + s = h, s ∈ K; the
     last iterate in x_out. Returns (code, iterations); code 0 optimal, 1 no convergence,
     2 numerical failure, 3 infeasible (a Farkas certificate). Its memory is allocated once,
     here: the iterations allocate nothing. (Only integers come back: boxing a returned
     array calls into Python, where a Ctrl-C's KeyboardInterrupt would be lost inside
-    numba.)"""
+    numba.)
+
+    ``warm`` = (use, x, s, z, y, μ₀): start there (s and z pushed inside the cones,
+    :data:`WARM_INTERIOR`), not from the least-squares point, with μ₀ the first iteration's
+    μ of the solve it came from (the refinement's threshold). ``keep`` = (x, s, z, y, info):
+    the first iterate after the start with sᵀz ≤ :data:`WARM_KEEP_GAP` of the objective is
+    copied there, info[0] its μ₀ and info[1] 1 once kept."""
     Gp, Gi, Gx, Tp, Ti, Tx = G
     n, m, meq = len(q), len(h), C.shape[0]
     nsoc = len(off) - 1
@@ -584,21 +618,33 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
     for c in range(nsoc):
         wbar[off[c]] = 1.0
     eta = np.ones(nsoc)
-    if not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val, ablk, kval, u):
-        return 2, 0
     scale_b = max(1.0, _max_abs(h), _max_abs(beq) if meq else 1.0)
     # (the dual residual absolute: program units are of order one, and a residual scaled by
     # a large penalty in q would let the optimum slip by xᵀ r_x)
     tol_x, tol_z = REFINE_BELOW * tol_feas, REFINE_BELOW * tol_feas * scale_b
-    _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, beq, h, x, y, s, tol_x, tol_z,
-               REFINEMENT_STEPS, work)  # fmt: skip
-    s *= -1.0  # (Δz = G x − h)
-    for j in range(n):
-        bx[j] = -q[j]
-    _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, y, z, tol_x, tol_z,
-               REFINEMENT_STEPS, work)  # fmt: skip
-    _shift_into_cone(s, nlin, off)
-    _shift_into_cone(z, nlin, off)
+    use, xw, sw, zw, yw, mu0w = warm
+    if not use and not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val,
+                               ablk, kval, u):  # fmt: skip
+        return 2, 0
+    if use:
+        x[:] = xw
+        s[:] = sw
+        z[:] = zw
+        y[:] = yw
+        _push_inside(s, nlin, off, WARM_INTERIOR)
+        _push_inside(z, nlin, off, WARM_INTERIOR)
+    else:
+        _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, beq, h, x, y, s, tol_x,
+                   tol_z, REFINEMENT_STEPS, work)  # fmt: skip
+        s *= -1.0  # (Δz = G x − h)
+        for j in range(n):
+            bx[j] = -q[j]
+        _kkt_solve(band, C, V, S, G, nlin, off, w, wbar, eta, bx, by, bz, dx, y, z, tol_x,
+                   tol_z, REFINEMENT_STEPS, work)  # fmt: skip
+        _shift_into_cone(s, nlin, off)
+        _shift_into_cone(z, nlin, off)
+    x_keep, s_keep, z_keep, y_keep, info = keep
+    info[1] = 0.0
     stalled = 0
     mu0 = 1.0
     for it in range(max_iter):
@@ -628,6 +674,14 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
         gap_ok = (gap <= tol_abs or gap <= tol_rel * size) and (
             cost_gap <= tol_abs or cost_gap <= tol_rel * size
         )
+        if it == 0:
+            mu0 = mu0w if use else gap / degree
+        elif info[1] == 0.0 and gap <= WARM_KEEP_GAP * size:
+            x_keep[:] = x
+            s_keep[:] = s
+            z_keep[:] = z
+            y_keep[:] = y
+            info[0], info[1] = mu0, 1.0
         if pres <= tol_feas and dres <= tol_feas and gap_ok:
             x_out[:] = x
             return 0, it
@@ -639,8 +693,6 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
             if worst <= -TOL_INFEASIBLE * farkas:
                 return 3, it
         mu = gap / degree
-        if it == 0:
-            mu0 = mu
         # (the normal equations' error grows as μ falls: none to check while μ is large)
         refine = REFINEMENT_STEPS if mu < REFINE_BELOW_MU * mu0 else 0
         _nt_scaling(s, z, nlin, off, w, wbar, eta)
@@ -775,7 +827,7 @@ def _index_maps(Ap, Ai, m, zero, rows, position, Gp, Gi, g_entry, Tp, Ti, t_entr
 #: Structures by pattern, the most recent last. Each shrinking-horizon re-plan is a new
 #: pattern, and a structure costs about 2.5 kB per node: the cache holds at most
 #: :data:`_MAX_STRUCTURES` of them and at most :data:`_MAX_STRUCTURE_BYTES` in all.
-_STRUCTURES: dict[tuple, tuple[_Structure | None, int]] = {}
+_STRUCTURES: dict[tuple, tuple[_Structure | None, int, tuple]] = {}
 _MAX_STRUCTURES = 64
 _MAX_STRUCTURE_BYTES = 64 * 2**20
 
@@ -794,24 +846,28 @@ def _structure(A: sp.csc_array, b: Array, zero: int, nonneg: int, dims: NDArray[
     live = np.zeros(A.shape[0], dtype=bool)
     live[A.indices[A.data != 0]] = True
     live |= b != 0
+    # the key: the sizes, the live rows and a sample of the pattern; a hit is then checked
+    # against the whole pattern it was built for (cheaper than hashing the pattern each solve)
     digest = hashlib.blake2b(digest_size=20)
-    for part in (A.indptr, A.indices, live, dims):
+    for part in (live, dims, A.indptr, A.indices[:: max(1, A.nnz // 64)]):
         digest.update(np.ascontiguousarray(part).view(np.uint8))
-        digest.update(str(part.dtype).encode())
-    key = (A.shape, zero, nonneg, len(dims), digest.digest())
+    key = (A.shape, A.nnz, zero, nonneg, len(dims), digest.digest())
     if key in _STRUCTURES:
-        structure, size = _STRUCTURES.pop(key)
-        _STRUCTURES[key] = (structure, size)  # (now the most recent)
-        return structure
+        structure, size, pattern = _STRUCTURES[key]
+        if np.array_equal(pattern[0], A.indptr) and np.array_equal(pattern[1], A.indices):
+            del _STRUCTURES[key]
+            _STRUCTURES[key] = (structure, size, pattern)  # (now the most recent)
+            return structure
     found = _ordering(A, zero, nonneg, dims)
     structure = None if found is None else _Structure(A, live, zero, nonneg, dims, *found)
-    size = _structure_bytes(structure)
+    pattern = (A.indptr.copy(), A.indices.copy())
+    size = _structure_bytes(structure) + pattern[0].nbytes + pattern[1].nbytes
     while _STRUCTURES and (
         len(_STRUCTURES) >= _MAX_STRUCTURES
         or sum(v[1] for v in _STRUCTURES.values()) + size > _MAX_STRUCTURE_BYTES
     ):
         _STRUCTURES.pop(next(iter(_STRUCTURES)))
-    _STRUCTURES[key] = (structure, size)
+    _STRUCTURES[key] = (structure, size, pattern)
     return structure
 
 
@@ -924,6 +980,35 @@ def _cuthill_mckee(Ap, Ai, group, ngroups, position):
     return bw
 
 
+@dataclass
+class Iterate:
+    """A primal–dual point of a program in standard form, in the program's own coordinates:
+    x its variables; s and z one entry per row of A (the equations' entries unused); y one
+    per equation; and ``mu0``, the first iteration's μ of the solve it comes from."""
+
+    x: Array
+    s: Array
+    z: Array
+    y: Array
+    mu0: float
+
+
+@dataclass
+class WarmStart:
+    """What a solve starts from and leaves for the next (:func:`solve_banded`).
+
+    ``start``: an :class:`Iterate` of *this* program to start from (None: the cold start);
+    the caller maps a previous program's onto it
+    (:meth:`formfly.guidance.program.ConicProgram.carry_over`). ``kept``: set by the solve,
+    its iterate at :data:`WARM_KEEP_GAP` (None if it kept none); ``warm``: whether the
+    answer came from ``start`` (a warm start that does not end optimal or infeasible is
+    solved again from the cold start)."""
+
+    start: Iterate | None = None
+    kept: Iterate | None = None
+    warm: bool = False
+
+
 def solve_banded(
     A: sp.sparray,
     b: Array,
@@ -932,6 +1017,7 @@ def solve_banded(
     nonneg: int,
     soc_dims: tuple[int, ...],
     tol_gap_rel: float | None = None,
+    warm_start: WarmStart | None = None,
 ) -> tuple[str, Array | None, float]:
     """Solve min qᵀx s.t. b − A x ∈ {0}^zero × R₊^nonneg × SOC(d₁) × …, the standard form
     :data:`formfly.guidance.program.CONIC_SOLVERS` hands its solvers.
@@ -952,6 +1038,9 @@ def solve_banded(
         Relative duality gap at which it stops (default :data:`TOL_GAP_REL`). The gap
         bounds how far the objective is above the optimum; the feasibility tolerance
         (:data:`TOL_FEAS`) does not change with it.
+    warm_start : WarmStart, optional
+        Start from ``warm_start.start``, and keep this solve's iterate in
+        ``warm_start.kept`` for the next.
 
     Returns
     -------
@@ -982,13 +1071,34 @@ def solve_banded(
     C[st.c_row, st.c_col] = data[st.c_entry]
     qp = np.empty(len(q))
     qp[st.position] = q
-    x = np.empty(len(q))
-    code, _ = _ipm(
+    n, m = len(q), len(st.rows)
+    x = np.empty(n)
+    keep = (np.empty(n), np.empty(m), np.empty(m), np.empty(zero), np.zeros(2))
+    cold = (False, keep[0], keep[1], keep[2], keep[3], 1.0)
+    start = cold
+    if warm_start is not None and warm_start.start is not None:
+        it = warm_start.start  # (into the solver's order: variables by band, presolved rows)
+        xw = np.empty(n)
+        xw[st.position] = it.x
+        start = (True, xw, it.s[st.rows], it.z[st.rows], np.array(it.y, float), it.mu0)
+    args = (
         (st.Gp, st.Gi, data[st.g_entry], st.Tp, st.Ti, data[st.t_entry]), st.pattern,
         b[st.rows], C,
         b[:zero], qp, st.nlin, st.off, st.bw, MAX_ITERATIONS, TOL_FEAS, TOL_GAP_ABS,
         TOL_GAP_REL if tol_gap_rel is None else float(tol_gap_rel), x,
     )  # fmt: skip
+    code, _ = _ipm(*args, start, keep)
+    if start[0] and code not in (0, 3):  # (a warm start that failed: the cold one)
+        start = cold
+        code, _ = _ipm(*args, start, keep)
+    if warm_start is not None:
+        warm_start.warm = bool(start[0])
+        warm_start.kept = None
+        if keep[4][1] == 1.0:
+            s_kept, z_kept = np.zeros(A.shape[0]), np.zeros(A.shape[0])
+            s_kept[st.rows], z_kept[st.rows] = keep[1], keep[2]
+            warm_start.kept = Iterate(keep[0][st.position], s_kept, z_kept, keep[3].copy(),
+                                      float(keep[4][0]))  # fmt: skip
     status = _CODES[int(code)]
     return status, (x[st.position] if code == 0 else None), time.perf_counter() - t0
 

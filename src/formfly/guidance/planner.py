@@ -225,7 +225,10 @@ def node_directions(a: Array, threshold: float) -> Array:
     on = np.flatnonzero(norms > threshold)
     if on.size == 0:
         return np.zeros_like(a)
-    nearest = on[np.argmin(np.abs(np.arange(len(a))[:, None] - on[None, :]), axis=1)]
+    nodes = np.arange(len(a))
+    after = np.searchsorted(on, nodes)  # the first burn at or after each node ...
+    lo, hi = on[np.maximum(after - 1, 0)], on[np.minimum(after, on.size - 1)]
+    nearest = np.where(np.abs(nodes - lo) <= np.abs(hi - nodes), lo, hi)  # (a tie: the earlier)
     return a[nearest] / norms[nearest][:, None]
 
 
@@ -275,6 +278,10 @@ class PlanOptions:
     #: feasibility tolerance, and so the terminal box, does not change with it. The closed
     #: loop's plans stop at :data:`formfly.simulation.MPC_GAP_TOLERANCE`.
     gap_tolerance: float | None = None
+    #: A shrinking-horizon re-plan starts from the last solve's iterate, its flown nodes
+    #: dropped, where the solver takes one (formfly's banded interior point:
+    #: :class:`~formfly.guidance.banded.WarmStart`); False: every solve starts cold.
+    warm_start: bool = True
 
 
 def _box(scenario: Scenario) -> Array:
@@ -365,6 +372,7 @@ class Planner:
             self._sigma_cap[max(0, self.n - self.options.trim_nodes) :] = self.options.trim_fraction
             self._chain_from = max(0, self.n - self.options.trim_nodes)
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
+        self._warm: tuple[tuple, Any] | None = None  # (shape, iterate) of the last solve
         self._last_tmap = None
 
     # -- one solve -------------------------------------------------------------------------------
@@ -458,16 +466,29 @@ class Planner:
         solvers = tuple(name for name in o.solvers if name not in avoid) or o.solvers
         if k > 0 and self.hold == "zoh" and o.backend == "direct":
             # shrinking horizon: the nodes already flown are no variables of the program (a
-            # direct program of n − k nodes is built in a fraction of a millisecond)
+            # direct program of n − k nodes is built in a fraction of a millisecond) ...
             shape = (self.n - k, self.hold, form, self.respect, o.objective)
-            return _padded(
-                solve(shape, live_data(data), o.scaling, solvers, backend="direct",
-                      gap_tolerance=o.gap_tolerance),
-                k,
-            )  # fmt: skip
+            # ... and it starts from the last solve's iterate, its flown nodes dropped
+            # (banded.WarmStart: the first plan, at k = 0, always starts cold)
+            warm = self._warm if o.warm_start else None
+            if warm is not None and (warm[0][1:] != shape[1:] or warm[0][0] < shape[0]):
+                warm = None
+            solution = solve(shape, live_data(data), o.scaling, solvers, backend="direct",
+                             gap_tolerance=o.gap_tolerance, warm=warm)  # fmt: skip
+            self._keep(shape, solution)
+            return _padded(solution, k)
         shape = (self.n, self.hold, form, self.respect, o.objective)
-        return solve(shape, data, o.scaling, solvers, backend=o.backend,
-                     gap_tolerance=o.gap_tolerance)  # fmt: skip
+        solution = solve(shape, data, o.scaling, solvers, backend=o.backend,
+                         gap_tolerance=o.gap_tolerance)  # fmt: skip
+        self._keep(shape, solution)
+        return solution
+
+    def _keep(self, shape: tuple, solution: ProgramSolution) -> None:
+        """Keep an answer's iterate for the next re-plan to start from (or forget the last)."""
+        if solution.status == "optimal" and solution.iterate is not None:
+            self._warm = (shape, solution.iterate)
+        elif solution.status == "optimal":
+            self._warm = None
 
     def _violations(self, a: Array) -> int:
         theta = include_angles(a, self.threshold)

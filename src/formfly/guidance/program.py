@@ -178,7 +178,11 @@ class Scaling:
         P = self.state_weights()
         live = np.repeat(np.arange(data.G.shape[1] // 3) >= data.k_start, 3)
         G = P[:, None] * data.G[:, live]
-        a_ls = np.linalg.lstsq(G, -P * data.offset, rcond=None)[0].reshape(-1, 3)
+        try:  # (the least-norm solution through the 6 × 6 normal matrix: 6× faster)
+            a_ls = G.T @ np.linalg.solve(G @ G.T, -P * data.offset)
+        except np.linalg.LinAlgError:  # (fewer than six independent directions left)
+            a_ls = np.linalg.lstsq(G, -P * data.offset, rcond=None)[0]
+        a_ls = a_ls.reshape(-1, 3)
         need = float(np.sum(np.linalg.norm(a_ls, axis=1)))  # Δv_ref / Δt, m/s²
         return float(min(data.a_max, max(need, 1e-3 * data.a_max)))
 
@@ -227,6 +231,11 @@ class ProgramSolution:
     solver: str
     solve_time_s: float
     attempts: list[tuple[str, str]]
+    #: the answering solver's iterate to start a later re-plan from (program coordinates of
+    #: this shape's direct program; None: the solver keeps none) ...
+    iterate: Any = None
+    #: ... and whether this answer was itself started from one
+    warm_started: bool = False
 
 
 # -- the direction-rate formulations -------------------------------------------------------------
@@ -311,7 +320,7 @@ class Wu2010Pairs(TurnLimit):
         z_rows = base + 1 + np.r_[0, 1, 2, 0, 1, 2, 3, 4, 5, 3, 4, 5][None, :]
         a0, a1 = program.i_a[:-1], program.i_a[1:]
         z_cols = np.c_[a1, a0, a1, a0]
-        program._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1))
+        program._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1), "pair")
         program.soc_dims += [7] * (n - 1)
 
     def conic_fill(self, program, v):
@@ -379,7 +388,7 @@ class ExactCones(TurnLimit):
         return nvar + n - 1
 
     def conic_linear(self, program):
-        program._add("nu_nonneg", np.arange(program.n - 1), program.i_nu, program.n - 1)
+        program._add("nu_nonneg", np.arange(program.n - 1), program.i_nu, program.n - 1, "pair")
 
     def conic_cones(self, program):
         n = program.n
@@ -389,7 +398,7 @@ class ExactCones(TurnLimit):
             rows = np.c_[np.repeat(base, 4, axis=1), np.repeat(base + 1, 3, axis=1),
                          np.repeat(base + 2, 3, axis=1)]  # fmt: skip
             cols = np.c_[nodes, program.i_nu, nodes, nodes]
-            program._add(name, rows, cols, 3 * (n - 1))
+            program._add(name, rows, cols, 3 * (n - 1), "pair")
             program.soc_dims += [3] * (n - 1)
 
     def conic_constants(self, program):
@@ -502,9 +511,12 @@ class SocpProgram(_ProgramShape):
             warnings.simplefilter("ignore")
             return max(float(np.max(c.violation(), initial=0.0)) for c in self.problem.constraints)
 
-    def run(self, solver: str, gap_tolerance: float | None = None) -> tuple[str, float | None]:
+    def run(
+        self, solver: str, gap_tolerance: float | None = None, warm_start: Any = None
+    ) -> tuple[str, float | None]:
         """Solve with ``solver`` through CVXPY: (CVXPY status, solver time in s or None);
-        ``gap_tolerance``: its relative duality gap (:data:`GAP_SETTING`), if not its default."""
+        ``gap_tolerance``: its relative duality gap (:data:`GAP_SETTING`), if not its default.
+        (``warm_start`` is not used: CVXPY's solvers here start cold.)"""
         options = dict(SOLVER_OPTIONS.get(solver, {}))
         if gap_tolerance is not None and solver in GAP_SETTING:
             options[GAP_SETTING[solver]] = gap_tolerance
@@ -605,9 +617,11 @@ class ConicProgram(_ProgramShape):
         self._rows: list[Array] = []
         self._cols: list[Array] = []
         self._blocks: dict[str, tuple[int, int]] = {}  # name: (first row, first coefficient)
+        self._heights: dict[str, tuple[int, str]] = {}  # name: (rows, per node/pair/once)
+        self._carry_maps: dict[tuple, tuple] = {}  # carry_over's index maps, by source
         self.m = self._nnz = 0
         self._add("terminal_map", np.r_[np.repeat(np.arange(6), 3 * n), np.arange(6)],
-                  np.r_[np.tile(np.arange(3 * n), 6), self.i_e], 6)  # fmt: skip
+                  np.r_[np.tile(np.arange(3 * n), 6), self.i_e], 6, "once")  # fmt: skip
         self.zero = self.m
         self._linear(n)
         self.nonneg = self.m - self.zero
@@ -615,6 +629,13 @@ class ConicProgram(_ProgramShape):
         self._cones(n)
         self.rows = np.concatenate(self._rows)
         self.cols = np.concatenate(self._cols)
+        # A's CSC pattern, once per shape: a solve only gathers its coefficients into it
+        self._csc_order = np.lexsort((self.rows, self.cols))
+        self._csc_indices = self.rows[self._csc_order]
+        self._csc_indptr = np.r_[0, np.cumsum(np.bincount(self.cols, minlength=self.nvar))]
+        repeated = (np.diff(self.cols[self._csc_order]) == 0) & (np.diff(self._csc_indices) == 0)
+        if repeated.any():
+            raise AssertionError("the program's pattern repeats a coefficient")
         self.b = np.zeros(self.m)
         self.q = np.zeros(self.nvar)
         self.coef = np.zeros(len(self.rows))
@@ -625,9 +646,11 @@ class ConicProgram(_ProgramShape):
 
     # --- the pattern ---------------------------------------------------------------------------
 
-    def _add(self, name: str, rows: Array, cols: Array, height: int) -> None:
-        """A block of ``height`` rows; ``rows`` relative to its first row."""
+    def _add(self, name: str, rows: Array, cols: Array, height: int, per: str) -> None:
+        """A block of ``height`` rows; ``rows`` relative to its first row, node by node
+        (``per`` = ``node``), pair by pair (``pair``: nodes k, k + 1) or ``once``."""
         self._blocks[name] = (self.m, self._nnz)
+        self._heights[name] = (height, per)
         self._rows.append(np.asarray(rows, dtype=np.int64).ravel() + self.m)
         self._cols.append(np.asarray(cols, dtype=np.int64).ravel())
         self._nnz += self._rows[-1].size
@@ -635,21 +658,21 @@ class ConicProgram(_ProgramShape):
 
     def _linear(self, n: int) -> None:
         k = np.arange(n)
-        self._add("sigma_max", k, self.i_sigma, n)  # σ̃_k + s = σ̃_max
+        self._add("sigma_max", k, self.i_sigma, n, "node")  # σ̃_k + s = σ̃_max
         # the box: ±e (− box miss) + s = box (or 0)
         for sign in ("plus", "minus"):
             rows, cols = np.arange(6), self.i_e
             if self.i_miss is not None:
                 rows, cols = np.r_[rows, np.arange(6)], np.r_[cols, np.full(6, self.i_miss)]
-            self._add(f"terminal_{sign}", rows, cols, 6)
+            self._add(f"terminal_{sign}", rows, cols, 6, "once")
         if self.i_miss is not None:
-            self._add("miss_nonneg", [0], [self.i_miss], 1)
+            self._add("miss_nonneg", [0], [self.i_miss], 1, "once")
         self.turn.conic_linear(self)
 
     def _cones(self, n: int) -> None:
         # |ã_k| ≤ σ̃_k: rows [σ̃_k, ã_k] of cone k
         rows = np.arange(4 * n).reshape(n, 4)
-        self._add("thrust", rows, np.c_[self.i_sigma, self.i_a], 4 * n)
+        self._add("thrust", rows, np.c_[self.i_sigma, self.i_a], 4 * n, "node")
         self.soc_dims += [4] * n
         if n > 1:
             self.turn.conic_cones(self)
@@ -658,7 +681,7 @@ class ConicProgram(_ProgramShape):
             base = 4 * np.arange(n)[:, None]
             rows = np.c_[np.repeat(base, 4, axis=1), base + 1, base + 2, base + 3]
             cols = np.c_[self.i_a, self.i_sigma, self.i_a]
-            self._add("initial", rows, cols, 4 * n)
+            self._add("initial", rows, cols, 4 * n, "node")
             self.soc_dims += [4] * n
 
     # --- the numbers ---------------------------------------------------------------------------
@@ -714,24 +737,76 @@ class ConicProgram(_ProgramShape):
         self.x = self._A = None
 
     def matrix(self) -> sp.csc_array:
-        """A, (m, variables), CSC (duplicates summed: none here), built once per solve's data."""
+        """A, (m, variables), CSC (no coefficient repeats in the pattern), built once per
+        solve's data."""
         if self._A is None:
-            self._A = sp.csc_array((self.coef, (self.rows, self.cols)), shape=(self.m, self.nvar))
+            self._A = sp.csc_array(
+                (self.coef[self._csc_order], self._csc_indices, self._csc_indptr),
+                shape=(self.m, self.nvar),
+            )
         return self._A
+
+    def carry_over(self, iterate: Any, source: ConicProgram) -> Any:
+        """An iterate of ``source`` (this program's shape with ``source.n`` ≥ n nodes) as one
+        of this program: the shrinking horizon of a later re-plan, whose first
+        ``source.n − n`` nodes are flown. Node and pair blocks keep their last nodes, the
+        others every row; the equations' multipliers as they are."""
+        from formfly.guidance.banded import Iterate
+
+        key = (source.n, tuple(source._heights.items()))
+        maps = self._carry_maps.get(key)
+        if maps is None:
+            maps = self._carry_maps[key] = self._carry_map(source)
+        rows_new, rows_old, variables_new, variables_old = maps
+        x = np.zeros(self.nvar)
+        x[variables_new] = iterate.x[variables_old]
+        s, z = np.zeros(self.m), np.zeros(self.m)
+        s[rows_new], z[rows_new] = iterate.s[rows_old], iterate.z[rows_old]
+        return Iterate(x, s, z, np.array(iterate.y, dtype=float), iterate.mu0)
+
+    def _carry_map(self, source: ConicProgram) -> tuple[Array, Array, Array, Array]:
+        """(rows here, their rows in ``source``, variables here, theirs in ``source``)."""
+        dk = source.n - self.n
+        if dk < 0 or list(source._heights) != list(self._heights):
+            raise ValueError("an iterate carries over only to fewer nodes of the same shape")
+        rows_new, rows_old = [], []
+        for name, (height, per) in self._heights.items():
+            first_new, first_old = self._blocks[name][0], source._blocks[name][0]
+            old_height = source._heights[name][0]
+            if old_height < height or (per == "once" and old_height != height):
+                raise ValueError(f"block {name} of {old_height} rows does not carry over")
+            rows_new.append(first_new + np.arange(height))
+            # (a block's rows run node by node or pair by pair: the flown ones come first)
+            rows_old.append(first_old + old_height - height + np.arange(height))
+        rows_new, rows_old = np.concatenate(rows_new), np.concatenate(rows_old)
+        variables_new = [self.i_a.ravel(), self.i_sigma, self.i_e]
+        variables_old = [source.i_a[dk:].ravel(), source.i_sigma[dk:], source.i_e]
+        if self.i_miss is not None:
+            variables_new.append([self.i_miss])
+            variables_old.append([source.i_miss])
+        if self.i_nu is not None:
+            variables_new.append(self.i_nu)
+            variables_old.append(source.i_nu[dk:])
+        return rows_new, rows_old, np.concatenate(variables_new), np.concatenate(variables_old)
 
     # --- solving and checking ------------------------------------------------------------------
 
-    def run(self, solver: str, gap_tolerance: float | None = None) -> tuple[str, float | None]:
+    def run(
+        self, solver: str, gap_tolerance: float | None = None, warm_start: Any = None
+    ) -> tuple[str, float | None]:
         """Solve with ``solver`` called directly (:data:`CONIC_SOLVERS`): (status in CVXPY's
         words, solver time in s). ``gap_tolerance``: the relative duality gap to stop at,
         for a solver that takes ``tol_gap_rel`` (one that does not keeps its own, tighter:
-        :func:`register_solver`)."""
+        :func:`register_solver`); ``warm_start`` (a :class:`~formfly.guidance.banded.WarmStart`)
+        for one that takes ``warm_start``."""
         call = CONIC_SOLVERS.get(solver)
         if call is None:
             raise ValueError(f"solver must be one of {tuple(CONIC_SOLVERS)}, not {solver!r}")
         settings = {}
-        if gap_tolerance is not None and takes_gap_tolerance(call):
+        if gap_tolerance is not None and takes_keyword(call, "tol_gap_rel"):
             settings["tol_gap_rel"] = gap_tolerance
+        if warm_start is not None and takes_keyword(call, "warm_start"):
+            settings["warm_start"] = warm_start
         try:
             status, x, seconds = call(self.matrix(), self.b, self.q, self.zero, self.nonneg,
                                       self.soc_dims, **settings)  # fmt: skip
@@ -754,13 +829,21 @@ class ConicProgram(_ProgramShape):
         s = self.b - self.matrix() @ self.x
         z, nonneg = self.zero, self.zero + self.nonneg
         worst = max(float(np.max(np.abs(s[:z]))), float(np.max(-s[z:nonneg], initial=0.0)))
-        dims = np.asarray(self.soc_dims)
-        first = nonneg + np.r_[0, np.cumsum(dims)[:-1]]  # each cone's first row
-        for dim in np.unique(dims):  # the cones of one size at once
-            block = s[first[dims == dim][:, None] + np.arange(dim)[None, :]]
-            gap = np.linalg.norm(block[:, 1:], axis=1) - block[:, 0]
+        for rows in self._cone_rows():  # the cones of one size at once
+            block = s[rows]
+            gap = np.sqrt(np.einsum("ij,ij->i", block[:, 1:], block[:, 1:])) - block[:, 0]
             worst = max(worst, float(np.max(gap, initial=0.0)))
         return worst
+
+    def _cone_rows(self) -> list[Array]:
+        """Per cone size, the (cones, size) rows of its cones (found once per shape)."""
+        if not hasattr(self, "_cone_row_blocks"):
+            dims = np.asarray(self.soc_dims, dtype=np.int64)
+            first = self.zero + self.nonneg + np.r_[0, np.cumsum(dims)[:-1]].astype(np.int64)
+            self._cone_row_blocks = [
+                first[dims == dim][:, None] + np.arange(dim)[None, :] for dim in np.unique(dims)
+            ]
+        return self._cone_row_blocks
 
 
 #: Clarabel's status words in CVXPY's (as CVXPY's own interface maps them).
@@ -797,20 +880,19 @@ QOCO_STATUS = {
 #: A conic solver: (A, b, q, zero, nonneg, soc_dims) of min qᵀx s.t. b − A x ∈ {0}^zero ×
 #: R₊^nonneg × SOC(soc_dims…) → (status in CVXPY's words, x or None, solver time in s or None).
 #: One that also takes the keyword ``tol_gap_rel`` (a float: the relative duality gap to stop
-#: at) is handed a plan's :attr:`~formfly.guidance.planner.PlanOptions.gap_tolerance`.
+#: at) is handed a plan's :attr:`~formfly.guidance.planner.PlanOptions.gap_tolerance`; one that
+#: takes ``warm_start`` (a :class:`~formfly.guidance.banded.WarmStart`), a re-plan's start.
 ConicSolver = Callable[..., tuple[str, Any, Any]]
 
 
 @cache
-def takes_gap_tolerance(solve_fn: ConicSolver) -> bool:
-    """Whether a conic solver takes the keyword ``tol_gap_rel`` (or any keyword)."""
+def takes_keyword(solve_fn: ConicSolver, keyword: str) -> bool:
+    """Whether a conic solver takes ``keyword`` (by name, or as any keyword)."""
     try:
         parameters = inspect.signature(solve_fn).parameters.values()
     except (TypeError, ValueError):  # (a callable without a signature: not handed it)
         return False
-    return any(
-        p.name == "tol_gap_rel" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters
-    )
+    return any(p.name == keyword or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters)
 
 
 def _clarabel(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
@@ -864,10 +946,10 @@ def _qoco(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
 _DIRECT_ONLY = frozenset({"BANDED"})
 
 
-def _banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
+def _banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None, warm_start=None):
     from formfly.guidance.banded import solve_banded  # (numba compiles it on first use)
 
-    return solve_banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel)
+    return solve_banded(A, b, q, zero, nonneg, soc_dims, tol_gap_rel, warm_start)
 
 
 #: The solvers :class:`ConicProgram` calls, by name: the one seam a solver plugs in at
@@ -1008,9 +1090,11 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     # a goal inside the convex cap needs no moving cone: past the cap such a node stays free
     has_goal = (np.linalg.norm(goal, axis=1) > 0.5) & (cos_g < math.cos(INITIAL_CONE_MAX))
     perp = goal - cos_g[:, None] * d0
-    norm = np.linalg.norm(perp, axis=1)
-    fallback = _normals(d0)[0]  # a goal opposite d₀: any great circle will do
-    perp = np.where((norm > 1e-9)[:, None], perp / np.maximum(norm, 1e-300)[:, None], fallback)
+    norm = np.sqrt(np.einsum("ij,ij->i", perp, perp))
+    along = norm > 1e-9
+    perp[along] /= norm[along, None]
+    if not along.all():  # a goal opposite d₀ (or none): any great circle will do
+        perp[~along] = _normals(d0[~along])[0]
     alpha = np.where(has_goal, np.minimum(half - radius, np.arccos(cos_g)), 0.0)
     axes = np.cos(alpha)[:, None] * d0 + np.sin(alpha)[:, None] * perp
     free = (half >= math.pi) | (~has_goal & (half > INITIAL_CONE_MAX))
@@ -1020,10 +1104,20 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
 def _normals(e: Array) -> tuple[Array, Array]:
     """Two unit vectors completing each row of e to an orthonormal frame (zero rows: zero)."""
     helper = np.where(np.abs(e[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    f = np.cross(e, helper)
+    f = _cross(e, helper)
     norm = np.linalg.norm(f, axis=1, keepdims=True)
     f = np.where(norm > 0.0, f / np.maximum(norm, 1e-300), 0.0)
-    return f, np.cross(e, f)
+    return f, _cross(e, f)
+
+
+def _cross(u: Array, v: Array) -> Array:
+    """Row-wise u × v of (n, 3) arrays (written out: np.cross costs several times more on
+    the planner's few hundred rows)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
 
 
 #: How the program reaches the solver: ``direct`` (:class:`ConicProgram`, the default: memory
@@ -1063,6 +1157,7 @@ def solve(
     cached: bool = True,
     backend: str = BACKENDS[0],
     gap_tolerance: float | None = None,
+    warm: tuple[tuple, Any] | None = None,
 ) -> ProgramSolution:
     """Solve the program of a shape for one data set; on a numerical failure, the next solver.
 
@@ -1081,6 +1176,10 @@ def solve(
     gap_tolerance : float, optional
         The relative duality gap the solvers stop at (default: their settings,
         :data:`SOLVER_OPTIONS`, 1e-7).
+    warm : (shape, iterate), optional
+        An earlier answer's :attr:`ProgramSolution.iterate` and its shape (as many nodes or
+        more: :meth:`ConicProgram.carry_over`), for a solver that starts from one (the
+        direct backend only).
 
     Returns
     -------
@@ -1088,20 +1187,30 @@ def solve(
         ``status`` is ``"optimal"``, ``"infeasible"``, or the last solver's word when none
         succeeded; ``solver`` names the one that answered.
     """
+    from formfly.guidance.banded import WarmStart
+
     scaling = scaling or Scaling()
     attempts: list[tuple[str, str]] = []
     total = 0.0
     status, solver, program = "solver_error", solvers[0], None
     if backend == "cvxpy":  # (formfly's own solver is called on the conic form only)
         solvers = tuple(name for name in solvers if name not in _DIRECT_ONLY) or SOLVERS[1:]
+    warm_start = None
     for solver in solvers:
         key = "" if backend == "direct" else solver
         if program is None or key:  # (the direct program serves every solver: set once)
             build = get_program if cached else get_program.__wrapped__
             program = build(*shape, key, backend)
             program.set_data(data, scaling)
+            if backend == "direct":  # (a solver that keeps its iterate keeps it here)
+                start = None
+                if warm is not None:
+                    start = program.carry_over(warm[1], get_program(*warm[0], "", backend))
+                warm_start = WarmStart(start)
         t0 = time.perf_counter()
-        status, seconds = program.run(solver, gap_tolerance)
+        status, seconds = program.run(solver, gap_tolerance, warm_start)
+        if warm_start is not None and not takes_keyword(CONIC_SOLVERS[solver], "warm_start"):
+            warm_start = WarmStart(warm_start.start)  # (this solver kept nothing)
         wall = time.perf_counter() - t0
         total += wall if seconds is None or not math.isfinite(seconds) else seconds
         if status == cp.OPTIMAL and not constraints_hold(program, data):
@@ -1113,7 +1222,9 @@ def solve(
         return ProgramSolution(status, None, None, math.nan, solver, total, attempts)
     a, sigma = _thrusts(program)
     fuel = float(program.weights @ sigma) * data.dt
-    return ProgramSolution("optimal", a, sigma, fuel, solver, total, attempts)
+    kept = None if warm_start is None else warm_start.kept
+    started = warm_start is not None and warm_start.warm
+    return ProgramSolution("optimal", a, sigma, fuel, solver, total, attempts, kept, started)
 
 
 def _thrusts(program: SocpProgram | ConicProgram) -> tuple[Array, Array]:
