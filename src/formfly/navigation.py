@@ -112,6 +112,11 @@ def _positive(name: str, value: float) -> float:
     return value
 
 
+#: The 3 × 3 identity the filter's every step uses (read only).
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
 def _non_negative(name: str, value: float) -> float:
     value = float(value)
     if not (math.isfinite(value) and value >= 0.0):
@@ -123,7 +128,7 @@ def _vector(name: str, value: ArrayLike, n: int) -> Array:
     arr = np.array(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite")
     return arr
 
@@ -324,6 +329,7 @@ class RelativeNavigationFilter:
         self.nis: float | None = None
         self.innovation: Array | None = None
         self.innovation_cov: Array | None = None
+        self._checked_R: tuple[Array, Array] | None = None  # (R as given, R checked)
 
     @property
     def x(self) -> Array:
@@ -393,12 +399,12 @@ class RelativeNavigationFilter:
         a = np.zeros(3) if a_cmd is None else _vector("a_cmd", a_cmd, 3)
         q = self.q_accel
         Q = np.zeros((_DIM, _DIM))
-        eye = np.eye(3)
+        eye = _EYE3
         Q[:3, :3] = (q * dt**3 / 3.0) * eye
         Q[:3, 3:] = Q[3:, :3] = (q * dt**2 / 2.0) * eye
         Q[3:, 3:] = (q * dt) * eye
         sf, sp = self.thrust_sigma_fraction, self.thrust_pointing_sigma_rad
-        if (sf > 0.0 or sp > 0.0) and np.any(a) and not self.bias_time_s:
+        if (sf > 0.0 or sp > 0.0) and a.any() and not self.bias_time_s:
             aat = np.outer(a, a)
             sigma_a = sf**2 * aat + sp**2 * (float(a @ a) * eye - aat)
             gamma = np.vstack([(0.5 * dt**2) * eye, dt * eye])
@@ -491,7 +497,10 @@ class RelativeNavigationFilter:
             NIS = νᵀ S⁻¹ ν of this update (also kept in :attr:`nis`); χ²(6) if consistent.
         """
         z = _vector("z", z, _DIM)
-        R = _covariance("R", R)
+        # (a sensor's R is the same at every fix: checked once, then only compared)
+        if self._checked_R is None or not np.array_equal(R, self._checked_R[0]):
+            self._checked_R = (np.array(R, dtype=float), _covariance("R", R))
+        R = self._checked_R[1]
         nu = z - self.x
         S = self.P + R
         n = len(self.xa)
@@ -501,8 +510,8 @@ class RelativeNavigationFilter:
         K = sol[:, :n].T
         nis = float(nu @ sol[:, n])
         self.xa = self.xa + K @ nu
-        H = np.eye(_DIM, n)
-        I_K = np.eye(n) - K @ H
+        I_K = np.eye(n)  # I − K H, H = [I₆, 0]
+        I_K[:, :_DIM] -= K
         P = I_K @ self.Pa @ I_K.T + K @ R @ K.T
         self.Pa = 0.5 * (P + P.T)
         self.nis = nis

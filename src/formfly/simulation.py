@@ -360,7 +360,9 @@ class TruthNavigation:
         sig_r, sig_v = self.sig
         if sig_r == 0.0 and sig_v == 0.0:
             return self.x
-        return self.x + np.r_[self.rng.normal(0.0, sig_r, 3), self.rng.normal(0.0, sig_v, 3)]
+        return self.x + np.concatenate(
+            [self.rng.normal(0.0, sig_r, 3), self.rng.normal(0.0, sig_v, 3)]
+        )
 
     def attitude(self, X: list) -> tuple[Array, Array]:
         q, w = np.array(X[6:10]), np.array(X[10:13])
@@ -368,7 +370,8 @@ class TruthNavigation:
         if sig_q == 0.0 and sig_w == 0.0:
             return q, w
         dq = self.rng.normal(0.0, sig_q, 3)
-        q_est = rotated(q, dq / max(np.linalg.norm(dq), 1e-300), float(np.linalg.norm(dq)))
+        angle = math.sqrt(float(dq @ dq))
+        q_est = rotated(q, dq / max(angle, 1e-300), angle)
         return q_est, w + self.rng.normal(0.0, sig_w, 3)
 
     def propagate(self, t: float, dt: float, a_cmd: Array) -> None:
@@ -472,7 +475,7 @@ class OpenLoopGuidance:
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
         """u = m |a_cmd|, along whatever axis the body has (the paper's loop)."""
-        return mass * float(np.linalg.norm(a_cmd))
+        return mass * math.sqrt(float(a_cmd @ a_cmd))
 
 
 class ThrustCalibration:
@@ -772,7 +775,7 @@ class MpcGuidance:
         1 % weak would otherwise leave the fuel-optimal final burn, flown at the edge of the
         margin, short by 1 % — the whole velocity box.
         """
-        a_norm = float(np.linalg.norm(a_cmd))
+        a_norm = math.sqrt(float(a_cmd @ a_cmd))
         along = float(axis @ a_cmd)
         gate = self.trim_gate if t >= self.t_trim - 1e-9 else self.gate
         if a_norm == 0.0 or along < gate * a_norm:
@@ -933,7 +936,7 @@ def simulate(
         stats["torque_limited"] += ctrl.torque_limited
         a_cmd = guidance.active.thrust_at(t + 0.5 * T) if j < n_steps else np.zeros(3)
         u = guidance.thrust(a_cmd, axis, plant.mass, t)
-        a_norm = float(np.linalg.norm(a_cmd))
+        a_norm = math.sqrt(float(a_cmd @ a_cmd))
         cos_err = float(axis @ a_cmd) / a_norm if a_norm > 0.0 else 1.0
         err = math.degrees(math.acos(min(1.0, max(-1.0, cos_err)))) if a_norm > threshold else 0.0
         if u > 0.0 and a_norm > threshold:
@@ -942,10 +945,10 @@ def simulate(
             stats["pointing_max"] = max(stats["pointing_max"], err)
         q_true = np.array(X[6:10])
         a_applied = plant.thrust_direction(q_true) * (u * plant.scale / plant.mass)
+        body_rate = math.sqrt(X[10] * X[10] + X[11] * X[11] + X[12] * X[12])
         rows.append([
             t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u * plant.scale, *a_cmd,
-            err, math.degrees(ctrl.error_angle), math.degrees(float(np.linalg.norm(X[10:13]))),
-            *x_est,
+            err, math.degrees(ctrl.error_angle), math.degrees(body_rate), *x_est,
         ])  # fmt: skip
         if j == n_steps:
             break

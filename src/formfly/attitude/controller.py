@@ -97,21 +97,21 @@ def sliding_mode_torque(
     c_dot = k * sg * dq_dot
     rate_limited = False
     if rate_cap is not None:
-        norm_c = float(np.linalg.norm(c))
+        norm_c = math.sqrt(float(c @ c))
         if norm_c > rate_cap:
             rate_limited = True
             c_hat = c / norm_c
             c_dot = (rate_cap / norm_c) * (c_dot - c_hat * (c_hat @ c_dot))
             c = c_hat * rate_cap
     s = (w - target.omega) + c
-    theta = np.clip(s / np.asarray(epsilon, dtype=float), -1.0, 1.0)
+    theta = np.minimum(np.maximum(s / np.asarray(epsilon, dtype=float), -1.0), 1.0)
     torque = cross(w, J @ w) + J @ (target.omega_dot - c_dot - np.asarray(G, dtype=float) @ theta)
     torque_limited = False
     if torque_max is not None:
-        clipped = np.clip(torque, -torque_max, torque_max)
+        clipped = np.minimum(np.maximum(torque, -torque_max), torque_max)
         torque_limited = bool(np.any(clipped != torque))
         torque = clipped
-    error_angle = 2.0 * math.atan2(float(np.linalg.norm(dq)), abs(dq4))
+    error_angle = 2.0 * math.atan2(math.sqrt(float(dq @ dq)), abs(dq4))
     return ControlOutput(torque, s, error_angle, rate_limited, torque_limited)
 
 
@@ -151,7 +151,7 @@ class SlidingModeController:
     ) -> ControlOutput:
         cap = None
         if self.omega_max is not None:
-            w_e = float(np.linalg.norm(target.omega))
+            w_e = math.sqrt(float(target.omega @ target.omega))
             cap = max(RATE_LIMIT_FRACTION * self.omega_max - w_e, 0.1 * self.omega_max)
         return sliding_mode_torque(
             q, w, target, omega_o, self.inertia, self.k, self.G, self.epsilon, cap, self.torque_max

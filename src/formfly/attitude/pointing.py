@@ -59,7 +59,7 @@ def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
         q̄_e, on the same hemisphere as ``q_prev`` (q̄_eᵀ q̄_prev ≥ 0).
     """
     d = np.asarray(direction, dtype=float)
-    d = d / np.linalg.norm(d)
+    d = d / math.sqrt(float(d @ d))
     q_prev = np.asarray(q_prev, dtype=float)
     axis, angle = _slew(body_minus_x_axis(q_prev), d)
     return rotated(q_prev, axis, angle)
@@ -67,8 +67,14 @@ def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
 
 def _slew(d_from: Array, d_to: Array) -> tuple[Array, float]:
     """Unit axis and angle of the smallest rotation taking d_from to d_to (RM components)."""
-    cross = np.cross(d_from, d_to)
-    s = np.linalg.norm(cross)
+    cross = np.array(
+        [
+            d_from[1] * d_to[2] - d_from[2] * d_to[1],
+            d_from[2] * d_to[0] - d_from[0] * d_to[2],
+            d_from[0] * d_to[1] - d_from[1] * d_to[0],
+        ]
+    )  # (written out: np.cross costs more than the rest of a slew)
+    s = math.sqrt(float(cross @ cross))
     angle = math.atan2(s, float(d_from @ d_to))
     if s > 1e-12:
         return cross / s, angle

@@ -246,6 +246,8 @@ def rotated(q: ArrayLike, axis: ArrayLike, angle: float) -> Array:
     """
     q = np.asarray(q, dtype=float)
     half = 0.5 * angle
-    r = np.r_[np.asarray(axis, dtype=float) * math.sin(half), math.cos(half)]
+    r = np.empty(4)  # (not np.r_: this runs at every attitude step, where np.r_ costs most)
+    r[:3] = np.asarray(axis, dtype=float) * math.sin(half)
+    r[3] = math.cos(half)
     out = quat_product(q, r)
     return out if out @ q >= 0.0 else -out

@@ -132,8 +132,17 @@ class Plan:
         """Planned thrust acceleration a(t) per the hold, (..., 3) m/s²; zero outside [t₀, t_f]."""
         if self.a is None:
             raise ValueError(f"no thrust in a plan with status {self.status!r}")
-        t = np.asarray(t, dtype=float)
         Ts = self.t[1] - self.t[0]
+        if np.ndim(t) == 0:  # (one time, at every attitude step: the same arithmetic on floats)
+            s = (float(t) - float(self.t[0])) / float(Ts)
+            if not 0.0 <= s < len(self.t) - 1:
+                return np.zeros(3)
+            k = min(max(math.floor(s), 0), len(self.t) - 2)
+            if self.hold == "zoh":
+                return self.a[k].copy()
+            lam = s - k
+            return (1.0 - lam) * self.a[k] + lam * self.a[k + 1]
+        t = np.asarray(t, dtype=float)
         s = (t - self.t[0]) / Ts
         k = np.clip(np.floor(s).astype(int), 0, len(self.t) - 2)
         inside = (s >= 0.0) & (s < len(self.t) - 1)
