@@ -671,6 +671,7 @@ class Planner:
             "box_fraction": self.options.box_fraction,
             "solver": solution.solver if solution else None,
             "solver_attempts": [list(x) for x in solution.attempts] if solution else [],
+            "warm_started": bool(solution.warm_started) if solution else False,
             "history": run.history,
         }
         if solution is None or solution.status != "optimal":

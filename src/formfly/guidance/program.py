@@ -635,7 +635,7 @@ class ConicProgram(_ProgramShape):
         self._csc_indptr = np.r_[0, np.cumsum(np.bincount(self.cols, minlength=self.nvar))]
         repeated = (np.diff(self.cols[self._csc_order]) == 0) & (np.diff(self._csc_indices) == 0)
         if repeated.any():
-            raise AssertionError("the program's pattern repeats a coefficient")
+            raise RuntimeError("the program's pattern repeats a coefficient")
         self.b = np.zeros(self.m)
         self.q = np.zeros(self.nvar)
         self.coef = np.zeros(len(self.rows))
