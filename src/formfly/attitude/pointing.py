@@ -67,17 +67,11 @@ def align_minus_x(q_prev: ArrayLike, direction: ArrayLike) -> Array:
 
 def _slew(d_from: Array, d_to: Array) -> tuple[Array, float]:
     """Unit axis and angle of the smallest rotation taking d_from to d_to (RM components)."""
-    cross = np.array(
-        [
-            d_from[1] * d_to[2] - d_from[2] * d_to[1],
-            d_from[2] * d_to[0] - d_from[0] * d_to[2],
-            d_from[0] * d_to[1] - d_from[1] * d_to[0],
-        ]
-    )  # (written out: np.cross costs more than the rest of a slew)
-    s = math.sqrt(float(cross @ cross))
+    normal = cross(d_from, d_to)
+    s = math.sqrt(float(normal @ normal))
     angle = math.atan2(s, float(d_from @ d_to))
     if s > 1e-12:
-        return cross / s, angle
+        return normal / s, angle
     if angle < 1.0:  # already aligned
         return np.array([0.0, 0.0, 1.0]), 0.0
     # opposite: any axis perpendicular to d_from

@@ -48,7 +48,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from formfly.guidance import banded
-from formfly.guidance.program import CONIC_SOLVERS, takes_keyword
+from formfly.guidance.program import CONIC_SOLVERS, solver_keywords
 
 Array = NDArray[np.float64]
 
@@ -115,11 +115,7 @@ def recording_programs():
 
     def recorder(solve: Callable) -> Callable:
         def call(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None, warm_start=None):
-            settings = {}
-            if tol_gap_rel is not None and takes_keyword(solve, "tol_gap_rel"):
-                settings["tol_gap_rel"] = tol_gap_rel
-            if warm_start is not None and takes_keyword(solve, "warm_start"):
-                settings["warm_start"] = warm_start
+            settings = solver_keywords(solve, tol_gap_rel, warm_start)
             status, x, seconds = solve(A, b, q, zero, nonneg, soc_dims, **settings)
             A = sp.csc_array(A, copy=True)
             seen.append(ConicData(A, np.array(b, dtype=float), np.array(q, dtype=float),

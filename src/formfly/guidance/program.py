@@ -627,6 +627,12 @@ class ConicProgram(_ProgramShape):
         self.nonneg = self.m - self.zero
         self.soc_dims: list[int] = []
         self._cones(n)
+        # per cone size, the (cones, size) rows of its cones (max_violation's blocks)
+        dims = np.asarray(self.soc_dims, dtype=np.int64)
+        first = self.zero + self.nonneg + np.r_[0, np.cumsum(dims)[:-1]].astype(np.int64)
+        self._cone_rows = [
+            first[dims == dim][:, None] + np.arange(dim)[None, :] for dim in np.unique(dims)
+        ]
         self.rows = np.concatenate(self._rows)
         self.cols = np.concatenate(self._cols)
         # A's CSC pattern, once per shape: a solve only gathers its coefficients into it
@@ -802,11 +808,7 @@ class ConicProgram(_ProgramShape):
         call = CONIC_SOLVERS.get(solver)
         if call is None:
             raise ValueError(f"solver must be one of {tuple(CONIC_SOLVERS)}, not {solver!r}")
-        settings = {}
-        if gap_tolerance is not None and takes_keyword(call, "tol_gap_rel"):
-            settings["tol_gap_rel"] = gap_tolerance
-        if warm_start is not None and takes_keyword(call, "warm_start"):
-            settings["warm_start"] = warm_start
+        settings = solver_keywords(call, gap_tolerance, warm_start)
         try:
             status, x, seconds = call(self.matrix(), self.b, self.q, self.zero, self.nonneg,
                                       self.soc_dims, **settings)  # fmt: skip
@@ -829,21 +831,11 @@ class ConicProgram(_ProgramShape):
         s = self.b - self.matrix() @ self.x
         z, nonneg = self.zero, self.zero + self.nonneg
         worst = max(float(np.max(np.abs(s[:z]))), float(np.max(-s[z:nonneg], initial=0.0)))
-        for rows in self._cone_rows():  # the cones of one size at once
+        for rows in self._cone_rows:  # the cones of one size at once
             block = s[rows]
             gap = np.sqrt(np.einsum("ij,ij->i", block[:, 1:], block[:, 1:])) - block[:, 0]
             worst = max(worst, float(np.max(gap, initial=0.0)))
         return worst
-
-    def _cone_rows(self) -> list[Array]:
-        """Per cone size, the (cones, size) rows of its cones (found once per shape)."""
-        if not hasattr(self, "_cone_row_blocks"):
-            dims = np.asarray(self.soc_dims, dtype=np.int64)
-            first = self.zero + self.nonneg + np.r_[0, np.cumsum(dims)[:-1]].astype(np.int64)
-            self._cone_row_blocks = [
-                first[dims == dim][:, None] + np.arange(dim)[None, :] for dim in np.unique(dims)
-            ]
-        return self._cone_row_blocks
 
 
 #: Clarabel's status words in CVXPY's (as CVXPY's own interface maps them).
@@ -893,6 +885,14 @@ def takes_keyword(solve_fn: ConicSolver, keyword: str) -> bool:
     except (TypeError, ValueError):  # (a callable without a signature: not handed it)
         return False
     return any(p.name == keyword or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters)
+
+
+def solver_keywords(
+    solve_fn: ConicSolver, tol_gap_rel: float | None = None, warm_start: Any = None
+) -> dict[str, Any]:
+    """The optional keywords to hand ``solve_fn``: those given that it takes."""
+    given = {"tol_gap_rel": tol_gap_rel, "warm_start": warm_start}
+    return {k: v for k, v in given.items() if v is not None and takes_keyword(solve_fn, k)}
 
 
 def _clarabel(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
@@ -1104,20 +1104,10 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
 def _normals(e: Array) -> tuple[Array, Array]:
     """Two unit vectors completing each row of e to an orthonormal frame (zero rows: zero)."""
     helper = np.where(np.abs(e[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    f = _cross(e, helper)
+    f = np.cross(e, helper)
     norm = np.linalg.norm(f, axis=1, keepdims=True)
     f = np.where(norm > 0.0, f / np.maximum(norm, 1e-300), 0.0)
-    return f, _cross(e, f)
-
-
-def _cross(u: Array, v: Array) -> Array:
-    """Row-wise u × v of (n, 3) arrays (written out: np.cross costs several times more on
-    the planner's few hundred rows)."""
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
-    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    return out
+    return f, np.cross(e, f)
 
 
 #: How the program reaches the solver: ``direct`` (:class:`ConicProgram`, the default: memory
