@@ -30,6 +30,11 @@ def test_compiled_push_is_the_reference(grid, seed, hold, k_start):
     fast, slow = push(g, x0, a, hold, k_start), push_reference(g, x0, a, hold, k_start)
     assert np.all(np.isnan(fast[:k_start])) and np.all(np.isnan(slow[:k_start]))
     np.testing.assert_allclose(fast[k_start:], slow[k_start:], rtol=1e-13, atol=1e-12)
+    # flown only to a node: the same states to there, nothing after
+    k_end = int(rng.integers(k_start, g.N + 1))
+    short = push(g, x0, a, hold, k_start, k_end=k_end)
+    np.testing.assert_array_equal(short[: k_end + 1], fast[: k_end + 1])
+    assert np.all(np.isnan(short[k_end + 1 :]))
 
 
 @settings(max_examples=25, deadline=None)

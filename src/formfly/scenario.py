@@ -442,7 +442,7 @@ class GuidanceSpec:
     def box(self) -> Array:
         """The terminal box's half-widths (δ, δ, δ, ξ, ξ, ξ), m and m/s: the one source for
         planner, closed loop, Monte Carlo and report."""
-        return np.r_[np.full(3, self.box_position_m), np.full(3, self.box_velocity_mps)]
+        return np.array([self.box_position_m] * 3 + [self.box_velocity_mps] * 3, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -514,7 +514,8 @@ class ThrustCalibration:
             if k == node - 1 and float(dv @ dv) > 0.0:
                 a = np.zeros((self.grid.N, 3))
                 a[k] = dv / self.grid.Ts
-                predicted = push(self.grid, x_prev, a, "zoh", k)[node]
+                # (to this node only: the rest of the horizon is not compared)
+                predicted = push(self.grid, x_prev, a, "zoh", k, k_end=node)[node]
                 r = x[3:] - predicted[3:]
                 self.num += float(r @ dv)
                 self.den += float(dv @ dv)

@@ -78,22 +78,22 @@ def push_rk4(
     k1, k2, k3, k4, y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     for k in range(k_start, N):
         nxt = k + 1 if foh else k
+        # (the thrust's components as scalars: array temporaries here were a third of the time)
+        ax, ay, az = a[k, 0], a[k, 1], a[k, 2]
+        dx, dy, dz = a[nxt, 0] - ax, a[nxt, 1] - ay, a[nxt, 2] - az
         for j in range(m):
             i = 2 * (k * m + j)
             l0, l1, l2 = j / m, (j + 0.5) / m, (j + 1.0) / m
-            u0 = a[k] + l0 * (a[nxt] - a[k])
-            u1 = a[k] + l1 * (a[nxt] - a[k])
-            u2 = a[k] + l2 * (a[nxt] - a[k])
-            relative_rhs_row(x, u0[0], u0[1], u0[2], F[i], k1)
+            relative_rhs_row(x, ax + l0 * dx, ay + l0 * dy, az + l0 * dz, F[i], k1)
             for c in range(6):
                 y[c] = x[c] + 0.5 * h * k1[c]
-            relative_rhs_row(y, u1[0], u1[1], u1[2], F[i + 1], k2)
+            relative_rhs_row(y, ax + l1 * dx, ay + l1 * dy, az + l1 * dz, F[i + 1], k2)
             for c in range(6):
                 y[c] = x[c] + 0.5 * h * k2[c]
-            relative_rhs_row(y, u1[0], u1[1], u1[2], F[i + 1], k3)
+            relative_rhs_row(y, ax + l1 * dx, ay + l1 * dy, az + l1 * dz, F[i + 1], k3)
             for c in range(6):
                 y[c] = x[c] + h * k3[c]
-            relative_rhs_row(y, u2[0], u2[1], u2[2], F[i + 2], k4)
+            relative_rhs_row(y, ax + l2 * dx, ay + l2 * dy, az + l2 * dz, F[i + 2], k4)
             for c in range(6):
                 x[c] = x[c] + h / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
         out[k + 1] = x

@@ -44,13 +44,13 @@ def include_angles(a: ArrayLike, threshold: float) -> Array:
         θ_k = ∠(a_k, a_{k−1}) for k = 1 … n−1; NaN where either node is off.
     """
     a = np.asarray(a, dtype=float)
-    norms = np.linalg.norm(a, axis=1)
-    on = norms > threshold
+    on = np.sqrt(np.einsum("ij,ij->i", a, a)) > threshold
     both = on[1:] & on[:-1]
-    # atan2(|a×b|, a·b) is accurate at small angles, where arccos of the cosine is not
-    cross = np.linalg.norm(np.cross(a[1:], a[:-1]), axis=1)
-    dot = np.sum(a[1:] * a[:-1], axis=1)
-    theta = np.arctan2(cross, dot)
+    # atan2(|a×b|, a·b) is accurate at small angles, where arccos of the cosine is not (the
+    # cross product by components: np.cross costs five times as much on rows of three)
+    (x1, y1, z1), (x0, y0, z0) = a[1:].T, a[:-1].T
+    cx, cy, cz = y1 * z0 - z1 * y0, z1 * x0 - x1 * z0, x1 * y0 - y1 * x0
+    theta = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), x1 * x0 + y1 * y0 + z1 * z0)
     return np.where(both, theta, np.nan)
 
 

@@ -110,7 +110,9 @@ def n_controls(N: int, hold: str) -> int:
     return N if hold == "zoh" else N + 1
 
 
-def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> Array:
+def push(
+    grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0, k_end: int | None = None
+) -> Array:
     """Fly node thrusts through the *nonlinear* relative dynamics (Eq. 1–4), perfect pointing.
 
     Single shooting from x0 with RK4 at the grid's step, compiled
@@ -127,6 +129,8 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
     hold : {"zoh", "foh"}
     k_start : int
         Node at which x0 is given (a re-plan mid-maneuver); earlier rows of the result are NaN.
+    k_end : int, optional
+        Last node to fly to (default N); later rows of the result are NaN.
 
     Returns
     -------
@@ -135,10 +139,13 @@ def push(grid: Grid, x0: Array, a_nodes: Array, hold: str, k_start: int = 0) -> 
     """
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, not {hold!r}")
+    end = grid.N if k_end is None else int(k_end)
+    if not k_start <= end <= grid.N:
+        raise ValueError(f"k_end must lie in [k_start, N] = [{k_start}, {grid.N}], not {end}")
     out = np.full((grid.N + 1, 6), np.nan)
     push_rk4(
         grid.frame.array, np.asarray(x0, dtype=float), np.asarray(a_nodes, dtype=float),
-        hold == "foh", int(k_start), grid.N, grid.substeps, grid.Ts / grid.substeps, out,
+        hold == "foh", int(k_start), end, grid.substeps, grid.Ts / grid.substeps, out,
     )  # fmt: skip
     return out
 

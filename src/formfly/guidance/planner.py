@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formfly.constants import G0
 from formfly.core.attitude import body_minus_x_axis
-from formfly.core.thrust import angle_between, delta_v, include_angles, node_weights
+from formfly.core.thrust import angle_between, include_angles, node_weights
 from formfly.geometry import Formation
 from formfly.guidance.discretize import (
     Discretization,
@@ -179,12 +179,14 @@ def measure(
     theta = include_angles(a, threshold)
     limit = g.omega_max_rad_s * dt
     on = ~np.isnan(theta)
-    dv = delta_v(a, dt, hold)
+    norms = np.linalg.norm(a, axis=1)
+    weights = node_weights(len(sigma), hold)
+    dv = float(weights @ norms * dt)  # (delta_v, Eq. 46, on the norms at hand)
     err = x_flown_N - desired_N
     box = _box(scenario)
     return {
         "delta_v_mps": dv,
-        "objective_mps": float(node_weights(len(sigma), hold) @ sigma * dt),
+        "objective_mps": float(weights @ sigma * dt),
         "propellant_kg": scenario.deputy.mass_kg * dv / (scenario.deputy.isp_s * G0),
         "include_angle_max_deg": float(np.degrees(np.max(theta[on]))) if on.any() else 0.0,
         "include_angle_limit_deg": math.degrees(limit),
@@ -193,8 +195,8 @@ def measure(
         "terminal_position_error_m": err[:3].tolist(),
         "terminal_velocity_error_mps": err[3:].tolist(),
         "in_box": (np.abs(err) <= box).tolist(),
-        "thrust_max_mps2": float(np.max(np.linalg.norm(a, axis=1))),
-        "burning_nodes": int(np.sum(np.linalg.norm(a, axis=1) > threshold)),
+        "thrust_max_mps2": float(np.max(norms)),
+        "burning_nodes": int(np.sum(norms > threshold)),
     }
 
 
@@ -220,8 +222,8 @@ def _padded(solution: ProgramSolution, k: int) -> ProgramSolution:
     """A live-node solution with the k flown nodes in front again, at zero thrust."""
     if solution.a is None:
         return solution
-    a = np.vstack([np.zeros((k, 3)), solution.a])
-    sigma = np.r_[np.zeros(k), solution.sigma]
+    a, sigma = np.zeros((k + len(solution.a), 3)), np.zeros(k + len(solution.sigma))
+    a[k:], sigma[k:] = solution.a, solution.sigma
     return replace(solution, a=a, sigma=sigma)
 
 

@@ -161,8 +161,8 @@ class Scaling:
     velocity_mps: float = 0.1
 
     def state_weights(self) -> Array:
-        """Diagonal P with P x in program units."""
-        return np.r_[np.full(3, 1.0 / self.length_m), np.full(3, 1.0 / self.velocity_mps)]
+        """Diagonal P with P x in program units (read-only)."""
+        return _state_weights(self.length_m, self.velocity_mps)
 
     def thrust_unit(self, data: ProgramData) -> float:
         """The program's unit of acceleration, m/s²: a_max, or less when a_max far exceeds
@@ -176,8 +176,7 @@ class Scaling:
         below the Δv it commanded, 0.82 m/s).
         """
         P = self.state_weights()
-        live = np.repeat(np.arange(data.G.shape[1] // 3) >= data.k_start, 3)
-        G = P[:, None] * data.G[:, live]
+        G = P[:, None] * data.G[:, 3 * data.k_start :]  # (the live nodes' columns)
         try:  # (the least-norm solution through the 6 × 6 normal matrix: 6× faster)
             a_ls = G.T @ np.linalg.solve(G @ G.T, -P * data.offset)
         except np.linalg.LinAlgError:  # (fewer than six independent directions left)
@@ -185,6 +184,13 @@ class Scaling:
         a_ls = a_ls.reshape(-1, 3)
         need = float(np.sum(np.linalg.norm(a_ls, axis=1)))  # Δv_ref / Δt, m/s²
         return float(min(data.a_max, max(need, 1e-3 * data.a_max)))
+
+
+@lru_cache(maxsize=16)
+def _state_weights(length_m: float, velocity_mps: float) -> Array:
+    P = np.array([1.0 / length_m] * 3 + [1.0 / velocity_mps] * 3)
+    P.flags.writeable = False
+    return P
 
 
 @dataclass
@@ -1035,14 +1041,15 @@ def turn_origins(
     half : (n,) ndarray, rad
     """
     n = len(half)
-    origins = np.broadcast_to(np.asarray(d0, dtype=float), (n, 3)).copy()
+    origins = np.tile(np.asarray(d0, dtype=float), (n, 1))
     half = np.array(half, dtype=float)
     if burns is None:
         return origins, half
     nodes = np.arange(n)
-    on = (np.linalg.norm(burns, axis=1) > 0.5) & (nodes >= k_start)
+    on = (np.einsum("ij,ij->i", burns, burns) > 0.25) & (nodes >= k_start)  # (unit or zero rows)
     last = np.maximum.accumulate(np.where(on, nodes, -1))
-    before = np.r_[-1, last[:-1]]  # the last burning node strictly before j
+    before = np.empty(n, dtype=np.int64)  # the last burning node strictly before j
+    before[0], before[1:] = -1, last[:-1]
     # after a coast; and in the chained phase also right after a burning node (j − i = 1)
     follows = (before >= k_start) & (before < nodes - 1)
     if chain_from is not None:
@@ -1085,14 +1092,15 @@ def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tupl
     n = len(half)
     d0 = np.broadcast_to(np.asarray(d0, dtype=float), (n, 3))
     radius = np.minimum(half, INITIAL_CONE_MAX)
-    goal = np.zeros((n, 3)) if d_goal is None else np.broadcast_to(d_goal, (n, 3)).astype(float)
-    cos_g = np.clip(np.einsum("ij,ij->i", goal, d0), -1.0, 1.0)
+    goal = np.zeros((n, 3)) if d_goal is None else np.broadcast_to(d_goal, (n, 3))
+    cos_g = np.minimum(np.maximum(np.einsum("ij,ij->i", goal, d0), -1.0), 1.0)
     # a goal inside the convex cap needs no moving cone: past the cap such a node stays free
-    has_goal = (np.linalg.norm(goal, axis=1) > 0.5) & (cos_g < math.cos(INITIAL_CONE_MAX))
+    # (goals are unit or zero rows)
+    has_goal = (np.einsum("ij,ij->i", goal, goal) > 0.25) & (cos_g < math.cos(INITIAL_CONE_MAX))
     perp = goal - cos_g[:, None] * d0
     norm = np.sqrt(np.einsum("ij,ij->i", perp, perp))
     along = norm > 1e-9
-    perp[along] /= norm[along, None]
+    perp /= np.where(along, norm, 1.0)[:, None]
     if not along.all():  # a goal opposite d₀ (or none): any great circle will do
         perp[~along] = _normals(d0[~along])[0]
     alpha = np.where(has_goal, np.minimum(half - radius, np.arccos(cos_g)), 0.0)
