@@ -10,6 +10,9 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import formfly.guidance.planner as planner_module
 from formfly.guidance import PlanOptions, plan
@@ -17,6 +20,7 @@ from formfly.guidance.planner import Planner
 from formfly.guidance.program import (
     VIOLATION_TOL,
     ConicProgram,
+    ProgramData,
     Scaling,
     SocpProgram,
     get_program,
@@ -133,6 +137,65 @@ def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkey
         assert conic.max_violation() <= VIOLATION_TOL, shape
         assert conic.q @ conic.x == pytest.approx(reference.problem.value, rel=1e-9)
     assert {"optimal", "infeasible"} <= statuses  # (and both agree on the harder ones)
+
+
+def _cone_residual(s, zero, nonneg, dims):
+    """How far s is outside {0}^zero × R₊^nonneg × SOC(dims…), written out."""
+    parts = [np.abs(s[:zero]), -s[zero : zero + nonneg], [0.0]]
+    row = zero + nonneg
+    for d in dims:
+        parts.append([np.linalg.norm(s[row + 1 : row + d]) - s[row]])
+        row += d
+    return float(np.max(np.concatenate(parts)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 6),
+    st.integers(0, 8),
+    st.lists(st.integers(1, 7), max_size=6),
+)
+def test_the_compiled_residual_is_the_cone_residual(seed, zero, nonneg, dims):
+    """The a-posteriori check's compiled residual against the same written out in numpy
+    (s = b − A x by a dense product), on random sparse A and every mix of equations, linear
+    rows and cones; a NaN anywhere is a violation."""
+    from formfly.guidance.program import _cone_violation
+
+    rng = np.random.default_rng(seed)
+    m, n = zero + nonneg + sum(dims), int(rng.integers(1, 9))
+    if m == 0:
+        return
+    A = sp.random_array((m, n), density=0.5, format="csc", rng=rng)
+    b, x = rng.normal(size=m), rng.normal(size=n)
+    dims = np.asarray(dims, dtype=np.int64)
+    got = _cone_violation(A.indptr, A.indices, A.data, x, b, zero, nonneg, dims)
+    assert got == pytest.approx(_cone_residual(b - A.toarray() @ x, zero, nonneg, dims), abs=1e-12)
+    x[rng.integers(n)] = np.nan
+    if A.nnz and np.isnan(b - A.toarray() @ x).any():
+        assert _cone_violation(A.indptr, A.indices, A.data, x, b, zero, nonneg, dims) == math.inf
+
+
+def test_max_violation_is_the_programs_cone_residual(paper):
+    """The program's a-posteriori check is that residual of its own rows (random points)."""
+    g = paper.guidance
+    rng = np.random.default_rng(3)
+    for formulation, respect in (("wu2010", True), ("exact", False)):
+        n = 12
+        program = ConicProgram(n, "zoh", formulation, respect, "fuel")
+        directions = rng.normal(size=(n, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        data = ProgramData(
+            G=rng.normal(0.0, 1e3, (6, 3 * n)), offset=rng.normal(0.0, [50.0] * 3 + [0.05] * 3),
+            box=g.box, a_max=g.a_max_mps2, theta_max=g.omega_max_rad_s * g.Ts_s, dt=g.Ts_s,
+            directions=directions, d0=directions[0], d_goal=directions, burns=directions,
+        )  # fmt: skip
+        program.set_data(data, Scaling())
+        for scale in (1e-3, 1.0):
+            program.x = rng.normal(0.0, scale, program.nvar)
+            s = program.b - program.matrix().toarray() @ program.x
+            expected = _cone_residual(s, program.zero, program.nonneg, program.soc_dims)
+            assert program.max_violation() == pytest.approx(expected, rel=1e-12)
 
 
 def test_direct_program_memory_grows_as_n():

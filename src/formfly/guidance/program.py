@@ -50,6 +50,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from numpy.typing import NDArray
 
 from formfly.core.thrust import node_weights
@@ -633,12 +634,7 @@ class ConicProgram(_ProgramShape):
         self.nonneg = self.m - self.zero
         self.soc_dims: list[int] = []
         self._cones(n)
-        # per cone size, the (cones, size) rows of its cones (max_violation's blocks)
-        dims = np.asarray(self.soc_dims, dtype=np.int64)
-        first = self.zero + self.nonneg + np.r_[0, np.cumsum(dims)[:-1]].astype(np.int64)
-        self._cone_rows = [
-            first[dims == dim][:, None] + np.arange(dim)[None, :] for dim in np.unique(dims)
-        ]
+        self._soc_dims = np.asarray(self.soc_dims, dtype=np.int64)  # (max_violation's)
         self.rows = np.concatenate(self._rows)
         self.cols = np.concatenate(self._cols)
         # A's CSC pattern, once per shape: a solve only gathers its coefficients into it
@@ -834,14 +830,37 @@ class ConicProgram(_ProgramShape):
         s = b − A x is outside K (negative linear slacks, cones' |s₁| − s₀)."""
         if self.x is None:
             return math.inf
-        s = self.b - self.matrix() @ self.x
-        z, nonneg = self.zero, self.zero + self.nonneg
-        worst = max(float(np.max(np.abs(s[:z]))), float(np.max(-s[z:nonneg], initial=0.0)))
-        for rows in self._cone_rows:  # the cones of one size at once
-            block = s[rows]
-            gap = np.sqrt(np.einsum("ij,ij->i", block[:, 1:], block[:, 1:])) - block[:, 0]
-            worst = max(worst, float(np.max(gap, initial=0.0)))
-        return worst
+        A = self.matrix()
+        return _cone_violation(A.indptr, A.indices, A.data, self.x, self.b, self.zero,
+                               self.nonneg, self._soc_dims)  # fmt: skip
+
+
+@njit(cache=True)
+def _cone_violation(indptr, indices, data, x, b, zero, nonneg, dims) -> float:
+    """max over the rows of s = b − A x (A in CSC) of how far s is outside {0}^zero ×
+    R₊^nonneg × SOC(dims…): |s_i| on the equations, −s_i on the linear rows, |s₁| − s₀ on the
+    cones; inf if anything is NaN. (Compiled: the numpy of it was a tenth of a re-plan.)"""
+    s = b.copy()
+    for j in range(len(x)):
+        xj = x[j]
+        for p in range(indptr[j], indptr[j + 1]):
+            s[indices[p]] -= data[p] * xj
+    worst = 0.0
+    for i in range(zero):
+        worst = max(worst, abs(s[i]))
+    for i in range(zero, zero + nonneg):
+        worst = max(worst, -s[i])
+    row = zero + nonneg
+    for d in dims:
+        acc = 0.0
+        for i in range(row + 1, row + d):
+            acc += s[i] * s[i]
+        worst = max(worst, math.sqrt(acc) - s[row])
+        row += d
+    for i in range(len(s)):
+        if s[i] != s[i]:
+            return math.inf
+    return worst
 
 
 #: Clarabel's status words in CVXPY's (as CVXPY's own interface maps them).
