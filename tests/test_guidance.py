@@ -205,6 +205,29 @@ def test_include_angles_on_hand_made_sequences():
     assert include_angles(np.array([[1.0, 0, 0], [-1.0, 0, 0]]), 0.0)[0] == pytest.approx(math.pi)
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_include_angles_are_the_angles_between_successive_thrusts(seed):
+    """Against arccos of the normalized dot products (well conditioned away from 0 and π:
+    angles there are drawn from 0.05–3.09 rad), random magnitudes across the threshold;
+    angle_between of each pair is the same angle."""
+    from formfly.core.thrust import angle_between
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    a = rng.normal(size=(n, 3)) * rng.choice([1e-4, 1.0], size=(n, 1))
+    theta = include_angles(a, threshold=1e-2)
+    u = a / np.linalg.norm(a, axis=1, keepdims=True)
+    cos = np.sum(u[1:] * u[:-1], axis=1)
+    on = np.linalg.norm(a, axis=1) > 1e-2
+    both = on[1:] & on[:-1]
+    assert np.array_equal(np.isnan(theta), ~both)
+    ok = both & (np.abs(cos) < math.cos(0.05))
+    np.testing.assert_allclose(theta[ok], np.arccos(cos[ok]), rtol=1e-9)
+    for k in np.flatnonzero(np.abs(cos) < math.cos(0.05)):
+        assert angle_between(a[k + 1], a[k]) == pytest.approx(np.arccos(cos[k]), rel=1e-9)
+
+
 def test_exact_meets_the_limit_where_wu2010_does_not(paper):
     scn = paper.with_overrides({"guidance.omega_max_deg_s": 0.1, "guidance.N": 150})
     wu = plan(scn)

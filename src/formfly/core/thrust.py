@@ -5,6 +5,8 @@ Pure functions on node thrust accelerations a_k (m/s², shape (n, 3)).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -55,7 +57,9 @@ def include_angles(a: ArrayLike, threshold: float) -> Array:
 
 
 def angle_between(u: ArrayLike, v: ArrayLike) -> float:
-    """Angle between two vectors, rad (atan2 form)."""
-    u = np.asarray(u, dtype=float)
-    v = np.asarray(v, dtype=float)
-    return float(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v))
+    """Angle between two (3,) vectors, rad (atan2 form; on floats: numpy's cross and norm
+    cost tens of µs on 3-vectors)."""
+    u1, u2, u3 = np.asarray(u, dtype=float).tolist()
+    v1, v2, v3 = np.asarray(v, dtype=float).tolist()
+    c1, c2, c3 = u2 * v3 - u3 * v2, u3 * v1 - u1 * v3, u1 * v2 - u2 * v1
+    return math.atan2(math.sqrt(c1 * c1 + c2 * c2 + c3 * c3), u1 * v1 + u2 * v2 + u3 * v3)

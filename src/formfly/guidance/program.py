@@ -330,12 +330,16 @@ class Wu2010Pairs(TurnLimit):
         program._add("pairs", np.c_[t_rows, z_rows], np.c_[t_cols, z_cols], 7 * (n - 1), "pair")
         program.soc_dims += [7] * (n - 1)
 
+    def conic_constants(self, program):
+        if program.n > 1:  # z's coefficients: √3/2 (ã_{k+1} − ã_k), ½ (ã_{k+1} + ã_k)
+            h3 = math.sqrt(3.0) / 2.0
+            pairs = program._coefficients("pairs", (program.n - 1, 14))
+            pairs[:, 2:] = -np.array([h3] * 3 + [-h3] * 3 + [0.5] * 6)
+
     def conic_fill(self, program, v):
-        n, c = program.n, v.c_pair
-        t = np.c_[np.full(n - 1, c), c + v.w_pair]
-        h3 = math.sqrt(3.0) / 2.0
-        z = np.tile(np.r_[np.full(3, h3), np.full(3, -h3), np.full(6, 0.5)], (n - 1, 1))
-        program._fill("pairs", -np.c_[t, z])
+        pairs = program._coefficients("pairs", (program.n - 1, 14))
+        pairs[:, 0] = -v.c_pair  # t = c σ̃_k + (c + w) σ̃_{k+1}
+        pairs[:, 1] = -(v.c_pair + v.w_pair)
 
 
 class ExactCones(TurnLimit):
@@ -699,12 +703,18 @@ class ConicProgram(_ProgramShape):
         values = np.asarray(values, dtype=float).ravel()
         self.coef[start : start + len(values)] = values
 
+    def _coefficients(self, name: str, shape: tuple[int, int]) -> Array:
+        """A block's coefficients as a writable (rows of the pattern, entries) view."""
+        start = self._blocks[name][1]
+        return self.coef[start : start + shape[0] * shape[1]].reshape(shape)
+
     def _row(self, name: str) -> int:
         return self._blocks[name][0]
 
     def _fill_constants(self, n: int) -> None:
         """The coefficients no solve changes (filled once per shape)."""
         self._fill("sigma_max", np.ones(n))
+        self._coefficients("terminal_map", (1, 18 * n + 6))[0, 18 * n :] = -1.0  # (−e)
         for sign, s in (("plus", 1.0), ("minus", -1.0)):
             if self.i_miss is None:  # ±e + s = box
                 self._fill(f"terminal_{sign}", np.full(6, s))
@@ -720,7 +730,8 @@ class ConicProgram(_ProgramShape):
         self.unit = v.unit
         b = np.zeros(self.m)
         self.G_scaled, self.h_scaled = v.G, v.h
-        self._fill("terminal_map", np.r_[v.G.ravel(), -np.ones(6)])  # G̃ ã − e + s = −h, s = 0
+        # G̃ ã − e + s = −h, s = 0 (the −1 on e filled once per shape)
+        self._coefficients("terminal_map", (6, 3 * n))[:] = v.G
         b[:6] = -v.h
         b[self._row("sigma_max") : self._row("sigma_max") + n] = v.sigma_max
         for sign, s in (("plus", 1.0), ("minus", -1.0)):
@@ -732,8 +743,10 @@ class ConicProgram(_ProgramShape):
         if n > 1:
             self.turn.conic_fill(self, v)
         if self.respect_initial_attitude:
-            C = v.C0[:, None]
-            self._fill("initial", -np.c_[v.D0, v.W0, C, C, C])
+            initial = self._coefficients("initial", (n, 7))  # −[D0, W0, C0, C0, C0]
+            initial[:, :3] = -v.D0
+            initial[:, 3] = -v.W0
+            initial[:, 4:] = -v.C0[:, None]
         q = np.zeros(self.nvar)
         if self.objective == "fuel":
             q[self.i_sigma] = self.weights
