@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from formfly import load_scenario
+from formfly.guidance import plan
 from formfly.guidance.program import get_program
 from formfly.montecarlo import build_montecarlo
 from formfly.studies import STUDIES, build_study
@@ -30,6 +31,10 @@ def main() -> None:
     args = parser.parse_args()
     scn = load_scenario("wu2010")
     print("campaign benchmark (this machine; programs compiled anew for every measurement)")
+    # numba loads each compiled function's machine code at its first call in a process: once,
+    # before the first study (a pool's workers are forked from this process and inherit it)
+    _, load = timed(lambda: plan(scn))
+    print(f"loading the compiled code (once per process; the paper's first plan): {load:.2f} s")
     for workers in (1, 2):
         total = 0.0
         with tempfile.TemporaryDirectory() as tmp:
@@ -39,7 +44,7 @@ def main() -> None:
                 rows, dt = timed(lambda camp=camp, w=workers: camp.run(w, progress=False))
                 total += dt
                 print(f"  study {name:15s} {len(rows):3d} points  {dt:6.2f} s  (workers={workers})")
-        print(f"five studies, default grids, workers={workers}: {total:.1f} s")
+        print(f"five studies, default grids, workers={workers}: {total:.1f} s (after the load)")
         if workers == 1:
             serial = total
     print(f"studies speed-up with 2 workers: x{serial / total:.2f}")
