@@ -97,7 +97,9 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
 
 def test_the_loop_flies_the_c_solvers_first_plan(exported, monkeypatch):
     """The closed loop with the C solver first on its list: the same first plan (thrust to
-    1e-6 a_max) and the same landing as with the Python solver."""
+    1e-6 a_max) and the same landing as with the Python solver, the Δv within the loop's
+    gap (the C solver keeps no iterate, so the next re-plan starts cold where Python's
+    starts warm: two answers, each within the gap of its program's optimum)."""
     _out, _info, solver = exported
     scenario = load_scenario("wu2010")
     reference = simulation.simulate(scenario)
@@ -113,7 +115,7 @@ def test_the_loop_flies_the_c_solvers_first_plan(exported, monkeypatch):
     assert np.max(np.abs(with_c.first_plan.a - reference.first_plan.a)) <= 1e-6 * a_max
     assert with_c.landed and reference.landed
     assert with_c.summary["delta_v_mps"] == pytest.approx(
-        reference.summary["delta_v_mps"], rel=1e-6
+        reference.summary["delta_v_mps"], rel=simulation.MPC_GAP_TOLERANCE
     )
 
 

@@ -219,6 +219,7 @@ class Shape:
             "FF_TOL_FEAS": banded.TOL_FEAS,
             "FF_TOL_GAP_ABS": banded.TOL_GAP_ABS,
             "FF_TOL_GAP_REL": p.gap_tolerance(),
+            "FF_DUAL_GAP_FRACTION": banded.DUAL_GAP_FRACTION,
             "FF_TOL_INFEASIBLE": banded.TOL_INFEASIBLE,
             "FF_STALL_STEP": banded.STALL_STEP,
             "FF_STALL_ITERATIONS": banded.STALL_ITERATIONS,

@@ -427,6 +427,8 @@ static int ipm(int *iterations) {
     if (!factor()) return FF_NUMERICAL;
     double scale_b = max2(1.0, max2(max_abs(h, M), MEQ ? max_abs(beq, MEQ) : 1.0));
     double tol_x = FF_REFINE_BELOW * FF_TOL_FEAS, tol_z = FF_REFINE_BELOW * FF_TOL_FEAS * scale_b;
+    /* the dual residual widens only the fuel's duality bound: a tenth of a looser gap */
+    double tol_dual = max2(FF_TOL_FEAS, FF_DUAL_GAP_FRACTION * FF_TOL_GAP_REL);
     /* the start: least squares with W = I, shifted into the cone */
     for (int j = 0; j < N; j++) bxv[j] = 0.0;
     kkt_solve(bxv, beq, h, xv, yv, sv, tol_x, tol_z, FF_REFINEMENT_STEPS);
@@ -463,7 +465,7 @@ static int ipm(int *iterations) {
         double cost_gap = fabs(pcost - dcost);
         int gap_ok = (gap <= FF_TOL_GAP_ABS || gap <= FF_TOL_GAP_REL * size) &&
                      (cost_gap <= FF_TOL_GAP_ABS || cost_gap <= FF_TOL_GAP_REL * size);
-        if (pres <= FF_TOL_FEAS && dres <= FF_TOL_FEAS && gap_ok) return FF_OPTIMAL;
+        if (pres <= FF_TOL_FEAS && dres <= tol_dual && gap_ok) return FF_OPTIMAL;
         double farkas = dot(beq, yv, MEQ) + dot(h, zv, M);
         if (farkas < 0.0) {
             double worst = 0.0; /* |Cᵀy + Gᵀz| = |rx − q| */

@@ -56,6 +56,14 @@ MAX_ITERATIONS = 60
 TOL_FEAS = 1e-7
 TOL_GAP_ABS = 1e-7
 TOL_GAP_REL = 1e-7
+#: The dual residual a solve stops at: TOL_FEAS, or this fraction of the relative gap when
+#: that is looser (a re-plan's, ``tol_gap_rel``). The dual residual r_d bounds nothing the
+#: plan flies (the constraints are the primal's, held to TOL_FEAS whatever the gap); it only
+#: widens the duality bound on the fuel, by r_dᵀx, so a solve that stops at a gap of 1e-4
+#: of the objective need not hold it to 1e-7. Measured on the 72 programs of the paper loop
+#: and of the loop with J2 and relative GPS (gap 1e-4): 627 → 555 iterations, the fuel at
+#: most 3.9e-5 above the optimum either way (fraction 1: 544, 4.3e-5; 0.01: 586).
+DUAL_GAP_FRACTION = 0.1
 #: Steps below this fraction, this many times in a row, end the solve (``user_limit``): a
 #: program on the edge of feasibility (every node at full thrust) has no interior, and an
 #: infeasible-start method without the homogeneous embedding creeps there; Clarabel's
@@ -622,6 +630,7 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
     # (the dual residual absolute: program units are of order one, and a residual scaled by
     # a large penalty in q would let the optimum slip by xᵀ r_x)
     tol_x, tol_z = REFINE_BELOW * tol_feas, REFINE_BELOW * tol_feas * scale_b
+    tol_dual = max(tol_feas, DUAL_GAP_FRACTION * tol_rel)  # (DUAL_GAP_FRACTION)
     use, xw, sw, zw, yw, mu0w = warm
     if not use and not _factor(band, C, V, S, nlin, off, w, wbar, eta, pattern, lin_val,
                                ablk, kval, u):  # fmt: skip
@@ -682,7 +691,7 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
             z_keep[:] = z
             y_keep[:] = y
             info[0], info[1] = mu0, 1.0
-        if pres <= tol_feas and dres <= tol_feas and gap_ok:
+        if pres <= tol_feas and dres <= tol_dual and gap_ok:
             x_out[:] = x
             return 0, it
         farkas = np.dot(beq, y) + np.dot(h, z)
@@ -1036,8 +1045,9 @@ def solve_banded(
         Sizes of the second-order cones that follow.
     tol_gap_rel : float, optional
         Relative duality gap at which it stops (default :data:`TOL_GAP_REL`). The gap
-        bounds how far the objective is above the optimum; the feasibility tolerance
-        (:data:`TOL_FEAS`) does not change with it.
+        bounds how far the objective is above the optimum; the primal feasibility
+        tolerance (:data:`TOL_FEAS`, the constraints) does not change with it, the dual
+        residual's follows it (:data:`DUAL_GAP_FRACTION`).
     warm_start : WarmStart, optional
         Start from ``warm_start.start``, and keep this solve's iterate in
         ``warm_start.kept`` for the next.
