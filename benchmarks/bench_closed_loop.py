@@ -5,7 +5,8 @@ attitude period). The straightforward reference swaps that integrator, and nothi
 ``solve_ivp`` call per attitude step on the array right-hand side — what one writes first —
 through the plant's ``integrator=`` seam; the plain-float RK4 (``rk4_coupled``, the compiled
 one's reference) is timed through the same seam. The MPC line also gives the re-plans: the
-event-triggered loop re-plans only when the predicted miss leaves the band.
+event-triggered loop re-plans only when the predicted miss leaves the band. The last line flies
+the same MPC run on Basilisk's plant (``simulation.plant = "basilisk"``), beside formfly's.
 
 Run: ``python benchmarks/bench_closed_loop.py``.
 """
@@ -130,6 +131,23 @@ def main() -> None:
     ):  # fmt: skip
         run, t_run = timed(lambda o=overrides: sim.simulate(scn.with_overrides(o)))
         print(f"{label:30s}: {t_run:6.2f} s   landed: {run.summary['landed']}")
+    # the same loop on Basilisk's plant (formfly.basilisk_plant), beside formfly's
+    from formfly.basilisk_plant import basilisk_available
+
+    if basilisk_available():
+        basilisk = scn.with_overrides({"simulation.plant": "basilisk"})
+        sim.simulate(basilisk)  # (Basilisk's first import and set-up, not timed)
+        ours, t_ours = timed(lambda: sim.simulate(scn))
+        theirs, t_theirs = timed(lambda: sim.simulate(basilisk))
+        dv = theirs.summary["delta_v_mps"] / ours.summary["delta_v_mps"] - 1.0
+        print(
+            f"mpc on Basilisk's plant: {t_theirs:6.2f} s   on formfly's {t_ours:.2f} s   ratio "
+            f"x{t_theirs / t_ours:.1f}   landed: {theirs.summary['landed']}   delta-v "
+            f"{theirs.summary['delta_v_mps']:.6f} against {ours.summary['delta_v_mps']:.6f} "
+            f"m/s ({100 * dv:+.4f} %)"
+        )
+    else:
+        print("mpc on Basilisk's plant: not measured (pip install 'formfly[basilisk]')")
 
 
 if __name__ == "__main__":

@@ -69,6 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("run", help="plan and closed-loop simulation (paper Fig. 3-10)")
     _scenario_args(p)
     _out_arg(p)
+    p.add_argument(
+        "--plant",
+        choices=("formfly", "basilisk"),
+        help="what integrates the true motion (simulation.plant; basilisk: pip install "
+        "'formfly[basilisk]')",
+    )
     from formfly.studies import study_names
 
     p = commands.add_parser(
@@ -160,7 +166,16 @@ def _out_dir(
 
 
 def _load(args: argparse.Namespace) -> Scenario:
-    return load_scenario(args.scenario, args.overrides)
+    overrides = list(args.overrides)
+    if getattr(args, "plant", None):
+        overrides.append(f'simulation.plant="{args.plant}"')
+    scenario = load_scenario(args.scenario, overrides)
+    if scenario.simulation.plant == "basilisk":
+        from formfly.basilisk_plant import INSTALL_HINT, basilisk_available
+
+        if not basilisk_available():
+            raise ScenarioError("simulation.plant", "basilisk", INSTALL_HINT)
+    return scenario
 
 
 def _emit(summary: dict[str, Any], as_json: bool, text: str) -> None:

@@ -297,6 +297,9 @@ class _Simulation(BaseModel):
     model_config = _STRICT
     step_s: Positive | None = None
     """Fixed RK4 step of the plant, s; divides attitude.T_s (absent: T / 5)."""
+    plant: Literal["formfly", "basilisk"] = "formfly"
+    """What integrates the true motion: formfly's compiled RK4, or Basilisk spacecraft hubs
+    (``pip install formfly[basilisk]``)."""
 
 
 class _Dynamics(BaseModel):
@@ -354,7 +357,7 @@ class _ScenarioFile(BaseModel):
     attitude: _Attitude = Field(default_factory=_Attitude)
     """The sliding-mode attitude tracker."""
     simulation: _Simulation = Field(default_factory=_Simulation)
-    """The plant's integrator."""
+    """The plant: what integrates the true motion, and its step."""
     dynamics: _Dynamics = Field(default_factory=_Dynamics)
     """The dynamics model and the plant's perturbations."""
     navigation: _Navigation = Field(default_factory=_Navigation)
@@ -461,9 +464,11 @@ class AttitudeSpec:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """Closed-loop integration: fixed RK4 step (s); None means T / 5."""
+    """Closed-loop integration: fixed RK4 step (s), None means T / 5; the plant, ``formfly`` or
+    ``basilisk``."""
 
     step_s: float | None = None
+    plant: str = "formfly"
 
 
 @dataclass(frozen=True)
@@ -690,7 +695,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             rate_limit=att.rate_limit,
             torque_max_Nm=att.torque_max_Nm,
         ),
-        simulation=SimulationSpec(step_s=model.simulation.step_s),
+        simulation=SimulationSpec(step_s=model.simulation.step_s, plant=model.simulation.plant),
         montecarlo=model.montecarlo.model_dump(),
         dynamics=DynamicsSpec(**model.dynamics.model_dump()),
         navigation=NavigationSpec(**model.navigation.model_dump()),

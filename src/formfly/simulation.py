@@ -254,8 +254,11 @@ class Plant:
     * the thruster's actual magnitude factor and axis (``Disturbances``).
 
     Inputs of :meth:`step`: the state X (13,), thrust magnitude u (N, ≥ 0), torque (BF, N m).
-    Limitation: constant mass (the paper's).
+    Limitation: constant mass (the paper's). The same interface in Basilisk:
+    :class:`formfly.basilisk_plant.BasiliskPlant` (``simulation.plant = "basilisk"``).
     """
+
+    name = "formfly"
 
     def __init__(
         self,
@@ -329,6 +332,28 @@ class Plant:
             X, u * self.scale, torque.tolist(), rows, self.h, self.n_sub, self.mass, self.J,
             self.J_inv, self.axis_b, self.extra_acceleration(j, X),
         )  # fmt: skip
+
+
+def make_plant(
+    scenario: Scenario,
+    formation: Formation,
+    disturbances: Disturbances,
+    n_steps: int,
+    T: float,
+    n_sub: int,
+    integrator: Integrator | None,
+    X0: list,
+) -> Any:
+    """The plant ``simulation.plant`` names: :class:`Plant` (formfly's) or
+    :class:`formfly.basilisk_plant.BasiliskPlant` (raises
+    :class:`~formfly.basilisk_plant.BasiliskMissing` without Basilisk)."""
+    if scenario.simulation.plant != "basilisk":
+        return Plant(scenario, formation, disturbances, n_steps, T, n_sub, integrator)
+    if integrator is not None:
+        raise ValueError("an integrator is formfly's plant's: Basilisk integrates its own")
+    from formfly.basilisk_plant import BasiliskPlant
+
+    return BasiliskPlant(scenario, formation, disturbances, n_steps, T, n_sub, X0)
 
 
 # -- navigation -----------------------------------------------------------------------------------
@@ -887,7 +912,8 @@ def simulate(
     per_node = round(g.Ts_s / T)
     n_steps = g.N * per_node
 
-    plant = Plant(scenario, formation, dist, n_steps, T, n_sub, integrator)
+    X = dep.initial_state.tolist()
+    plant = make_plant(scenario, formation, dist, n_steps, T, n_sub, integrator, X)
     # the filter's RK4 and the pointing ask for the chief at every half attitude step: one
     # vectorized computation instead of thousands of scalar ones (a perturbed chief)
     formation.tabulate(0.5 * T * np.arange(2 * n_steps + 1))
@@ -906,7 +932,6 @@ def simulate(
         omega_max=g.omega_max_rad_s if att.rate_limit else None, torque_max=att.torque_max_Nm,
     )  # fmt: skip
 
-    X = dep.initial_state.tolist()
     x_est = nav.observe(0.0, X)
     q_est, _ = nav.attitude(X)
     first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
@@ -1013,6 +1038,7 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
         "max_torque_Nm": float(np.max(np.abs(traj[:, TRAJECTORY_COLUMNS.index("Tx_Nm") :][:, :3]))),
         "integrator": f"RK4, fixed step {plant.h:g} s ({plant.n_sub} per attitude step of "
         f"{att.T_s:g} s)",
+        "plant": plant.name,
         "attitude_steps": n_steps,
         "wall_time_s": time.perf_counter() - wall0,
         "plan": first.summary,

@@ -1,0 +1,254 @@
+"""Basilisk as the plant: the chief and the deputy as Basilisk spacecraft hubs.
+
+formfly's loop (navigation, guidance, pointing, attitude control: :mod:`formfly.simulation`)
+flies a plant it did not write. :class:`BasiliskPlant` has the interface of
+:class:`formfly.simulation.Plant`; behind it, Basilisk (``pip install formfly[basilisk]``)
+integrates the true motion.
+
+Inputs of :meth:`BasiliskPlant.step`, held over the attitude step T:
+
+* the thrust magnitude u (N) along the deputy's body −x axis (or the misaligned axis of
+  ``Disturbances.thrust_axis_body``), times the thruster's actual scale, as the deputy's
+  ``ExtForceTorque.extForce_B``. An external force in the body frame, not a
+  ``thrusterDynamicEffector``: the paper's thruster is throttled continuously and has no mass
+  flow in the model (constant mass), which Basilisk's thruster (on-pulses, rise times,
+  propellant) would add;
+* the control torque (BF, N m) as ``extTorquePntB_B``.
+
+Outputs: the 13-state X of formfly (RM relative position and velocity, q̄ of BF relative to
+RM, ω_BN in BF), computed from Basilisk's inertial states (``scStateOutMsg``: r_BN_N, v_BN_N,
+σ_BN, ω_BN_B) in the RM frame of Basilisk's own chief.
+
+Forces:
+
+* Earth gravity with the formation's constants (μ = 3.986e14, and with ``dynamics.j2`` the
+  zonal J2 = 1.08262668e-3 at R_E = 6378.137 km through Basilisk's spherical-harmonics
+  model, pole along ECI ẑ; no SPICE, so Basilisk's planet frame is ECI);
+* differential drag (``dynamics.drag``) and plant-only J2 (``Disturbances.j2``) as formfly's
+  plant has them: a_deputy − a_chief of formfly's exponential atmosphere (or J2) applied to
+  the deputy as an inertial external force, held over T; the chief flies the gravity field
+  alone, so the RM frame (where the box is) is the same chief's in both plants.
+
+Rates: one Basilisk task at the plant step h = T / n_sub (Basilisk's RK4, as formfly's);
+:meth:`step` advances the simulation by T.
+
+Limitations: constant mass; no gravity-gradient torque (neither model has one); drag through
+formfly's atmosphere, not Basilisk's ``dragDynamicEffector``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from formfly.constants import J2_EARTH, R_EARTH
+from formfly.core.atmosphere import drag_acceleration
+from formfly.core.attitude import attitude_matrix
+from formfly.core.dynamics import j2_acceleration
+from formfly.core.orbit import eci_to_rm, rm_matrix, rm_to_eci
+from formfly.geometry import gravity
+
+Array = NDArray[np.float64]
+
+#: What to do without Basilisk (the CLI's exit-2 message names the key).
+INSTALL_HINT = "Basilisk is not installed: pip install 'formfly[basilisk]' (the bsk package)"
+
+
+class BasiliskMissing(ImportError):
+    """``simulation.plant = "basilisk"`` without Basilisk installed."""
+
+
+def basilisk_available() -> bool:
+    """Whether Basilisk can be imported (found, not imported: that takes a second)."""
+    return importlib.util.find_spec("Basilisk") is not None
+
+
+def import_basilisk() -> dict[str, Any]:
+    """Basilisk's modules this plant uses, or :class:`BasiliskMissing` with the install hint."""
+    try:
+        from Basilisk.simulation import extForceTorque, spacecraft
+        from Basilisk.simulation.sphericalHarmonicsGravityModel import (
+            SphericalHarmonicsGravityModel,
+        )
+        from Basilisk.utilities import (
+            RigidBodyKinematics,
+            SimulationBaseClass,
+            macros,
+            simIncludeGravBody,
+        )
+    except ImportError as exc:  # (bsk is an optional extra)
+        raise BasiliskMissing(INSTALL_HINT) from exc
+    return {
+        "spacecraft": spacecraft, "extForceTorque": extForceTorque,
+        "SphericalHarmonics": SphericalHarmonicsGravityModel, "rbk": RigidBodyKinematics,
+        "SimulationBaseClass": SimulationBaseClass, "macros": macros,
+        "simIncludeGravBody": simIncludeGravBody,
+    }  # fmt: skip
+
+
+def _earth(bsk: dict[str, Any], gravity: Any, formation: Any) -> Any:
+    """The central Earth on the formation's constants: μ, and with J2 the zonal harmonic
+    (normalized C̄20 = −J2/√5) at its equatorial radius."""
+    earth = gravity.createEarth()
+    earth.isCentralBody = True
+    earth.mu = formation.mu
+    if formation.j2:
+        model = bsk["SphericalHarmonics"]()
+        model.cBar = [[1.0], [0.0, 0.0], [-formation.j2 / math.sqrt(5.0), 0.0, 0.0]]
+        model.sBar = [[0.0], [0.0, 0.0], [0.0, 0.0, 0.0]]
+        model.maxDeg = 2
+        earth.gravityModel = model
+        earth.radEquator = formation.radius  # (initBody copies μ and it onto the model)
+    return earth
+
+
+class BasiliskPlant:
+    """The true motion of chief and deputy in Basilisk (module doc): formfly's
+    :class:`~formfly.simulation.Plant` interface (``step``, ``thrust_direction``, ``mass``,
+    ``scale``, ``h``, ``n_sub``).
+
+    Parameters
+    ----------
+    scenario, formation, disturbances, n_steps, T, n_sub
+        As for :class:`formfly.simulation.Plant`.
+    X0 : (13,) array_like
+        The deputy's initial state, formfly's convention.
+    """
+
+    name = "basilisk"
+
+    def __init__(
+        self,
+        scenario: Any,
+        formation: Any,
+        disturbances: Any,
+        n_steps: int,
+        T: float,
+        n_sub: int,
+        X0: Any,
+    ) -> None:
+        bsk = self._bsk = import_basilisk()
+        dep = scenario.deputy
+        self.formation = formation
+        self.mass = dep.mass_kg
+        self.T, self.n_sub = T, n_sub
+        self.h = T / n_sub
+        self.scale = disturbances.thrust_scale
+        self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
+        dyn = scenario.dynamics
+        self.drag = dyn.drag
+        self.B = (dyn.deputy_ballistic_m2_kg, dyn.chief_ballistic_m2_kg)
+        self.plant_j2 = disturbances.j2 and not formation.j2
+        macros = bsk["macros"]
+        self._ns = macros.sec2nano
+        sim = self.sim = bsk["SimulationBaseClass"].SimBaseClass()
+        process = sim.CreateNewProcess("plant")
+        process.addTask(sim.CreateNewTask("dynamics", self._ns(self.h)))
+        gravity = bsk["simIncludeGravBody"].gravBodyFactory()
+        self._earth = _earth(bsk, gravity, formation)
+        r_c, v_c = (np.asarray(s, dtype=float) for s in formation.chief.state(0.0))
+        X0 = np.asarray(X0, dtype=float)
+        r_d, v_d = rm_to_eci(r_c, v_c, X0[:3], X0[3:6], self._chief_acceleration(r_c, v_c))
+        C_RN = np.asarray(formation.chief_state(0.0).rm_matrix)
+        sigma0 = bsk["rbk"].C2MRP(attitude_matrix(X0[6:10]) @ C_RN)
+        self.chief = self._hub("chief", r_c, v_c, 1.0, np.eye(3), [0.0, 0.0, 0.0],
+                               [0.0, 0.0, 0.0], gravity)  # fmt: skip
+        self.deputy = self._hub("deputy", r_d, v_d, self.mass, dep.inertia_kgm2, sigma0,
+                                X0[10:13], gravity)  # fmt: skip
+        self.effector = bsk["extForceTorque"].ExtForceTorque()
+        self.effector.ModelTag = "deputy_thrust_torque"
+        self.deputy.addDynamicEffector(self.effector)
+        sim.AddModelToTask("dynamics", self.effector)
+        sim.InitializeSimulation()
+        self._t_ns = 0
+        self._X: list | None = None
+        self._q_last = np.asarray(X0[6:10], dtype=float)
+
+    def _hub(self, tag, r, v, mass, inertia, sigma, omega, gravity):
+        sc = self._bsk["spacecraft"].Spacecraft()
+        sc.ModelTag = tag
+        sc.hub.mHub = float(mass)
+        sc.hub.r_BcB_B = [[0.0], [0.0], [0.0]]
+        sc.hub.IHubPntBc_B = np.asarray(inertia, dtype=float).tolist()
+        sc.hub.r_CN_NInit = np.asarray(r, dtype=float).tolist()
+        sc.hub.v_CN_NInit = np.asarray(v, dtype=float).tolist()
+        sc.hub.sigma_BNInit = np.asarray(sigma, dtype=float).reshape(3, 1).tolist()
+        sc.hub.omega_BN_BInit = np.asarray(omega, dtype=float).reshape(3, 1).tolist()
+        gravity.addBodiesTo(sc)
+        self.sim.AddModelToTask("dynamics", sc)
+        return sc
+
+    def _chief_acceleration(self, r: Array, v: Array) -> Array:
+        """The chief's ECI acceleration in the formation's field (the RM frame's rate ω_x)."""
+        return gravity(r, self.formation.mu, self.formation.j2, self.formation.radius)
+
+    def thrust_direction(self, q: Array) -> Array:
+        """The actual thrust direction in RM for attitude q̄."""
+        return attitude_matrix(q).T @ self.axis_b
+
+    def _extra_force_N(self, r_c, v_c, r_d, v_d) -> list[float]:
+        """m (a_deputy − a_chief) of drag and plant-only J2, ECI, N (formfly's plant's)."""
+        a = np.zeros(3)
+        if self.drag:
+            a += drag_acceleration(r_d, v_d, self.B[0]) - drag_acceleration(r_c, v_c, self.B[1])
+        if self.plant_j2:
+            mu = self.formation.mu
+            a += j2_acceleration(r_d, mu, J2_EARTH, R_EARTH) - j2_acceleration(
+                r_c, mu, J2_EARTH, R_EARTH
+            )
+        return (self.mass * a).tolist()
+
+    def states(self) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """Basilisk's inertial states now: r_c, v_c, r_d, v_d (ECI, m, m/s), σ_BN, ω_BN_B."""
+        c = self.chief.scStateOutMsg.read()
+        d = self.deputy.scStateOutMsg.read()
+        return (np.array(c.r_BN_N), np.array(c.v_BN_N), np.array(d.r_BN_N),
+                np.array(d.v_BN_N), np.array(d.sigma_BN), np.array(d.omega_BN_B))  # fmt: skip
+
+    def state(self) -> list:
+        """formfly's 13-state X of the deputy from Basilisk's states (module doc)."""
+        r_c, v_c, r_d, v_d, sigma, omega = self.states()
+        rho, rho_dot = eci_to_rm(r_c, v_c, r_d, v_d, self._chief_acceleration(r_c, v_c))
+        C_RN = np.asarray(rm_matrix(r_c, v_c))
+        C_BR = np.asarray(self._bsk["rbk"].MRP2C(sigma)) @ C_RN.T  # M(q̄): RM → BF
+        q = Rotation.from_matrix(C_BR.T).as_quat()  # (SciPy's matrix is Mᵀ, scalar last)
+        if q @ self._q_last < 0.0:  # (the same attitude, kept continuous)
+            q = -q
+        self._q_last = q
+        return [*rho, *rho_dot, *q, *omega]
+
+    def _set_deputy(self, X: list) -> None:
+        """Put formfly's state X into the deputy's hub (a kick applied by the loop)."""
+        r_c, v_c, *_ = self.states()
+        r_d, v_d = rm_to_eci(r_c, v_c, X[:3], X[3:6], self._chief_acceleration(r_c, v_c))
+        manager = self.deputy.dynManager
+        manager.getStateObject(self.deputy.hub.nameOfHubPosition).setState(
+            np.asarray(r_d).reshape(3, 1).tolist()
+        )
+        manager.getStateObject(self.deputy.hub.nameOfHubVelocity).setState(
+            np.asarray(v_d).reshape(3, 1).tolist()
+        )
+
+    def step(self, j: int, X: list, u: float, torque: Array) -> tuple[list, float]:
+        """Advance over attitude step j with thrust u (N) and torque held: (X, peak |ω|)."""
+        if self._X is not None and list(X[:6]) != list(self._X[:6]):
+            self._set_deputy(X)
+        r_c, v_c, r_d, v_d, _, omega0 = self.states()
+        self.effector.extForce_B = (self.axis_b * (u * self.scale)).reshape(3, 1).tolist()
+        self.effector.extTorquePntB_B = np.asarray(torque, dtype=float).reshape(3, 1).tolist()
+        if self.drag or self.plant_j2:
+            self.effector.extForce_N = np.reshape(
+                self._extra_force_N(r_c, v_c, r_d, v_d), (3, 1)
+            ).tolist()
+        self._t_ns += self._ns(self.T)
+        self.sim.ConfigureStopTime(self._t_ns)
+        self.sim.ExecuteSimulation()
+        X_new = self.state()
+        self._X = X_new
+        peak = max(float(np.linalg.norm(omega0)), float(np.linalg.norm(X_new[10:13])))
+        return X_new, peak
