@@ -108,3 +108,23 @@ def test_without_basilisk_the_option_says_how_to_install_it(monkeypatch, capsys,
         assert err.count("\n") == 1 and "simulation.plant" in err and "basilisk" in err
         assert "pip install 'formfly[basilisk]'" in err
     assert main(["run", "--plant", "formfly", "--json", "--out", str(tmp_path / "f")]) == 0
+
+
+def test_the_basilisk_hosted_example_flies_formflys_modules(paper):
+    """examples/basilisk_hosted.py: formfly's navigation, guidance and attitude control as
+    Basilisk Python modules at T and Ts, reading the spacecraft' state messages and writing
+    the effector's force and torque messages. It lands, and its trajectory is that of
+    ``simulate`` on Basilisk's plant (the same schedule) to 1e-6 m over the whole run."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "examples" / "basilisk_hosted.py"
+    spec = importlib.util.spec_from_file_location("basilisk_hosted", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    hosted = example.run("wu2010")
+    reference = simulate(paper.with_overrides({"simulation.plant": "basilisk"}))
+    assert hosted["landed"] and reference.landed
+    assert hosted["rows"].shape == reference.trajectory.shape
+    assert np.max(np.abs(hosted["rows"][:, 1:14] - reference.trajectory[:, 1:14])) <= 1e-6
+    assert hosted["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], rel=1e-9)

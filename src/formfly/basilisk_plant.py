@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -107,6 +108,87 @@ def _earth(bsk: dict[str, Any], gravity: Any, formation: Any) -> Any:
     return earth
 
 
+@dataclass
+class FormationHubs:
+    """What :func:`add_formation` put in the simulation (keep it alive while it runs: Basilisk
+    holds no reference to the gravity factory and the Earth)."""
+
+    chief: Any  #: spacecraft.Spacecraft
+    deputy: Any  #: spacecraft.Spacecraft
+    effector: Any  #: extForceTorque.ExtForceTorque on the deputy
+    gravity: Any  #: the gravBodyFactory
+    earth: Any
+
+
+def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -> FormationHubs:
+    """Add the chief and the deputy hubs, the Earth, and the deputy's ``ExtForceTorque``
+    (thrust as ``extForce_B``, torque as ``extTorquePntB_B``) to Basilisk task ``task`` of
+    ``sim``, from the scenario and formfly's initial 13-state X0 (module doc)."""
+    bsk = import_basilisk()
+    gravity = bsk["simIncludeGravBody"].gravBodyFactory()
+    earth = _earth(bsk, gravity, formation)
+    r_c, v_c = (np.asarray(s, dtype=float) for s in formation.chief.state(0.0))
+    X0 = np.asarray(X0, dtype=float)
+    a_c = gravity_of(formation, r_c)
+    r_d, v_d = rm_to_eci(r_c, v_c, X0[:3], X0[3:6], a_c)
+    C_RN = np.asarray(rm_matrix(r_c, v_c))
+    sigma0 = bsk["rbk"].C2MRP(attitude_matrix(X0[6:10]) @ C_RN)
+
+    def hub(tag, r, v, mass, inertia, sigma, omega):
+        sc = bsk["spacecraft"].Spacecraft()
+        sc.ModelTag = tag
+        sc.hub.mHub = float(mass)
+        sc.hub.r_BcB_B = [[0.0], [0.0], [0.0]]
+        sc.hub.IHubPntBc_B = np.asarray(inertia, dtype=float).tolist()
+        sc.hub.r_CN_NInit = np.asarray(r, dtype=float).tolist()
+        sc.hub.v_CN_NInit = np.asarray(v, dtype=float).tolist()
+        sc.hub.sigma_BNInit = np.asarray(sigma, dtype=float).reshape(3, 1).tolist()
+        sc.hub.omega_BN_BInit = np.asarray(omega, dtype=float).reshape(3, 1).tolist()
+        gravity.addBodiesTo(sc)
+        sim.AddModelToTask(task, sc, 100)
+        return sc
+
+    dep = scenario.deputy
+    chief = hub("chief", r_c, v_c, 1.0, np.eye(3), [0.0] * 3, [0.0] * 3)
+    deputy = hub("deputy", r_d, v_d, dep.mass_kg, dep.inertia_kgm2, sigma0, X0[10:13])
+    effector = bsk["extForceTorque"].ExtForceTorque()
+    effector.ModelTag = "deputy_thrust_torque"
+    deputy.addDynamicEffector(effector)
+    # (before the hubs in the task: it reads the commands of the last flight-software step,
+    # which the hubs then integrate over this one)
+    sim.AddModelToTask(task, effector, 200)
+    return FormationHubs(chief, deputy, effector, gravity, earth)
+
+
+def gravity_of(formation: Any, r: Array) -> Array:
+    """The formation's gravity at ECI position r (the chief's acceleration: the RM frame's
+    rate ω_x), m/s²."""
+    return gravity(r, formation.mu, formation.j2, formation.radius)
+
+
+def formfly_state(
+    r_c: Array,
+    v_c: Array,
+    r_d: Array,
+    v_d: Array,
+    sigma_BN: Array,
+    omega_BN_B: Array,
+    formation: Any,
+    q_last: Array | None = None,
+) -> list:
+    """formfly's 13-state X (RM relative position and velocity, q̄ of BF relative to RM, ω in
+    BF) from Basilisk's inertial states of chief and deputy (``SCStatesMsg``: r_BN_N,
+    v_BN_N, σ_BN, ω_BN_B), in the RM frame of that chief; q̄'s sign follows ``q_last``."""
+    rbk = import_basilisk()["rbk"]
+    rho, rho_dot = eci_to_rm(r_c, v_c, r_d, v_d, gravity_of(formation, r_c))
+    C_RN = np.asarray(rm_matrix(r_c, v_c))
+    C_BR = np.asarray(rbk.MRP2C(np.asarray(sigma_BN, dtype=float))) @ C_RN.T  # M(q̄): RM → BF
+    q = Rotation.from_matrix(C_BR.T).as_quat()  # (SciPy's matrix is Mᵀ, scalar last)
+    if q_last is not None and q @ q_last < 0.0:  # (the same attitude, kept continuous)
+        q = -q
+    return [*rho, *rho_dot, *q, *np.asarray(omega_BN_B, dtype=float)]
+
+
 class BasiliskPlant:
     """The true motion of chief and deputy in Basilisk (module doc): formfly's
     :class:`~formfly.simulation.Plant` interface (``step``, ``thrust_direction``, ``mass``,
@@ -144,48 +226,23 @@ class BasiliskPlant:
         self.drag = dyn.drag
         self.B = (dyn.deputy_ballistic_m2_kg, dyn.chief_ballistic_m2_kg)
         self.plant_j2 = disturbances.j2 and not formation.j2
-        macros = bsk["macros"]
-        self._ns = macros.sec2nano
+        self._ns = bsk["macros"].sec2nano
         sim = self.sim = bsk["SimulationBaseClass"].SimBaseClass()
         process = sim.CreateNewProcess("plant")
         process.addTask(sim.CreateNewTask("dynamics", self._ns(self.h)))
-        gravity = bsk["simIncludeGravBody"].gravBodyFactory()
-        self._earth = _earth(bsk, gravity, formation)
-        r_c, v_c = (np.asarray(s, dtype=float) for s in formation.chief.state(0.0))
-        X0 = np.asarray(X0, dtype=float)
-        r_d, v_d = rm_to_eci(r_c, v_c, X0[:3], X0[3:6], self._chief_acceleration(r_c, v_c))
-        C_RN = np.asarray(formation.chief_state(0.0).rm_matrix)
-        sigma0 = bsk["rbk"].C2MRP(attitude_matrix(X0[6:10]) @ C_RN)
-        self.chief = self._hub("chief", r_c, v_c, 1.0, np.eye(3), [0.0, 0.0, 0.0],
-                               [0.0, 0.0, 0.0], gravity)  # fmt: skip
-        self.deputy = self._hub("deputy", r_d, v_d, self.mass, dep.inertia_kgm2, sigma0,
-                                X0[10:13], gravity)  # fmt: skip
-        self.effector = bsk["extForceTorque"].ExtForceTorque()
-        self.effector.ModelTag = "deputy_thrust_torque"
-        self.deputy.addDynamicEffector(self.effector)
-        sim.AddModelToTask("dynamics", self.effector)
+        self.hubs = add_formation(sim, "dynamics", scenario, formation, X0)
+        self.chief, self.deputy, self.effector = (
+            self.hubs.chief,
+            self.hubs.deputy,
+            self.hubs.effector,
+        )
         sim.InitializeSimulation()
         self._t_ns = 0
         self._X: list | None = None
         self._q_last = np.asarray(X0[6:10], dtype=float)
 
-    def _hub(self, tag, r, v, mass, inertia, sigma, omega, gravity):
-        sc = self._bsk["spacecraft"].Spacecraft()
-        sc.ModelTag = tag
-        sc.hub.mHub = float(mass)
-        sc.hub.r_BcB_B = [[0.0], [0.0], [0.0]]
-        sc.hub.IHubPntBc_B = np.asarray(inertia, dtype=float).tolist()
-        sc.hub.r_CN_NInit = np.asarray(r, dtype=float).tolist()
-        sc.hub.v_CN_NInit = np.asarray(v, dtype=float).tolist()
-        sc.hub.sigma_BNInit = np.asarray(sigma, dtype=float).reshape(3, 1).tolist()
-        sc.hub.omega_BN_BInit = np.asarray(omega, dtype=float).reshape(3, 1).tolist()
-        gravity.addBodiesTo(sc)
-        self.sim.AddModelToTask("dynamics", sc)
-        return sc
-
     def _chief_acceleration(self, r: Array, v: Array) -> Array:
-        """The chief's ECI acceleration in the formation's field (the RM frame's rate ω_x)."""
-        return gravity(r, self.formation.mu, self.formation.j2, self.formation.radius)
+        return gravity_of(self.formation, r)
 
     def thrust_direction(self, q: Array) -> Array:
         """The actual thrust direction in RM for attitude q̄."""
@@ -212,15 +269,9 @@ class BasiliskPlant:
 
     def state(self) -> list:
         """formfly's 13-state X of the deputy from Basilisk's states (module doc)."""
-        r_c, v_c, r_d, v_d, sigma, omega = self.states()
-        rho, rho_dot = eci_to_rm(r_c, v_c, r_d, v_d, self._chief_acceleration(r_c, v_c))
-        C_RN = np.asarray(rm_matrix(r_c, v_c))
-        C_BR = np.asarray(self._bsk["rbk"].MRP2C(sigma)) @ C_RN.T  # M(q̄): RM → BF
-        q = Rotation.from_matrix(C_BR.T).as_quat()  # (SciPy's matrix is Mᵀ, scalar last)
-        if q @ self._q_last < 0.0:  # (the same attitude, kept continuous)
-            q = -q
-        self._q_last = q
-        return [*rho, *rho_dot, *q, *omega]
+        X = formfly_state(*self.states(), self.formation, self._q_last)
+        self._q_last = np.array(X[6:10])
+        return X
 
     def _set_deputy(self, X: list) -> None:
         """Put formfly's state X into the deputy's hub (a kick applied by the loop)."""

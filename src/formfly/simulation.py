@@ -856,6 +856,141 @@ class Pointing:
 
 
 # -- the loop -------------------------------------------------------------------------------------
+class FlightSoftware:
+    """formfly's side of the loop, its parts stepped at their rates: navigation and attitude
+    control at every attitude step T, guidance at every node Ts. The plant is the caller's:
+    formfly's :class:`Plant` or Basilisk's (:func:`simulate`), or a Basilisk simulation that
+    hosts these parts as its own Python modules (:mod:`formfly.basilisk_modules`).
+
+    At attitude step j (t = jT), in this order: :meth:`navigate` (the plant's state X is
+    observed), :meth:`guide` (a re-plan, at a node), :meth:`control` (thrust u, N, along the
+    body −x axis, and torque, BF, N m, to hold over the step); once the plant has flown the
+    step, :meth:`flown`. Everything is recorded in :attr:`rows` (:data:`TRAJECTORY_COLUMNS`)
+    and :attr:`stats`.
+
+    Parameters
+    ----------
+    scenario, formation, disturbances
+        As for :func:`simulate`.
+    mode : {"mpc", "open-loop"}
+    plant
+        What flies the commands: its ``mass``, ``scale`` (the thruster's actual factor) and
+        ``thrust_direction`` (for the record).
+    X0 : list
+        The plant's initial 13-state.
+
+    Raises
+    ------
+    InfeasiblePlan
+        No first plan (built with the object).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        formation: Formation,
+        disturbances: Disturbances,
+        mode: str,
+        plant: Any,
+        X0: list,
+    ) -> None:
+        g, att, dep = scenario.guidance, scenario.attitude, scenario.deputy
+        self.formation, self.plant = formation, plant
+        self.T = T = att.T_s
+        self.per_node = round(g.Ts_s / T)
+        self.n_steps = g.N * self.per_node
+        # the filter's RK4 and the pointing ask for the chief at every half attitude step: one
+        # vectorized computation instead of thousands of scalar ones (a perturbed chief)
+        formation.tabulate(0.5 * T * np.arange(2 * self.n_steps + 1))
+        self.nav = nav = make_navigation(scenario, formation, disturbances)
+        frame_rate_max = float(
+            np.max(np.abs(formation.chief_state(g.t_f_s * np.linspace(0, 1, 9)).omega_o))
+        )
+        self.guidance = guidance = (
+            MpcGuidance(scenario, formation, frame_rate_max)
+            if mode == "mpc"
+            else OpenLoopGuidance(scenario, formation)
+        )
+        slew = guidance.slew_rate if mode == "mpc" else PLAN_RATE_FRACTION * g.omega_max_rad_s
+        self.controller = SlidingModeController(
+            att.k, att.G, att.epsilon, dep.inertia_kgm2,
+            omega_max=g.omega_max_rad_s if att.rate_limit else None,
+            torque_max=att.torque_max_Nm,
+        )  # fmt: skip
+        nav.observe(0.0, X0)
+        q_est, _ = nav.attitude(X0)
+        self.first = first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
+        self.pointing = Pointing(first, dep.q0, formation, g.a_max_mps2, slew)
+        self.threshold = first.summary["include_angle_threshold_mps2"]
+        self.rows: list[list] = []
+        self.stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0,
+                      "thrust_time": 0.0, "pointing_sum": 0.0, "pointing_max": 0.0,
+                      "dv": 0.0}  # fmt: skip
+        self._dv_node = np.zeros(3)
+
+    def navigate(self, j: int, X: list) -> None:
+        """Rate T: observe the plant's state X at step j (the estimate and what the loop sees
+        of the attitude)."""
+        self._X = X
+        self._x_est = self.nav.observe(j * self.T, X)
+        self._q, self._w = self.nav.attitude(X)
+        self._axis = body_minus_x_axis(self._q)
+
+    def guide(self, j: int) -> None:
+        """Rate Ts: at a node, keep the active plan or re-plan (the pointing follows)."""
+        node, at_node = divmod(j, self.per_node)
+        if at_node == 0 and j < self.n_steps:
+            new = self.guidance.update(node, self.nav.guidance_state(), self._axis)
+            if new is not None:
+                self.pointing.retarget(new, j * self.T, self.T)
+
+    def control(self, j: int) -> tuple[float, Array] | None:
+        """Rate T: the torque of the tracker and the thrust along the body axis for step j,
+        (u, torque); recorded. None at the last step (recorded, nothing to fly)."""
+        T, X, q, axis, plant, stats = self.T, self._X, self._q, self._axis, self.plant, self.stats
+        t = j * T
+        target = self.pointing.at(t)
+        w_frame, _ = self.formation.frame_rate(t)
+        ctrl = self.controller(q, self._w, target, w_frame)
+        stats["rate_limited"] += ctrl.rate_limited
+        stats["torque_limited"] += ctrl.torque_limited
+        last = j == self.n_steps
+        a_cmd = np.zeros(3) if last else self.guidance.active.thrust_at(t + 0.5 * T)
+        u = self.guidance.thrust(a_cmd, axis, plant.mass, t)
+        a_norm = math.sqrt(float(a_cmd @ a_cmd))
+        cos_err = float(axis @ a_cmd) / a_norm if a_norm > 0.0 else 1.0
+        on = a_norm > self.threshold
+        err = math.degrees(math.acos(min(1.0, max(-1.0, cos_err)))) if on else 0.0
+        if u > 0.0 and on:
+            stats["thrust_time"] += T
+            stats["pointing_sum"] += err * T
+            stats["pointing_max"] = max(stats["pointing_max"], err)
+        q_true = np.array(X[6:10])
+        a_applied = plant.thrust_direction(q_true) * (u * plant.scale / plant.mass)
+        body_rate = math.sqrt(X[10] * X[10] + X[11] * X[11] + X[12] * X[12])
+        self.rows.append([
+            t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u * plant.scale, *a_cmd,
+            err, math.degrees(ctrl.error_angle), math.degrees(body_rate), *self._x_est,
+        ])  # fmt: skip
+        if last:
+            return None
+        node, at_node = divmod(j, self.per_node)
+        stats["dv"] += u * plant.scale / plant.mass * T
+        self._dv_node = (self._dv_node if at_node else np.zeros(3)) + axis * (u / plant.mass * T)
+        if at_node == self.per_node - 1:
+            self.guidance.applied(node + 1, self._dv_node)
+        self._u = u
+        return u, ctrl.torque
+
+    def flown(self, j: int, peak: float) -> None:
+        """After the plant has flown step j (its peak body rate, rad/s): the filter moves on
+        with the thrust the loop expects (commanded, times the calibrated scale, along the
+        estimated axis)."""
+        self.stats["w_peak"] = max(self.stats["w_peak"], peak)
+        expected = self._u * self.guidance.expected_scale / self.plant.mass
+        self.nav.propagate(j * self.T, self.T, self._axis * expected)
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -914,82 +1049,22 @@ def simulate(
 
     X = dep.initial_state.tolist()
     plant = make_plant(scenario, formation, dist, n_steps, T, n_sub, integrator, X)
-    # the filter's RK4 and the pointing ask for the chief at every half attitude step: one
-    # vectorized computation instead of thousands of scalar ones (a perturbed chief)
-    formation.tabulate(0.5 * T * np.arange(2 * n_steps + 1))
-    nav = make_navigation(scenario, formation, dist)
-    frame_rate_max = float(
-        np.max(np.abs(formation.chief_state(g.t_f_s * np.linspace(0, 1, 9)).omega_o))
-    )
-    guidance = (
-        MpcGuidance(scenario, formation, frame_rate_max)
-        if mode == "mpc"
-        else OpenLoopGuidance(scenario, formation)
-    )
-    slew = guidance.slew_rate if mode == "mpc" else PLAN_RATE_FRACTION * g.omega_max_rad_s
-    controller = SlidingModeController(
-        att.k, att.G, att.epsilon, dep.inertia_kgm2,
-        omega_max=g.omega_max_rad_s if att.rate_limit else None, torque_max=att.torque_max_Nm,
-    )  # fmt: skip
-
-    x_est = nav.observe(0.0, X)
-    q_est, _ = nav.attitude(X)
-    first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
-    pointing = Pointing(first, dep.q0, formation, g.a_max_mps2, slew)
-    threshold = first.summary["include_angle_threshold_mps2"]
-
-    rows = []
-    stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0, "thrust_time": 0.0,
-             "pointing_sum": 0.0, "pointing_max": 0.0, "dv": 0.0}  # fmt: skip
+    fsw = FlightSoftware(scenario, formation, dist, mode, plant, X)
     kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
-    dv_node = np.zeros(3)
     for j in range(n_steps + 1):
-        t = j * T
         if kick_step is not None and j == kick_step:
             X[:6] = (np.asarray(X[:6]) + np.asarray(kick[1], dtype=float)).tolist()
-        x_est = nav.observe(t, X)
-        q, w = nav.attitude(X)  # what the loop sees
-        axis = body_minus_x_axis(q)
-        node, at_node = divmod(j, per_node)
-        if at_node == 0 and j < n_steps:
-            new = guidance.update(node, nav.guidance_state(), axis)
-            if new is not None:
-                pointing.retarget(new, t, T)
-        target = pointing.at(t)
-        w_frame, _ = formation.frame_rate(t)
-        ctrl = controller(q, w, target, w_frame)
-        stats["rate_limited"] += ctrl.rate_limited
-        stats["torque_limited"] += ctrl.torque_limited
-        a_cmd = guidance.active.thrust_at(t + 0.5 * T) if j < n_steps else np.zeros(3)
-        u = guidance.thrust(a_cmd, axis, plant.mass, t)
-        a_norm = math.sqrt(float(a_cmd @ a_cmd))
-        cos_err = float(axis @ a_cmd) / a_norm if a_norm > 0.0 else 1.0
-        err = math.degrees(math.acos(min(1.0, max(-1.0, cos_err)))) if a_norm > threshold else 0.0
-        if u > 0.0 and a_norm > threshold:
-            stats["thrust_time"] += T
-            stats["pointing_sum"] += err * T
-            stats["pointing_max"] = max(stats["pointing_max"], err)
-        q_true = np.array(X[6:10])
-        a_applied = plant.thrust_direction(q_true) * (u * plant.scale / plant.mass)
-        body_rate = math.sqrt(X[10] * X[10] + X[11] * X[11] + X[12] * X[12])
-        rows.append([
-            t, *X, *a_applied, *target.q, *target.omega, *ctrl.torque, u * plant.scale, *a_cmd,
-            err, math.degrees(ctrl.error_angle), math.degrees(body_rate), *x_est,
-        ])  # fmt: skip
-        if j == n_steps:
+        fsw.navigate(j, X)
+        fsw.guide(j)
+        command = fsw.control(j)
+        if command is None:  # (the last step: recorded, not flown)
             break
-        stats["dv"] += u * plant.scale / plant.mass * T
-        dv_node = (dv_node if at_node else np.zeros(3)) + axis * (u / plant.mass * T)
-        if at_node == per_node - 1:
-            guidance.applied(node + 1, dv_node)
-        X, peak = plant.step(j, X, u, ctrl.torque)
-        stats["w_peak"] = max(stats["w_peak"], peak)
-        # the filter is driven by the thrust the loop expects: commanded, times the calibrated
-        # scale, along the estimated axis
-        nav.propagate(t, T, axis * (u * guidance.expected_scale / plant.mass))
+        X, peak = plant.step(j, X, *command)
+        fsw.flown(j, peak)
         if progress is not None:
             progress(j + 1, n_steps)
 
+    guidance, nav, first, rows, stats = fsw.guidance, fsw.nav, fsw.first, fsw.rows, fsw.stats
     traj = np.array(rows)
     desired = formation.desired_state6(traj[:, 0])
     summary = _summary(

@@ -1,0 +1,138 @@
+"""formfly's flight software as Basilisk Python modules, for a Basilisk user's own simulation.
+
+Three ``sysModel.SysModel`` modules share one :class:`formfly.simulation.FlightSoftware` (the
+scenario's navigation, guidance, pointing and sliding-mode tracker) and run at their own task
+rates, reading and writing Basilisk messages:
+
+* ``Navigation`` (rate T) reads ``chiefStateInMsg`` and ``deputyStateInMsg``
+  (``SCStatesMsg``), turns them into formfly's 13-state in the chief's RM frame and hands it
+  to formfly's navigation (the filter first moves on over the last step);
+* ``Guidance`` (rate Ts) keeps the active plan or re-plans, at every node;
+* ``AttitudeControl`` (rate T) writes ``cmdForceOutMsg`` (``CmdForceBodyMsg``: the thrust,
+  along body −x) and ``cmdTorqueOutMsg`` (``CmdTorqueBodyMsg``: the sliding-mode torque).
+
+Connect the two command messages to an ``ExtForceTorque`` on the deputy
+(``cmdForceBodyInMsg``, ``cmdTorqueInMsg``), the state messages to the two spacecraft'
+``scStateOutMsg``, and put the three modules in tasks of a process that runs after the
+dynamics (a lower priority): at each T the dynamics integrate to t, then navigation observes
+the state at t, guidance re-plans at a node, and attitude control writes the commands the
+effector holds over the next T, the order of :func:`formfly.simulation.simulate`.
+``examples/basilisk_hosted.py`` assembles exactly that, in Basilisk's own style, and the test
+suite runs it: its trajectory is that of ``simulate`` on Basilisk's plant to 1e-8 m.
+
+Limitations: the modules share Python objects between them (formfly's estimate and plan are
+not Basilisk message types); one deputy; the thruster's actual scale and axis are the
+plant's business (the commands are along body −x).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from formfly.basilisk_plant import formfly_state
+
+
+def _sys_model() -> Any:
+    from Basilisk.architecture import sysModel
+
+    return sysModel.SysModel
+
+
+def _messaging() -> Any:
+    from Basilisk.architecture import messaging
+
+    return messaging
+
+
+class NominalThruster:
+    """The thruster as the flight software records it (:class:`FlightSoftware`'s ``plant``):
+    nominal scale and axis, the deputy's mass. The plant's truth is Basilisk's."""
+
+    name = "basilisk-hosted"
+    scale = 1.0
+
+    def __init__(self, mass: float) -> None:
+        self.mass = mass
+
+    @staticmethod
+    def thrust_direction(q: Any) -> Any:
+        from formfly.core.attitude import body_minus_x_axis
+
+        return body_minus_x_axis(q)
+
+
+def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
+    """The three modules over one :class:`~formfly.simulation.FlightSoftware` (module doc),
+    its attitude step T (s) and the deputy's initial 13-state X0 (the quaternion's sign)."""
+    SysModel, messaging = _sys_model(), _messaging()
+    step_ns = round(T * 1e9)
+
+    class Navigation(SysModel):
+        """Rate T: formfly's 13-state from the two SCStatesMsg, observed by formfly's
+        navigation (the filter first moves on over the last step)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.chiefStateInMsg = messaging.SCStatesMsgReader()
+            self.deputyStateInMsg = messaging.SCStatesMsgReader()
+            self.fsw = fsw
+            self.X = list(X0)
+            self._w_last = 0.0
+
+        def Reset(self, CurrentSimNanos: int) -> None:
+            if not (self.chiefStateInMsg.isLinked() and self.deputyStateInMsg.isLinked()):
+                raise RuntimeError("formfly Navigation: connect both SCStatesMsg inputs")
+
+        def UpdateState(self, CurrentSimNanos: int) -> None:
+            j = round(CurrentSimNanos / step_ns)
+            c, d = self.chiefStateInMsg(), self.deputyStateInMsg()
+            q_last = np.array(self.X[6:10])
+            X = formfly_state(np.array(c.r_BN_N), np.array(c.v_BN_N), np.array(d.r_BN_N),
+                              np.array(d.v_BN_N), np.array(d.sigma_BN),
+                              np.array(d.omega_BN_B), fsw.formation, q_last)  # fmt: skip
+            w = math.sqrt(X[10] ** 2 + X[11] ** 2 + X[12] ** 2)
+            if j > 0:
+                fsw.flown(j - 1, max(self._w_last, w))
+            self._w_last = w
+            self.X = X
+            fsw.navigate(j, X)
+
+    class Guidance(SysModel):
+        """Rate Ts: formfly's guidance at each node (keep the plan, or re-plan)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.fsw = fsw
+
+        def UpdateState(self, CurrentSimNanos: int) -> None:
+            fsw.guide(round(CurrentSimNanos / step_ns))
+
+    class AttitudeControl(SysModel):
+        """Rate T: the sliding-mode torque and the thrust along body −x, as messages."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.cmdForceOutMsg = messaging.CmdForceBodyMsg()
+            self.cmdTorqueOutMsg = messaging.CmdTorqueBodyMsg()
+            self.fsw = fsw
+
+        def Reset(self, CurrentSimNanos: int) -> None:
+            self._write(0.0, np.zeros(3), CurrentSimNanos)
+
+        def UpdateState(self, CurrentSimNanos: int) -> None:
+            command = fsw.control(round(CurrentSimNanos / step_ns))
+            u, torque = command if command is not None else (0.0, np.zeros(3))
+            self._write(u, torque, CurrentSimNanos)
+
+        def _write(self, u: float, torque: Any, t_ns: int) -> None:
+            force = messaging.CmdForceBodyMsgPayload()
+            force.forceRequestBody = [-float(u), 0.0, 0.0]
+            self.cmdForceOutMsg.write(force, t_ns, self.moduleID)
+            cmd = messaging.CmdTorqueBodyMsgPayload()
+            cmd.torqueRequestBody = [float(v) for v in torque]
+            self.cmdTorqueOutMsg.write(cmd, t_ns, self.moduleID)
+
+    return Navigation(), Guidance(), AttitudeControl()
