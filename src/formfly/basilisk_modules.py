@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from formfly.basilisk_plant import formfly_state
+from formfly.basilisk_plant import add_formation, formfly_state, import_basilisk
 
 
 def _sys_model() -> Any:
@@ -136,3 +136,120 @@ def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
             self.cmdTorqueOutMsg.write(cmd, t_ns, self.moduleID)
 
     return Navigation(), Guidance(), AttitudeControl()
+
+
+class ActualThruster:
+    """The thruster as it is (Monte Carlo: ``Disturbances.thrust_scale``, ``thrust_axis_body``)
+    and the plant's extras, for :func:`hosted_run`'s record: formfly's plant interface
+    without the integration (``name``, ``mass``, ``scale``, ``h``, ``n_sub``,
+    ``thrust_direction``)."""
+
+    name = "basilisk"
+
+    def __init__(self, scenario: Any, disturbances: Any, h: float, n_sub: int) -> None:
+        self.mass = scenario.deputy.mass_kg
+        self.scale = disturbances.thrust_scale
+        self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
+        self.h, self.n_sub = h, n_sub
+
+    def thrust_direction(self, q: Any) -> Any:
+        from formfly.core.attitude import attitude_matrix
+
+        return attitude_matrix(q).T @ self.axis_b
+
+
+def make_thruster(thruster: ActualThruster, extra: Any) -> Any:
+    """A Basilisk module (rate T, after :class:`AttitudeControl`) that turns the commanded
+    force into the actual one (scale and axis of ``thruster``) for the effector's
+    ``cmdForceBodyInMsg``, and writes ``extra(chief_state, deputy_state)`` (the plant's
+    differential drag and plant-only J2, N, ECI, from the two states; None: none) to its
+    ``cmdForceInertialInMsg``."""
+    SysModel, messaging = _sys_model(), _messaging()
+
+    class Thruster(SysModel):
+        def __init__(self) -> None:
+            super().__init__()
+            self.cmdForceInMsg = messaging.CmdForceBodyMsgReader()
+            self.chiefStateInMsg = messaging.SCStatesMsgReader()
+            self.deputyStateInMsg = messaging.SCStatesMsgReader()
+            self.forceOutMsg = messaging.CmdForceBodyMsg()
+            self.forceInertialOutMsg = messaging.CmdForceInertialMsg()
+
+        def Reset(self, CurrentSimNanos: int) -> None:
+            self.forceOutMsg.write(messaging.CmdForceBodyMsgPayload(), CurrentSimNanos,
+                                   self.moduleID)  # fmt: skip
+            self.forceInertialOutMsg.write(messaging.CmdForceInertialMsgPayload(),
+                                           CurrentSimNanos, self.moduleID)  # fmt: skip
+
+        def UpdateState(self, CurrentSimNanos: int) -> None:
+            u = -self.cmdForceInMsg().forceRequestBody[0]  # (commanded along body −x)
+            actual = messaging.CmdForceBodyMsgPayload()
+            actual.forceRequestBody = (thruster.axis_b * (u * thruster.scale)).tolist()
+            self.forceOutMsg.write(actual, CurrentSimNanos, self.moduleID)
+            if extra is not None:
+                c, d = self.chiefStateInMsg(), self.deputyStateInMsg()
+                force = extra(np.array(c.r_BN_N), np.array(c.v_BN_N), np.array(d.r_BN_N),
+                              np.array(d.v_BN_N))  # fmt: skip
+                inertial = messaging.CmdForceInertialMsgPayload()
+                inertial.forceRequestInertial = [float(f) for f in force]
+                self.forceInertialOutMsg.write(inertial, CurrentSimNanos, self.moduleID)
+
+    return Thruster()
+
+
+def hosted_run(
+    scenario: Any,
+    formation: Any,
+    disturbances: Any,
+    mode: str,
+    n_sub: int,
+    progress: Any = None,
+) -> tuple[Any, Any]:
+    """Fly the scenario in a Basilisk simulation that hosts formfly's flight software
+    (module doc), ``simulation.plant = "basilisk"``: a dynamics process (the hubs and the
+    effector, at h = T / n_sub), then a flight-software process (navigation, guidance,
+    attitude control, and the actual thruster). Returns (the
+    :class:`~formfly.simulation.FlightSoftware`, its :class:`ActualThruster`); the run is in
+    the former's ``rows`` and ``stats``. ``progress(step, n_steps)`` is called at each node."""
+    from formfly.basilisk_plant import differential_force
+    from formfly.simulation import FlightSoftware
+
+    macros = import_basilisk()["macros"]
+    g, T = scenario.guidance, scenario.attitude.T_s
+    h = T / n_sub
+    X0 = scenario.deputy.initial_state.tolist()
+    sim = import_basilisk()["SimulationBaseClass"].SimBaseClass()
+    dynamics = sim.CreateNewProcess("dynamics", 10)  # (higher priority: it runs first)
+    dynamics.addTask(sim.CreateNewTask("dynamicsTask", macros.sec2nano(h)))
+    fsw_process = sim.CreateNewProcess("fsw", 5)
+    for name, rate, priority in (("navigationTask", T, 40), ("guidanceTask", g.Ts_s, 30),
+                                 ("controlTask", T, 20), ("thrusterTask", T, 10)):  # fmt: skip
+        fsw_process.addTask(sim.CreateNewTask(name, macros.sec2nano(rate)), priority)
+    hubs = add_formation(sim, "dynamicsTask", scenario, formation, X0)
+    thruster = ActualThruster(scenario, disturbances, h, n_sub)
+    fsw = FlightSoftware(scenario, formation, disturbances, mode, thruster, X0)
+    navigation, guidance, control = make_modules(fsw, T, X0)
+    actual = make_thruster(thruster, differential_force(scenario, formation, disturbances))
+    for task, module, tag in (
+        ("navigationTask", navigation, "formflyNavigation"),
+        ("guidanceTask", guidance, "formflyGuidance"),
+        ("controlTask", control, "formflyAttitudeControl"),
+        ("thrusterTask", actual, "thruster"),
+    ):
+        module.ModelTag = tag
+        sim.AddModelToTask(task, module)
+    for reader in (navigation.chiefStateInMsg, actual.chiefStateInMsg):
+        reader.subscribeTo(hubs.chief.scStateOutMsg)
+    for reader in (navigation.deputyStateInMsg, actual.deputyStateInMsg):
+        reader.subscribeTo(hubs.deputy.scStateOutMsg)
+    actual.cmdForceInMsg.subscribeTo(control.cmdForceOutMsg)
+    hubs.effector.cmdForceBodyInMsg.subscribeTo(actual.forceOutMsg)
+    hubs.effector.cmdForceInertialInMsg.subscribeTo(actual.forceInertialOutMsg)
+    hubs.effector.cmdTorqueInMsg.subscribeTo(control.cmdTorqueOutMsg)
+    sim.InitializeSimulation()
+    for node in range(1, g.N + 1):  # (node by node: the progress, and Ctrl-C between nodes)
+        sim.ConfigureStopTime(macros.sec2nano(node * g.Ts_s))
+        sim.ExecuteSimulation()
+        if progress is not None:
+            progress(node * fsw.per_node, fsw.n_steps)
+    return fsw, thruster

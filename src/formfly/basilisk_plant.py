@@ -1,9 +1,12 @@
 """Basilisk as the plant: the chief and the deputy as Basilisk spacecraft hubs.
 
-formfly's loop (navigation, guidance, pointing, attitude control: :mod:`formfly.simulation`)
-flies a plant it did not write. :class:`BasiliskPlant` has the interface of
-:class:`formfly.simulation.Plant`; behind it, Basilisk (``pip install formfly[basilisk]``)
-integrates the true motion.
+:func:`add_formation` puts them (with the Earth and the deputy's force/torque effector) in a
+Basilisk task; :func:`formfly_state` turns their state messages into formfly's 13-state.
+``simulation.plant = "basilisk"`` flies formfly's loop with its parts as Basilisk modules
+over them (:mod:`formfly.basilisk_modules`). :class:`BasiliskPlant` puts the same hubs
+behind the interface of :class:`formfly.simulation.Plant` (``step``), for open-loop
+comparisons with formfly's plant. Basilisk is an optional extra
+(``pip install formfly[basilisk]``).
 
 Inputs of :meth:`BasiliskPlant.step`, held over the attitude step T:
 
@@ -160,6 +163,31 @@ def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -
     return FormationHubs(chief, deputy, effector, gravity, earth)
 
 
+def differential_force(scenario: Any, formation: Any, disturbances: Any) -> Any:
+    """The plant's extras as a function of the chief's and the deputy's ECI states,
+    (r_c, v_c, r_d, v_d) → m (a_deputy − a_chief) of differential drag (``dynamics.drag``)
+    and plant-only J2 (``Disturbances.j2``), ECI, N, as formfly's plant has them; None if
+    the scenario has neither."""
+    dyn = scenario.dynamics
+    plant_j2 = disturbances.j2 and not formation.j2
+    if not (dyn.drag or plant_j2):
+        return None
+    mass, B = scenario.deputy.mass_kg, (dyn.deputy_ballistic_m2_kg, dyn.chief_ballistic_m2_kg)
+
+    def force(r_c: Array, v_c: Array, r_d: Array, v_d: Array) -> list[float]:
+        a = np.zeros(3)
+        if dyn.drag:
+            a += drag_acceleration(r_d, v_d, B[0]) - drag_acceleration(r_c, v_c, B[1])
+        if plant_j2:
+            mu = formation.mu
+            a += j2_acceleration(r_d, mu, J2_EARTH, R_EARTH) - j2_acceleration(
+                r_c, mu, J2_EARTH, R_EARTH
+            )
+        return (mass * a).tolist()
+
+    return force
+
+
 def gravity_of(formation: Any, r: Array) -> Array:
     """The formation's gravity at ECI position r (the chief's acceleration: the RM frame's
     rate ω_x), m/s²."""
@@ -222,10 +250,7 @@ class BasiliskPlant:
         self.h = T / n_sub
         self.scale = disturbances.thrust_scale
         self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
-        dyn = scenario.dynamics
-        self.drag = dyn.drag
-        self.B = (dyn.deputy_ballistic_m2_kg, dyn.chief_ballistic_m2_kg)
-        self.plant_j2 = disturbances.j2 and not formation.j2
+        self._extra = differential_force(scenario, formation, disturbances)
         self._ns = bsk["macros"].sec2nano
         sim = self.sim = bsk["SimulationBaseClass"].SimBaseClass()
         process = sim.CreateNewProcess("plant")
@@ -247,18 +272,6 @@ class BasiliskPlant:
     def thrust_direction(self, q: Array) -> Array:
         """The actual thrust direction in RM for attitude q̄."""
         return attitude_matrix(q).T @ self.axis_b
-
-    def _extra_force_N(self, r_c, v_c, r_d, v_d) -> list[float]:
-        """m (a_deputy − a_chief) of drag and plant-only J2, ECI, N (formfly's plant's)."""
-        a = np.zeros(3)
-        if self.drag:
-            a += drag_acceleration(r_d, v_d, self.B[0]) - drag_acceleration(r_c, v_c, self.B[1])
-        if self.plant_j2:
-            mu = self.formation.mu
-            a += j2_acceleration(r_d, mu, J2_EARTH, R_EARTH) - j2_acceleration(
-                r_c, mu, J2_EARTH, R_EARTH
-            )
-        return (self.mass * a).tolist()
 
     def states(self) -> tuple[Array, Array, Array, Array, Array, Array]:
         """Basilisk's inertial states now: r_c, v_c, r_d, v_d (ECI, m, m/s), σ_BN, ω_BN_B."""
@@ -292,10 +305,9 @@ class BasiliskPlant:
         r_c, v_c, r_d, v_d, _, omega0 = self.states()
         self.effector.extForce_B = (self.axis_b * (u * self.scale)).reshape(3, 1).tolist()
         self.effector.extTorquePntB_B = np.asarray(torque, dtype=float).reshape(3, 1).tolist()
-        if self.drag or self.plant_j2:
-            self.effector.extForce_N = np.reshape(
-                self._extra_force_N(r_c, v_c, r_d, v_d), (3, 1)
-            ).tolist()
+        if self._extra is not None:
+            force = self._extra(r_c, v_c, r_d, v_d)
+            self.effector.extForce_N = np.reshape(force, (3, 1)).tolist()
         self._t_ns += self._ns(self.T)
         self.sim.ConfigureStopTime(self._t_ns)
         self.sim.ExecuteSimulation()

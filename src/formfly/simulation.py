@@ -334,28 +334,6 @@ class Plant:
         )  # fmt: skip
 
 
-def make_plant(
-    scenario: Scenario,
-    formation: Formation,
-    disturbances: Disturbances,
-    n_steps: int,
-    T: float,
-    n_sub: int,
-    integrator: Integrator | None,
-    X0: list,
-) -> Any:
-    """The plant ``simulation.plant`` names: :class:`Plant` (formfly's) or
-    :class:`formfly.basilisk_plant.BasiliskPlant` (raises
-    :class:`~formfly.basilisk_plant.BasiliskMissing` without Basilisk)."""
-    if scenario.simulation.plant != "basilisk":
-        return Plant(scenario, formation, disturbances, n_steps, T, n_sub, integrator)
-    if integrator is not None:
-        raise ValueError("an integrator is formfly's plant's: Basilisk integrates its own")
-    from formfly.basilisk_plant import BasiliskPlant
-
-    return BasiliskPlant(scenario, formation, disturbances, n_steps, T, n_sub, X0)
-
-
 # -- navigation -----------------------------------------------------------------------------------
 class TruthNavigation:
     """Perfect relative navigation (the paper's assumption), with optional white errors.
@@ -1047,22 +1025,30 @@ def simulate(
     per_node = round(g.Ts_s / T)
     n_steps = g.N * per_node
 
-    X = dep.initial_state.tolist()
-    plant = make_plant(scenario, formation, dist, n_steps, T, n_sub, integrator, X)
-    fsw = FlightSoftware(scenario, formation, dist, mode, plant, X)
-    kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
-    for j in range(n_steps + 1):
-        if kick_step is not None and j == kick_step:
-            X[:6] = (np.asarray(X[:6]) + np.asarray(kick[1], dtype=float)).tolist()
-        fsw.navigate(j, X)
-        fsw.guide(j)
-        command = fsw.control(j)
-        if command is None:  # (the last step: recorded, not flown)
-            break
-        X, peak = plant.step(j, X, *command)
-        fsw.flown(j, peak)
-        if progress is not None:
-            progress(j + 1, n_steps)
+    if scenario.simulation.plant == "basilisk":
+        # formfly's parts as Basilisk modules in a Basilisk simulation (formfly.basilisk_modules)
+        if kick is not None or integrator is not None:
+            raise ValueError("kick and integrator are formfly's plant's, not Basilisk's")
+        from formfly.basilisk_modules import hosted_run
+
+        fsw, plant = hosted_run(scenario, formation, dist, mode, n_sub, progress)
+    else:
+        X = dep.initial_state.tolist()
+        plant = Plant(scenario, formation, dist, n_steps, T, n_sub, integrator)
+        fsw = FlightSoftware(scenario, formation, dist, mode, plant, X)
+        kick_step = None if kick is None else math.ceil(kick[0] / T - 1e-9)
+        for j in range(n_steps + 1):
+            if kick_step is not None and j == kick_step:
+                X[:6] = (np.asarray(X[:6]) + np.asarray(kick[1], dtype=float)).tolist()
+            fsw.navigate(j, X)
+            fsw.guide(j)
+            command = fsw.control(j)
+            if command is None:  # (the last step: recorded, not flown)
+                break
+            X, peak = plant.step(j, X, *command)
+            fsw.flown(j, peak)
+            if progress is not None:
+                progress(j + 1, n_steps)
 
     guidance, nav, first, rows, stats = fsw.guidance, fsw.nav, fsw.first, fsw.rows, fsw.stats
     traj = np.array(rows)
