@@ -88,6 +88,8 @@ def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
 
         def UpdateState(self, CurrentSimNanos: int) -> None:
             j = round(CurrentSimNanos / step_ns)
+            if j > fsw.n_steps:  # (the maneuver is over: nothing more to observe)
+                return
             c, d = self.chiefStateInMsg(), self.deputyStateInMsg()
             q_last = np.array(self.X[6:10])
             X = formfly_state(np.array(c.r_BN_N), np.array(c.v_BN_N), np.array(d.r_BN_N),
@@ -108,7 +110,9 @@ def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
             self.fsw = fsw
 
         def UpdateState(self, CurrentSimNanos: int) -> None:
-            fsw.guide(round(CurrentSimNanos / step_ns))
+            j = round(CurrentSimNanos / step_ns)
+            if j <= fsw.n_steps:
+                fsw.guide(j)
 
     class AttitudeControl(SysModel):
         """Rate T: the sliding-mode torque and the thrust along body −x, as messages."""
@@ -123,7 +127,9 @@ def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
             self._write(0.0, np.zeros(3), CurrentSimNanos)
 
         def UpdateState(self, CurrentSimNanos: int) -> None:
-            command = fsw.control(round(CurrentSimNanos / step_ns))
+            j = round(CurrentSimNanos / step_ns)
+            command = fsw.control(j) if j <= fsw.n_steps else None
+            # (after the maneuver: no thrust, no torque)
             u, torque = command if command is not None else (0.0, np.zeros(3))
             self._write(u, torque, CurrentSimNanos)
 

@@ -1097,7 +1097,8 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
         "torque_max_Nm": att.torque_max_Nm,
         "torque_limited_steps": stats["torque_limited"],
         "max_torque_Nm": float(np.max(np.abs(traj[:, TRAJECTORY_COLUMNS.index("Tx_Nm") :][:, :3]))),
-        "integrator": f"RK4, fixed step {plant.h:g} s ({plant.n_sub} per attitude step of "
+        "integrator": f"{'Basilisk ' if plant.name == 'basilisk' else ''}RK4, fixed step "
+        f"{plant.h:g} s ({plant.n_sub} per attitude step of "
         f"{att.T_s:g} s)",
         "plant": plant.name,
         "attitude_steps": n_steps,
