@@ -95,10 +95,10 @@ def import_basilisk() -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _earth(bsk: dict[str, Any], gravity: Any, formation: Any) -> Any:
+def _earth(bsk: dict[str, Any], factory: Any, formation: Any) -> Any:
     """The central Earth on the formation's constants: μ, and with J2 the zonal harmonic
-    (normalized C̄20 = −J2/√5) at its equatorial radius."""
-    earth = gravity.createEarth()
+    (normalized C̄20 = −J2/√5) at its equatorial radius; ``factory`` a gravBodyFactory."""
+    earth = factory.createEarth()
     earth.isCentralBody = True
     earth.mu = formation.mu
     if formation.j2:
@@ -128,8 +128,8 @@ def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -
     (thrust as ``extForce_B``, torque as ``extTorquePntB_B``) to Basilisk task ``task`` of
     ``sim``, from the scenario and formfly's initial 13-state X0 (module doc)."""
     bsk = import_basilisk()
-    gravity = bsk["simIncludeGravBody"].gravBodyFactory()
-    earth = _earth(bsk, gravity, formation)
+    factory = bsk["simIncludeGravBody"].gravBodyFactory()
+    earth = _earth(bsk, factory, formation)
     r_c, v_c = (np.asarray(s, dtype=float) for s in formation.chief.state(0.0))
     X0 = np.asarray(X0, dtype=float)
     a_c = gravity_of(formation, r_c)
@@ -147,7 +147,7 @@ def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -
         sc.hub.v_CN_NInit = np.asarray(v, dtype=float).tolist()
         sc.hub.sigma_BNInit = np.asarray(sigma, dtype=float).reshape(3, 1).tolist()
         sc.hub.omega_BN_BInit = np.asarray(omega, dtype=float).reshape(3, 1).tolist()
-        gravity.addBodiesTo(sc)
+        factory.addBodiesTo(sc)
         sim.AddModelToTask(task, sc, 100)
         return sc
 
@@ -160,7 +160,7 @@ def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -
     # (before the hubs in the task: it reads the commands of the last flight-software step,
     # which the hubs then integrate over this one)
     sim.AddModelToTask(task, effector, 200)
-    return FormationHubs(chief, deputy, effector, gravity, earth)
+    return FormationHubs(chief, deputy, effector, factory, earth)
 
 
 def differential_force(scenario: Any, formation: Any, disturbances: Any) -> Any:
