@@ -15,8 +15,8 @@ import numpy as np
 from Basilisk.utilities import SimulationBaseClass, macros
 
 import formfly
-from formfly.basilisk_modules import NominalThruster, make_modules
-from formfly.basilisk_plant import add_formation
+from formfly.basilisk_modules import make_modules
+from formfly.basilisk_plant import ActualThruster, add_formation
 from formfly.geometry import Formation
 from formfly.simulation import Disturbances, FlightSoftware
 
@@ -40,9 +40,9 @@ def run(scenario_name: str = "wu2010") -> dict:
     hubs = add_formation(scSim, "dynamicsTask", scenario, formation, X0)
 
     # formfly's flight software: the first plan is made here, from the initial state
-    fsw = FlightSoftware(
-        scenario, formation, Disturbances(), "mpc", NominalThruster(scenario.deputy.mass_kg), X0
-    )
+    nominal = Disturbances()  # (the thruster as the flight software knows it)
+    thruster = ActualThruster(scenario, nominal, 5)
+    fsw = FlightSoftware(scenario, formation, nominal, "mpc", thruster, X0)
     navigation, guidance, control = make_modules(fsw, T, X0)
     navigation.ModelTag = "formflyNavigation"
     guidance.ModelTag = "formflyGuidance"

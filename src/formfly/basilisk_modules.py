@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from formfly.basilisk_plant import add_formation, formfly_state, import_basilisk
+from formfly.basilisk_plant import ActualThruster, add_formation, formfly_state, import_basilisk
 
 
 def _sys_model() -> Any:
@@ -45,23 +45,6 @@ def _messaging() -> Any:
     from Basilisk.architecture import messaging
 
     return messaging
-
-
-class NominalThruster:
-    """The thruster as the flight software records it (:class:`FlightSoftware`'s ``plant``):
-    nominal scale and axis, the deputy's mass. The plant's truth is Basilisk's."""
-
-    name = "basilisk-hosted"
-    scale = 1.0
-
-    def __init__(self, mass: float) -> None:
-        self.mass = mass
-
-    @staticmethod
-    def thrust_direction(q: Any) -> Any:
-        from formfly.core.attitude import body_minus_x_axis
-
-        return body_minus_x_axis(q)
 
 
 def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
@@ -144,26 +127,6 @@ def make_modules(fsw: Any, T: float, X0: list) -> tuple[Any, Any, Any]:
     return Navigation(), Guidance(), AttitudeControl()
 
 
-class ActualThruster:
-    """The thruster as it is (Monte Carlo: ``Disturbances.thrust_scale``, ``thrust_axis_body``)
-    and the plant's extras, for :func:`hosted_run`'s record: formfly's plant interface
-    without the integration (``name``, ``mass``, ``scale``, ``h``, ``n_sub``,
-    ``thrust_direction``)."""
-
-    name = "basilisk"
-
-    def __init__(self, scenario: Any, disturbances: Any, h: float, n_sub: int) -> None:
-        self.mass = scenario.deputy.mass_kg
-        self.scale = disturbances.thrust_scale
-        self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
-        self.h, self.n_sub = h, n_sub
-
-    def thrust_direction(self, q: Any) -> Any:
-        from formfly.core.attitude import attitude_matrix
-
-        return attitude_matrix(q).T @ self.axis_b
-
-
 def make_thruster(thruster: ActualThruster, extra: Any) -> Any:
     """A Basilisk module (rate T, after :class:`AttitudeControl`) that turns the commanded
     force into the actual one (scale and axis of ``thruster``) for the effector's
@@ -232,7 +195,7 @@ def hosted_run(
                                  ("controlTask", T, 20), ("thrusterTask", T, 10)):  # fmt: skip
         fsw_process.addTask(sim.CreateNewTask(name, macros.sec2nano(rate)), priority)
     hubs = add_formation(sim, "dynamicsTask", scenario, formation, X0)
-    thruster = ActualThruster(scenario, disturbances, h, n_sub)
+    thruster = ActualThruster(scenario, disturbances, n_sub)
     fsw = FlightSoftware(scenario, formation, disturbances, mode, thruster, X0)
     navigation, guidance, control = make_modules(fsw, T, X0)
     actual = make_thruster(thruster, differential_force(scenario, formation, disturbances))

@@ -44,6 +44,7 @@ from __future__ import annotations
 import importlib.util
 import math
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -52,10 +53,9 @@ from scipy.spatial.transform import Rotation
 
 from formfly.constants import J2_EARTH, R_EARTH
 from formfly.core.atmosphere import drag_acceleration
-from formfly.core.attitude import attitude_matrix
+from formfly.core.attitude import attitude_matrix, body_minus_x_axis
 from formfly.core.dynamics import j2_acceleration
 from formfly.core.orbit import eci_to_rm, rm_matrix, rm_to_eci
-from formfly.geometry import gravity
 
 Array = NDArray[np.float64]
 
@@ -72,6 +72,7 @@ def basilisk_available() -> bool:
     return importlib.util.find_spec("Basilisk") is not None
 
 
+@cache
 def import_basilisk() -> dict[str, Any]:
     """Basilisk's modules this plant uses, or :class:`BasiliskMissing` with the install hint."""
     try:
@@ -132,7 +133,7 @@ def add_formation(sim: Any, task: str, scenario: Any, formation: Any, X0: Any) -
     earth = _earth(bsk, factory, formation)
     r_c, v_c = (np.asarray(s, dtype=float) for s in formation.chief.state(0.0))
     X0 = np.asarray(X0, dtype=float)
-    a_c = gravity_of(formation, r_c)
+    a_c = formation.chief_acceleration(r_c)
     r_d, v_d = rm_to_eci(r_c, v_c, X0[:3], X0[3:6], a_c)
     C_RN = np.asarray(rm_matrix(r_c, v_c))
     sigma0 = bsk["rbk"].C2MRP(attitude_matrix(X0[6:10]) @ C_RN)
@@ -188,12 +189,6 @@ def differential_force(scenario: Any, formation: Any, disturbances: Any) -> Any:
     return force
 
 
-def gravity_of(formation: Any, r: Array) -> Array:
-    """The formation's gravity at ECI position r (the chief's acceleration: the RM frame's
-    rate ω_x), m/s²."""
-    return gravity(r, formation.mu, formation.j2, formation.radius)
-
-
 def formfly_state(
     r_c: Array,
     v_c: Array,
@@ -208,7 +203,7 @@ def formfly_state(
     BF) from Basilisk's inertial states of chief and deputy (``SCStatesMsg``: r_BN_N,
     v_BN_N, σ_BN, ω_BN_B), in the RM frame of that chief; q̄'s sign follows ``q_last``."""
     rbk = import_basilisk()["rbk"]
-    rho, rho_dot = eci_to_rm(r_c, v_c, r_d, v_d, gravity_of(formation, r_c))
+    rho, rho_dot = eci_to_rm(r_c, v_c, r_d, v_d, formation.chief_acceleration(r_c))
     C_RN = np.asarray(rm_matrix(r_c, v_c))
     C_BR = np.asarray(rbk.MRP2C(np.asarray(sigma_BN, dtype=float))) @ C_RN.T  # M(q̄): RM → BF
     q = Rotation.from_matrix(C_BR.T).as_quat()  # (SciPy's matrix is Mᵀ, scalar last)
@@ -217,10 +212,33 @@ def formfly_state(
     return [*rho, *rho_dot, *q, *np.asarray(omega_BN_B, dtype=float)]
 
 
-class BasiliskPlant:
+class ActualThruster:
+    """The deputy's thruster as it is, and the plant's step, for the loop's record
+    (:class:`~formfly.simulation.FlightSoftware`'s ``plant``): formfly's plant interface
+    without the integration (``name``, ``mass``, ``scale``, ``h``, ``n_sub``,
+    ``thrust_direction``). Its scale and axis are ``Disturbances.thrust_scale`` and
+    ``thrust_axis_body`` (a Monte Carlo run's errors; nominal by default)."""
+
+    name = "basilisk"
+
+    def __init__(self, scenario: Any, disturbances: Any, n_sub: int) -> None:
+        self.mass = scenario.deputy.mass_kg
+        self.scale = disturbances.thrust_scale
+        self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
+        self.T, self.n_sub = scenario.attitude.T_s, n_sub
+        self.h = self.T / n_sub
+
+    def thrust_direction(self, q: Array) -> Array:
+        """The actual thrust direction in RM for attitude q̄ (as formfly's plant has it)."""
+        if tuple(self.axis_b) == (-1.0, 0.0, 0.0):
+            return body_minus_x_axis(q)
+        return attitude_matrix(q).T @ self.axis_b
+
+
+class BasiliskPlant(ActualThruster):
     """The true motion of chief and deputy in Basilisk (module doc): formfly's
-    :class:`~formfly.simulation.Plant` interface (``step``, ``thrust_direction``, ``mass``,
-    ``scale``, ``h``, ``n_sub``).
+    :class:`~formfly.simulation.Plant` interface (``step``, and the thruster's record of
+    :class:`ActualThruster`).
 
     Parameters
     ----------
@@ -242,36 +260,22 @@ class BasiliskPlant:
         n_sub: int,
         X0: Any,
     ) -> None:
-        bsk = self._bsk = import_basilisk()
-        dep = scenario.deputy
+        super().__init__(scenario, disturbances, n_sub)
+        self.T, self.h = T, T / n_sub  # (the step asked for)
+        bsk = import_basilisk()
         self.formation = formation
-        self.mass = dep.mass_kg
-        self.T, self.n_sub = T, n_sub
-        self.h = T / n_sub
-        self.scale = disturbances.thrust_scale
-        self.axis_b = np.asarray(disturbances.thrust_axis_body, dtype=float)
         self._extra = differential_force(scenario, formation, disturbances)
         self._ns = bsk["macros"].sec2nano
         sim = self.sim = bsk["SimulationBaseClass"].SimBaseClass()
         process = sim.CreateNewProcess("plant")
         process.addTask(sim.CreateNewTask("dynamics", self._ns(self.h)))
         self.hubs = add_formation(sim, "dynamics", scenario, formation, X0)
-        self.chief, self.deputy, self.effector = (
-            self.hubs.chief,
-            self.hubs.deputy,
-            self.hubs.effector,
-        )
+        self.chief, self.deputy = self.hubs.chief, self.hubs.deputy
+        self.effector = self.hubs.effector
         sim.InitializeSimulation()
         self._t_ns = 0
         self._X: list | None = None
         self._q_last = np.asarray(X0[6:10], dtype=float)
-
-    def _chief_acceleration(self, r: Array, v: Array) -> Array:
-        return gravity_of(self.formation, r)
-
-    def thrust_direction(self, q: Array) -> Array:
-        """The actual thrust direction in RM for attitude q̄."""
-        return attitude_matrix(q).T @ self.axis_b
 
     def states(self) -> tuple[Array, Array, Array, Array, Array, Array]:
         """Basilisk's inertial states now: r_c, v_c, r_d, v_d (ECI, m, m/s), σ_BN, ω_BN_B."""
@@ -289,7 +293,7 @@ class BasiliskPlant:
     def _set_deputy(self, X: list) -> None:
         """Put formfly's state X into the deputy's hub (a kick applied by the loop)."""
         r_c, v_c, *_ = self.states()
-        r_d, v_d = rm_to_eci(r_c, v_c, X[:3], X[3:6], self._chief_acceleration(r_c, v_c))
+        r_d, v_d = rm_to_eci(r_c, v_c, X[:3], X[3:6], self.formation.chief_acceleration(r_c))
         manager = self.deputy.dynManager
         manager.getStateObject(self.deputy.hub.nameOfHubPosition).setState(
             np.asarray(r_d).reshape(3, 1).tolist()

@@ -436,7 +436,9 @@ class Formation:
             self._rows(cs),
         )  # fmt: skip
 
-    def _chief_acceleration(self, rc: Array) -> Array | None:
+    def chief_acceleration(self, rc: Array) -> Array | None:
+        """The chief's ECI acceleration at ECI position rc where it turns the RM frame (the
+        J2 field's: ω_x), m/s²; None for a two-body chief (ω_x = 0)."""
         return gravity(rc, *self._field()) if self.j2 else None
 
     def desired_state(self, t: ArrayLike) -> tuple[Array, Array]:
@@ -450,7 +452,7 @@ class Formation:
         """
         rc, vc = self.chief.state(t)
         rt, vt = self.target.state(t)
-        return core.eci_to_rm(rc, vc, rt, vt, self._chief_acceleration(rc))
+        return core.eci_to_rm(rc, vc, rt, vt, self.chief_acceleration(rc))
 
     def desired_state6(self, t: ArrayLike) -> Array:
         """[r_d; v_d] as one (..., 6) array."""
@@ -459,9 +461,9 @@ class Formation:
     def rm_to_eci(self, t: ArrayLike, r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
         """A deputy's ECI state from its RM relative state at times t."""
         rc, vc = self.chief.state(t)
-        return core.rm_to_eci(rc, vc, r, v, self._chief_acceleration(rc))
+        return core.rm_to_eci(rc, vc, r, v, self.chief_acceleration(rc))
 
     def eci_to_rm(self, t: ArrayLike, r: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
         """A deputy's RM relative state from its ECI state at times t."""
         rc, vc = self.chief.state(t)
-        return core.eci_to_rm(rc, vc, r, v, self._chief_acceleration(rc))
+        return core.eci_to_rm(rc, vc, r, v, self.chief_acceleration(rc))
