@@ -128,3 +128,24 @@ def test_the_basilisk_hosted_example_flies_formflys_modules(paper):
     assert hosted["rows"].shape == reference.trajectory.shape
     assert np.max(np.abs(hosted["rows"][:, 1:14] - reference.trajectory[:, 1:14])) <= 1e-6
     assert hosted["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], rel=1e-9)
+
+
+def test_a_state_changed_between_steps_is_flown_from_on_both_plants(paper):
+    """Plant.step flies from the X it is given: a kick of 0.5 m and 1 mm/s written into X
+    between steps (as ``simulate``'s kick does) is taken up by Basilisk's hubs too."""
+    formation = Formation.from_scenario(paper)
+    T, n_sub, n = paper.attitude.T_s, 5, 200
+    X0 = paper.deputy.initial_state.tolist()
+    ours = Plant(paper, formation, Disturbances(), n, T, n_sub)
+    theirs = BasiliskPlant(paper, formation, Disturbances(), n, T, n_sub, X0)
+    X1, X2 = list(X0), list(X0)
+    kick = np.array([0.5, 0.0, 0.0, 0.0, 1e-3, 0.0])
+    for j in range(n):
+        if j == 100:
+            X1[:6] = (np.asarray(X1[:6]) + kick).tolist()
+            X2[:6] = (np.asarray(X2[:6]) + kick).tolist()
+        u, torque = _commands(j)
+        X1, _ = ours.step(j, X1, u, torque)
+        X2, _ = theirs.step(j, X2, u, torque)
+    assert np.max(np.abs(np.array(X1[:3]) - np.array(X2[:3]))) <= 1e-3
+    assert np.max(np.abs(np.array(X1[3:6]) - np.array(X2[3:6]))) <= 1e-6

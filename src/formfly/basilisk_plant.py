@@ -316,6 +316,6 @@ class BasiliskPlant(ActualThruster):
         self.sim.ConfigureStopTime(self._t_ns)
         self.sim.ExecuteSimulation()
         X_new = self.state()
-        self._X = X_new
+        self._X = list(X_new)  # (a copy: the caller may change the X it is handed, a kick)
         peak = max(float(np.linalg.norm(omega0)), float(np.linalg.norm(X_new[10:13])))
         return X_new, peak
