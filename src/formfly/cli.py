@@ -1,9 +1,10 @@
 """The ``formfly`` command line (README, "Set up and run" and the sections per command).
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
-traceback); 3 no feasible plan; 4 the run was flown but ended outside the terminal box (``run``;
-``study robustness``: some feasible point did); 5 a numerical failure no solver resolved;
-130 interrupted (one line: what was kept, how to resume).
+traceback); 3 no feasible plan (several deputies: also no plan that keeps them apart); 4 the run
+was flown but ended outside the terminal box (``run``; ``study robustness``: some feasible point
+did); 5 a numerical failure no solver resolved; 6 several deputies flown came closer than the
+keep-out distance; 130 interrupted (one line: what was kept, how to resume).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
 EXIT_MISSED = 4  #: the run was flown but ended outside the terminal box
 EXIT_NUMERICAL = 5  #: a numerical failure that no solver resolved
+EXIT_KEEP_OUT = 6  #: several deputies were flown and came closer than the keep-out distance
 EXIT_INTERRUPTED = 130  #: Ctrl-C (128 + SIGINT, the shells' convention)
 
 
@@ -197,6 +199,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     scenario = _load(args)
     out = _out_dir(args, scenario, writes=PLAN_FILES)
+    if scenario.is_formation:
+        return _plan_formation(args, scenario, out)
     result = plan(scenario)
     write_json(out / "summary.json", result.summary)
     if result.a is not None:
@@ -212,6 +216,64 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _plan_formation(args: argparse.Namespace, scenario: Scenario, out) -> int:
+    from formfly.figures import formation_plan_figures
+    from formfly.formation_loop import plan_scenario, plan_table
+    from formfly.output import write_json, write_named_table
+    from formfly.report import format_formation_plan
+
+    fp = plan_scenario(scenario)
+    write_json(out / "summary.json", fp.summary)
+    if fp.status != "infeasible":
+        write_named_table(out / "plan_independent.csv", *plan_table(fp.independent, fp.names))
+        formation_plan_figures(fp, out)
+    if fp.feasible:
+        write_named_table(out / "plan.csv", *plan_table(fp.plans, fp.names))
+    _emit(fp.summary, args.json, format_formation_plan(fp.summary, out))
+    if not fp.feasible:
+        print(f"formfly: {fp.status}: {fp.message}", file=sys.stderr)
+        return EXIT_INFEASIBLE if fp.status in ("infeasible", "not_separable") else EXIT_NUMERICAL
+    return EXIT_OK
+
+
+def _run_formation(args: argparse.Namespace, scenario: Scenario, out, progress) -> int:
+    from formfly.figures import formation_plan_figures, formation_run_figures
+    from formfly.formation_loop import FormationInfeasible, plan_table, simulate_formation
+    from formfly.output import write_json, write_named_table
+    from formfly.report import format_formation_run, write_formation_report_html
+
+    try:
+        result = simulate_formation(scenario, progress=progress)
+    except FormationInfeasible as exc:
+        fp = exc.plan
+        summary = {"landed": False, "status": fp.status, "plan": fp.summary}
+        write_json(out / "summary.json", summary)
+        if args.json:
+            print(dumps(summary))
+        print(f"formfly: {fp.status}: {fp.message}", file=sys.stderr)
+        return EXIT_INFEASIBLE if fp.status in ("infeasible", "not_separable") else EXIT_NUMERICAL
+    write_json(out / "summary.json", result.summary)
+    write_named_table(out / "trajectory.csv", *result.trajectory_table())
+    write_named_table(out / "plan.csv", *plan_table(result.plan.plans, result.names))
+    write_named_table(out / "plan_independent.csv",
+                      *plan_table(result.plan.independent, result.names))  # fmt: skip
+    figures = formation_run_figures(result, out) + formation_plan_figures(result.plan, out)
+    write_formation_report_html(out / "report.html", result.summary, figures)
+    _emit(result.summary, args.json, format_formation_run(result.summary, out))
+    if not result.kept_apart:
+        return EXIT_KEEP_OUT
+    return EXIT_OK if result.landed else EXIT_MISSED
+
+
+def _single_deputy(scenario: Scenario, command: str) -> None:
+    """Campaigns and the C export take one deputy: a formation is bad input for them."""
+    if scenario.is_formation:
+        raise ScenarioError(
+            "deputies", f"{len(scenario.deputies)} deputies",
+            f"formfly {command} takes a single [deputy]; plan and run take [[deputies]]",
+        )  # fmt: skip
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from formfly.campaign import progress_bar
     from formfly.figures import RUN_FIGURES, plan_figures, run_figures
@@ -220,7 +282,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from formfly.simulation import TRAJECTORY_COLUMNS, InfeasiblePlan, simulate
 
     scenario = _load(args)
-    run_files = [*RUN_FILES, "plan_*.png", *(f"{name}.png" for name in RUN_FIGURES)]
+    run_files = [*RUN_FILES, "plan_*.png", *(f"{name}.png" for name in RUN_FIGURES),
+                 *FORMATION_FILES]  # fmt: skip
     out = _out_dir(args, scenario, suffix=scenario.guidance.mode, writes=run_files)
     # progress on stderr once the run has taken two seconds
     with progress_bar(1, f"formfly run {scenario.name}", "step", delay=2.0, leave=False) as bar:
@@ -229,6 +292,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             bar.total = total
             bar.update(step - bar.n)
 
+        if scenario.is_formation:
+            return _run_formation(args, scenario, out, progress)
         try:
             result = simulate(scenario, progress=progress)
         except InfeasiblePlan as exc:
@@ -261,6 +326,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     )
 
     scenario = _load(args)
+    _single_deputy(scenario, "study")
     out = _out_dir(args, scenario, f"study-{args.name}")
     campaign = build_study(args.name, scenario, out, args.grid)
     rows = campaign.run(args.workers, args.scheduler, desc=f"study {args.name}")
@@ -305,6 +371,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from formfly.output import write_json
 
     scenario = _load(args)
+    _single_deputy(scenario, "montecarlo")
     out = _out_dir(args, scenario)
     campaign = build_montecarlo(scenario, out, args.runs, args.seed)
     rows = campaign.run(args.workers, args.scheduler, desc="montecarlo")
@@ -332,6 +399,7 @@ def _cmd_export_solver(args: argparse.Namespace) -> int:
     from formfly.simulation import InfeasiblePlan
 
     scenario = _load(args)
+    _single_deputy(scenario, "export-solver")
     if args.build and compiler() is None:
         print("formfly: error: --build: no C compiler found (set CC, or install cc, gcc or "
               "clang)", file=sys.stderr)  # fmt: skip
@@ -380,7 +448,9 @@ def _resumed_text(resumed: int, total: int, out) -> str:
 
 
 #: What ``plan`` writes in its folder (figures: ``plan_*.png``), removed before it writes anew.
-PLAN_FILES = ["summary.json", "plan.csv", "plan_*.png"]
+#: What a formation's plan and run write besides (deputies' figures are named after them).
+FORMATION_FILES = ["plan.csv", "plan_independent.csv", "formation_*.png", "*_fig0*.png"]
+PLAN_FILES = ["summary.json", "plan.csv", "plan_*.png", "plan_independent.csv", "formation_*.png"]
 #: What ``run`` writes besides its figures (``figures.RUN_FIGURES``).
 RUN_FILES = ["summary.json", "trajectory.csv", "report.html"]
 

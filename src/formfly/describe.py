@@ -22,8 +22,19 @@ def describe(scenario: Scenario) -> dict[str, Any]:
         ``chief_period_s``, ``chief_perigee_altitude_m``, ``chief_apogee_altitude_m``,
         ``target_period_s``, ``t_f_s``, ``desired_state_t0``, ``desired_state_tf`` (RM, m and
         m/s), ``initial_error`` (initial minus desired state at t = 0), ``initial_error_norm``
-        (|r_e| m, |v_e| m/s) and ``scenario`` (SI values after overrides).
+        (|r_e| m, |v_e| m/s) and ``scenario`` (SI values after overrides). Several deputies
+        (``[[deputies]]``): those of the first at the top level, and every deputy's under
+        ``deputies`` (``name``, ``target_period_s``, ``desired_state_t0``,
+        ``desired_state_tf``, ``initial_error``, ``initial_error_norm``).
     """
+    if scenario.is_formation:
+        members = [_deputy_geometry(scenario.for_deputy(i)) for i in range(len(scenario.deputies))]
+        summary = describe(scenario.for_deputy(0))
+        summary.update(name=scenario.name, source=scenario.source,
+                       scenario=scenario.to_si_dict())  # fmt: skip
+        summary["deputies"] = [{"name": n, **m} for n, m in zip(scenario.deputy_names, members,
+                                                                strict=True)]  # fmt: skip
+        return summary
     formation = Formation.from_scenario(scenario)
     t_f = scenario.guidance.t_f_s
     desired = formation.desired_state6(np.array([0.0, t_f]))
@@ -42,6 +53,19 @@ def describe(scenario: Scenario) -> dict[str, Any]:
         "initial_error": error.tolist(),
         "initial_error_norm": [float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))],
         "scenario": scenario.to_si_dict(),
+    }
+
+
+def _deputy_geometry(scenario: Scenario) -> dict[str, Any]:
+    formation = Formation.from_scenario(scenario)
+    desired = formation.desired_state6(np.array([0.0, scenario.guidance.t_f_s]))
+    error = np.concatenate([scenario.deputy.r0_m, scenario.deputy.v0_mps]) - desired[0]
+    return {
+        "target_period_s": formation.target.period_s,
+        "desired_state_t0": desired[0].tolist(),
+        "desired_state_tf": desired[1].tolist(),
+        "initial_error": error.tolist(),
+        "initial_error_norm": [float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))],
     }
 
 
@@ -80,4 +104,18 @@ def format_describe(summary: dict[str, Any]) -> str:
         f"  |r_e| = {summary['initial_error_norm'][0]:.4f} m   "
         f"|v_e| = {summary['initial_error_norm'][1]:.6f} m/s",
     ]
+    if "deputies" in summary:
+        f = scn["formation"]
+        lines[5] = "target orbits: one per deputy, its slot (below)"
+        lines[-6:] = [
+            "",
+            f"{len(summary['deputies'])} deputies, keep-out {f['keep_out_m']:g} m between them "
+            f"and {f['chief_keep_out_m']:g} m from the chief (plans: +{f['plan_margin_m']:g} m)",
+            "  deputy   r0 (RM, m)                                  slot at t_f (RM, m)",
+        ]
+        for d, m in zip(scn["deputies"], summary["deputies"], strict=True):
+            lines.append(
+                f"  {m['name']:<8} {_vec(d['deputy']['r0_m'], '10.3f')}   "
+                f"{_vec(m['desired_state_tf'][:3], '10.3f')}"
+            )
     return "\n".join(lines)

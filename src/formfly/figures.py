@@ -583,3 +583,121 @@ def montecarlo_figures(rows, scenario, out: Path) -> list[Path]:
     axes[1].set_title("terminal velocity error")
     paths.append(_save(fig, out / "montecarlo_terminal_scatter.png"))
     return paths
+
+
+# --- formations (several deputies) --------------------------------------------------------------
+
+
+def formation_trajectories_3d(
+    names: list[str],
+    trajectories: list[np.ndarray],
+    slots: list[np.ndarray],
+    path: Path,
+    title: str,
+    dashed: list[np.ndarray] | None = None,
+    dashed_label: str = "planned alone",
+) -> Path:
+    """Every deputy's relative trajectory in RM, 3-D: start, slot at t_f (and, dashed, another
+    set of trajectories of the same deputies: their plans alone)."""
+    fig = plt.figure(figsize=(7.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    for i, (name, r) in enumerate(zip(names, trajectories, strict=True)):
+        colour = f"C{i % 10}"
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], color=colour, lw=1.5, label=name)
+        ax.scatter(*r[0, :3], color=colour, s=25, marker="o")
+        ax.scatter(*slots[i][:3], color=colour, s=45, marker="x")
+        if dashed is not None:
+            q = dashed[i]
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], "--", color=colour, lw=0.8, alpha=0.7,
+                    label=f"{name}, {dashed_label}")  # fmt: skip
+    ax.set_xlabel("x (radial), m")
+    ax.set_ylabel("y (along-track), m")
+    ax.set_zlabel("z (normal), m")
+    ax.set_title(title + "\n(o start, x slot at $t_f$)")
+    ax.legend(loc="upper left", fontsize=7, ncol=2)
+    return _save(fig, path)
+
+
+def formation_separation(
+    curves: list[tuple[str, np.ndarray, np.ndarray]],
+    chief_curves: list[tuple[str, np.ndarray, np.ndarray]],
+    keep_out: float,
+    chief_keep_out: float,
+    path: Path,
+) -> Path:
+    """The least distance between any two deputies against time (each curve: label, t, d),
+    with the keep-out line; below, the least deputy–chief distance with its keep-out."""
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    for label, t, d in curves:
+        ax.plot(t, d, lw=1.3, label=label)
+    if keep_out > 0:
+        ax.axhline(keep_out, color="C3", ls="--", lw=1.0, label=f"keep-out {keep_out:g} m")
+    ax.set_ylabel("least pairwise distance, m")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title("Separation between the deputies")
+    for label, t, d in chief_curves:
+        bx.plot(t, d, lw=1.3, label=label)
+    if chief_keep_out > 0:
+        bx.axhline(chief_keep_out, color="C3", ls="--", lw=1.0,
+                   label=f"keep-out {chief_keep_out:g} m")  # fmt: skip
+    bx.set_ylabel("least distance to the chief, m")
+    bx.set_xlabel("t, s")
+    bx.grid(alpha=0.3)
+    bx.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def formation_plan_figures(fp, out: Path) -> list[Path]:
+    """The joint plan: trajectories in 3-D (the plans alone dashed) and the separations."""
+    from formfly.guidance.formation import flown_separation
+
+    slots = [p.desired[-1] for p in fp.plans]
+    figs = [
+        formation_trajectories_3d(
+            fp.names, [p.x_flown for p in fp.plans], slots, out / "formation_plan_3d.png",
+            "Joint plan, every deputy (RM frame)", dashed=[p.x_flown for p in fp.independent],
+        )
+    ]  # fmt: skip
+    step = fp.separation.t[1] - fp.separation.t[0] if fp.separation is not None else 0.1
+    alone = flown_separation(fp.independent, fp.keep_out_m, fp.chief_keep_out_m, step)
+    curves = [("planned alone", alone.t, alone.pair)]
+    chief = [("planned alone", alone.t, alone.chief)]
+    if fp.feasible:
+        joint = fp.separation
+        curves.append(("joint plan", joint.t, joint.pair))
+        chief.append(("joint plan", joint.t, joint.chief))
+    figs.append(formation_separation(curves, chief, fp.keep_out_m, fp.chief_keep_out_m,
+                                     out / "formation_plan_separation.png"))  # fmt: skip
+    return figs
+
+
+def formation_run_figures(result, out: Path) -> list[Path]:
+    """A formation's closed-loop run: the flown trajectories in 3-D (the plans alone dashed),
+    the separations of the plans alone, the joint plan and the flight, and each deputy's
+    position error (Fig. 4) and thrust magnitude (Fig. 9)."""
+    fp = result.plan
+    figs = [
+        formation_trajectories_3d(
+            result.names, [r.trajectory[:, 1:4] for r in result.runs],
+            [r.desired[-1] for r in result.runs], out / "formation_trajectories_3d.png",
+            f"Closed loop ({result.summary['guidance_mode']}), every deputy (RM frame)",
+            dashed=[p.x_flown for p in fp.independent],
+        )
+    ]  # fmt: skip
+    from formfly.guidance.formation import flown_separation
+
+    step = result.separation.t[1] - result.separation.t[0]
+    alone = flown_separation(fp.independent, fp.keep_out_m, fp.chief_keep_out_m, step)
+    sep = result.separation
+    curves = [("planned alone", alone.t, alone.pair), ("joint plan", fp.separation.t,
+              fp.separation.pair), ("flown, closed loop", sep.t, sep.pair)]  # fmt: skip
+    chief = [("planned alone", alone.t, alone.chief), ("joint plan", fp.separation.t,
+             fp.separation.chief), ("flown, closed loop", sep.t, sep.chief)]  # fmt: skip
+    figs.append(formation_separation(curves, chief, fp.keep_out_m, fp.chief_keep_out_m,
+                                     out / "formation_separation.png"))  # fmt: skip
+    for name, run in zip(result.names, result.runs, strict=True):
+        figs.append(run_position_error(run, out / f"{name}_fig04_position_error.png"))
+        figs.append(run_thrust_magnitude(run, out / f"{name}_fig09_thrust_magnitude.png"))
+    return figs

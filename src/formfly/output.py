@@ -60,6 +60,15 @@ def write_json(path: Path, summary: dict[str, Any]) -> None:
     path.write_text(dumps(summary) + "\n", encoding="utf-8")
 
 
+def write_named_table(path: Path, header: list[str], names: list[str], rows: np.ndarray) -> None:
+    """A CSV whose first column is a name per row (a formation's ``deputy``), then numbers."""
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for name, row in zip(names, np.asarray(rows, dtype=float), strict=True):
+            writer.writerow([name, *(repr(float(v)) for v in row)])
+
+
 def write_table(path: Path, header: list[str], rows: np.ndarray) -> None:
     """A CSV with a header line and full-precision numbers."""
     with path.open("w", newline="", encoding="utf-8") as fh:

@@ -221,13 +221,27 @@ def write_report_html(
     their units, and every figure with its caption (images in the same folder)."""
     s = summary
     verdict = s["notes"][0] if s.get("notes") else ("landed" if s.get("landed") else "MISSED")
-    colour = "#1a7f37" if s.get("landed") else "#b42318"
     title = f"formfly run — {s['guidance_mode']}, {s['plan'].get('formulation', '')}"
+    intro = (
+        "Wu, Cao, Xing, Zheng and Zhang, Aerospace Science and Technology 14 (2010): "
+        "fuel-optimal formation initialization with a body-fixed thruster, flown in closed "
+        "loop by formfly. Errors are against the desired state at t_f, in the chief's RM frame "
+        "(x radial, y along-track, z cross-track)."
+    )
+    return _write_page(path, title, verdict, bool(s.get("landed")), intro, report_rows(s, box),
+                       s.get("notes", [])[1:], figures)  # fmt: skip
+
+
+def _write_page(
+    path: Path, title: str, verdict: str, ok: bool, intro: str, rows: list[tuple[str, str]],
+    notes: list[str], figures: list[Path],
+) -> Path:  # fmt: skip
+    colour = "#1a7f37" if ok else "#b42318"
     table = "\n".join(
         f"<tr><th scope='row'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
-        for k, v in report_rows(s, box)
+        for k, v in rows
     )
-    notes = "".join(f"<li>{html.escape(n)}</li>" for n in s.get("notes", [])[1:])
+    items = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
     body = [
         "<!doctype html>",
         "<html lang='en'><head><meta charset='utf-8'>",
@@ -243,16 +257,13 @@ def write_report_html(
         "figcaption{color:#57606a;font-size:.95em}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
         f"<p class='verdict' id='verdict'>{html.escape(verdict)}</p>",
-        "<p>Wu, Cao, Xing, Zheng and Zhang, Aerospace Science and Technology 14 (2010): "
-        "fuel-optimal formation initialization with a body-fixed thruster, flown in closed "
-        "loop by formfly. Errors are against the desired state at t_f, in the chief's RM frame "
-        "(x radial, y along-track, z cross-track).</p>",
+        f"<p>{html.escape(intro)}</p>",
         f"<table id='key-figures'>{table}</table>",
     ]
-    if notes:
-        body.append(f"<ul class='notes'>{notes}</ul>")
+    if items:
+        body.append(f"<ul class='notes'>{items}</ul>")
     for fig in figures:
-        caption = FIGURE_CAPTIONS.get(fig.stem, fig.stem.replace("_", " "))
+        caption = _caption(fig.stem)
         body.append(
             f"<figure><img src='{html.escape(fig.name)}' alt='{html.escape(caption)}'>"
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
@@ -263,6 +274,110 @@ def write_report_html(
     )
     path.write_text("\n".join(body), encoding="utf-8")
     return path
+
+
+def _caption(stem: str) -> str:
+    """A figure's caption by its file stem; a deputy's figure (``d1_fig04_…``) names it."""
+    if stem in FIGURE_CAPTIONS:
+        return FIGURE_CAPTIONS[stem]
+    name, _, rest = stem.partition("_")
+    if rest in FIGURE_CAPTIONS:
+        return f"Deputy {name}: " + FIGURE_CAPTIONS[rest]
+    return stem.replace("_", " ")
+
+
+def formation_rows(s: dict[str, Any]) -> list[tuple[str, str]]:
+    """The formation report's key figures: the plan's price of keeping apart, the flown
+    separation, and one row per deputy."""
+    p = s["plan"]
+    rows = [
+        ("closed loop", f"{s['guidance_mode']}; {s['coordination']}"),
+        (
+            "least distance flown",
+            f"{s['min_separation_m']:.2f} m between deputies (keep-out {s['keep_out_m']:g} m), "
+            f"{s['min_chief_separation_m']:.1f} m from the chief (keep-out "
+            f"{s['chief_keep_out_m']:g} m); {s['separation_checked_on']}",
+        ),
+        (
+            "planned alone",
+            f"Δv {p['independent_delta_v_mps']:.4f} m/s in all; least distance "
+            f"{p['independent_min_separation_m']:.2f} m "
+            f"({len(p['independent_conflicts'])} pairs inside the keep-out)",
+        ),
+        (
+            "joint plan",
+            f"Δv {p['delta_v_mps']:.4f} m/s in all, {p['safety_delta_v_fraction'] * 100:+.1f} % "
+            f"for keeping apart; least distance {p['min_separation_m']:.2f} m; "
+            f"{plural(p['sweeps'], 'sweep')}, {p['plan_time_s']:.2f} s",
+        ),
+        ("Δv applied", f"{s['delta_v_mps']:.4f} m/s in all"),
+    ]
+    for d in s["deputies"]:
+        rows.append((
+            f"deputy {d['name']}",
+            f"{'landed' if d['landed'] else 'MISSED'} at {d['terminal_error_in_boxes']:.2f} "
+            f"boxes; Δv {d['delta_v_mps']:.4f} m/s; least distance {d['min_separation_m']:.2f} m; "
+            f"{plural(d['replans'], 're-plan')}",
+        ))  # fmt: skip
+    rows.append(("wall time", f"{s['wall_time_s']:.1f} s"))
+    return rows
+
+
+def write_formation_report_html(path: Path, summary: dict[str, Any], figures: list[Path]) -> Path:
+    """The report page of a formation's run (:func:`write_report_html`'s form)."""
+    s = summary
+    D = len(s["deputies"])
+    title = f"formfly run — {D} deputies, {s['guidance_mode']}"
+    intro = (
+        "Several deputies initialized at once, each with its body-fixed thruster, kept apart "
+        "by formfly's joint plan (sequential convex programming with keep-out half-spaces) "
+        "and its closed loop. Positions in the chief's RM frame (x radial, y along-track, z "
+        "cross-track)."
+    )
+    ok = bool(s.get("landed")) and bool(s.get("keep_out_kept"))
+    return _write_page(path, title, s["notes"][0], ok, intro, formation_rows(s),
+                       s["notes"][1:], figures)  # fmt: skip
+
+
+def format_formation_plan(s: dict[str, Any], out: Path | None = None) -> str:
+    """A formation's plan summary as a short table."""
+    lines = [f"plan: {s['status']}  ({len(s['deputies'])} deputies, {plural(s['sweeps'], 'sweep')}, "
+             f"{s['plan_time_s']:.2f} s)"]  # fmt: skip
+    if s.get("message"):
+        lines.append(f"  {s['message']}")
+    lines.append(
+        f"  planned alone     delta-v {s['independent_delta_v_mps']:.6f} m/s, least distance "
+        f"{_m(s['independent_min_separation_m'])} (keep-out {s['keep_out_m']:g} m)"
+    )
+    if s["status"] == "optimal":
+        lines.append(
+            f"  joint plan        delta-v {s['delta_v_mps']:.6f} m/s "
+            f"({s['safety_delta_v_fraction'] * 100:+.2f} %), least distance "
+            f"{_m(s['min_separation_m'])}, from the chief {_m(s['min_chief_separation_m'])}"
+        )
+        for d in s["deputies"]:
+            lines.append(
+                f"  {d['name']:<17} delta-v {d['delta_v_mps']:.6f} m/s (alone "
+                f"{d['independent_delta_v_mps']:.6f}), in box {in_box_text(d['in_box'])}"
+            )
+    if out is not None:
+        lines.append(f"  files in          {out}")
+    return "\n".join(lines)
+
+
+def _m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f} m"
+
+
+def format_formation_run(s: dict[str, Any], out: Path | None = None) -> str:
+    """A formation's run summary as a short table."""
+    lines = [s["notes"][0], f"run: {s['guidance_mode']}, {len(s['deputies'])} deputies; "
+             f"{s['coordination']}"]  # fmt: skip
+    for label, value in formation_rows(s)[1:]:
+        lines.append(f"  {label:<22} {value}")
+    if out is not None:
+        lines.append(f"  files in               {out}")
+    return "\n".join(lines)
 
 
 #: Chromium's flags for a headless page on a machine without network or display.

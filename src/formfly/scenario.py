@@ -342,16 +342,44 @@ class _Navigation(BaseModel):
     """Time constant of the filter's thrust-error state, s."""
 
 
+class _FormationDeputy(_Deputy):
+    """One deputy of a formation: the keys of ``[deputy]``, a name and its own target orbit."""
+
+    name: Annotated[str, Field(min_length=1)]
+    """The deputy's name (the ``deputy`` column of the output files). Required, unique."""
+    target: _Orbit
+    """This deputy's desired natural orbit (its formation slot), classical elements at t = 0.
+    Required."""
+
+
+class _Formation(BaseModel):
+    model_config = _STRICT
+    keep_out_m: NonNegative = 20.0
+    """Least distance between any two deputies at every instant, m (0: not enforced)."""
+    chief_keep_out_m: NonNegative = 20.0
+    """Least distance between each deputy and the chief at every instant, m (0: not enforced)."""
+    plan_margin_m: NonNegative = 1.0
+    """The plans keep keep_out_m + plan_margin_m at their nodes: room for the motion between
+    nodes and the closed loop's tracking and navigation errors, m."""
+
+
 class _ScenarioFile(BaseModel):
     model_config = _STRICT
     name: Annotated[str, Field(min_length=1)] = "scenario"
     """Scenario name, used in output folder names."""
     chief: _Orbit
     """The chief's orbit: classical elements at t = 0. Required."""
-    target: _Orbit
-    """The deputy's desired natural orbit, classical elements at t = 0. Required."""
-    deputy: _Deputy
-    """The deputy spacecraft."""
+    target: _Orbit | None = None
+    """The deputy's desired natural orbit, classical elements at t = 0. Required, unless
+    [[deputies]] gives the deputies instead."""
+    deputy: _Deputy | None = None
+    """The deputy spacecraft. Required, unless [[deputies]] gives the deputies instead."""
+    deputies: Annotated[list[_FormationDeputy], Field(min_length=1)] | None = None
+    """Several deputies, each a table of the [deputy] keys plus ``name`` and its own
+    [deputies.target] orbit (TOML: one [[deputies]] table per deputy); replaces [deputy] and
+    [target]."""
+    formation: _Formation = Field(default_factory=_Formation)
+    """Collision avoidance between the deputies of [[deputies]]."""
     guidance: _Guidance = Field(default_factory=_Guidance)
     """The plan and the closed loop's guidance."""
     attitude: _Attitude = Field(default_factory=_Attitude)
@@ -409,6 +437,24 @@ class DeputySpec:
     def initial_state(self) -> Array:
         """The 13-state X₀ = [r₀; v₀; q̄₀; ω₀]."""
         return np.concatenate([self.r0_m, self.v0_mps, self.q0, self.w0_radps])
+
+
+@dataclass(frozen=True)
+class FormationMember:
+    """One deputy of a formation (``[[deputies]]``): its name, spacecraft and target orbit."""
+
+    name: str
+    deputy: DeputySpec
+    target: OrbitElements
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Collision avoidance of a formation (``[formation]``), m (SPEC: README "Formations")."""
+
+    keep_out_m: float = 20.0
+    chief_keep_out_m: float = 20.0
+    plan_margin_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -528,6 +574,36 @@ class Scenario:
     montecarlo: dict = field(default_factory=dict, compare=False)
     dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
     navigation: NavigationSpec = field(default_factory=NavigationSpec)
+    #: The deputies of ``[[deputies]]`` (empty for a single ``[deputy]``; then ``deputy`` and
+    #: ``target`` are the first member's).
+    deputies: tuple[FormationMember, ...] = ()
+    #: The keep-out distances (``[formation]``); None for a single ``[deputy]``.
+    formation: FormationSpec | None = None
+
+    @property
+    def is_formation(self) -> bool:
+        """Whether the scenario gives its deputies as ``[[deputies]]``."""
+        return bool(self.deputies)
+
+    @property
+    def deputy_names(self) -> list[str]:
+        """The deputies' names (a single ``[deputy]``: ``["deputy"]``)."""
+        return [m.name for m in self.deputies] or ["deputy"]
+
+    def for_deputy(self, i: int) -> Scenario:
+        """The single-deputy scenario of deputy i of ``[[deputies]]``: its ``[deputy]`` and
+        ``[target]``, every other section shared (what one deputy's planner and loop take)."""
+        if not self.is_formation:
+            if i != 0:
+                raise IndexError(f"a single-deputy scenario has no deputy {i}")
+            return self
+        raw = copy.deepcopy(self.raw)
+        member = raw.pop("deputies")[i]
+        raw.pop("formation", None)
+        member.pop("name")
+        raw["target"] = member.pop("target")
+        raw["deputy"] = member
+        return scenario_from_dict(raw, source=self.source)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A new scenario with ``{"section.key": value}`` overrides applied (file units)."""
@@ -553,6 +629,11 @@ class Scenario:
             "simulation": plain(self.simulation),
             "dynamics": plain(self.dynamics),
             "navigation": plain(self.navigation),
+            **(
+                {"deputies": [plain(m) for m in self.deputies], "formation": plain(self.formation)}
+                if self.is_formation
+                else {}
+            ),
         }
 
 
@@ -630,8 +711,11 @@ def _check_physics(model: _ScenarioFile) -> None:
         raise ScenarioError(
             "simulation.step_s", step, f"must divide attitude.T_s = {T} a whole number of times"
         )
-    for section in ("chief", "target"):
-        orbit: _Orbit = getattr(model, section)
+    orbits = [("chief", model.chief), ("target", model.target)]
+    orbits += [(f"deputies[{i}].target", d.target) for i, d in enumerate(model.deputies or [])]
+    for section, orbit in orbits:
+        if orbit is None:
+            continue
         perigee_m = orbit.a_km * 1e3 * (1.0 - orbit.e)
         if perigee_m <= R_EARTH:
             # Blame a when even a circular orbit of that size would be inside the Earth.
@@ -642,6 +726,39 @@ def _check_physics(model: _ScenarioFile) -> None:
                 f"perigee radius {perigee_m / 1e3:.3f} km (a_km = {orbit.a_km}, e = {orbit.e}) "
                 f"is below the Earth's surface ({R_EARTH / 1e3} km)",
             )
+
+
+def _check_deputies(model: _ScenarioFile, raw: dict) -> None:
+    """Either [deputy] and [target], or [[deputies]] (unique names), never both."""
+    if model.deputies is None:
+        for key in ("target", "deputy"):
+            if getattr(model, key) is None:
+                raise ScenarioError(key, None, "missing required key (or give [[deputies]])")
+        if "formation" in raw:
+            raise ScenarioError("formation", raw["formation"], "applies to [[deputies]] only")
+        return
+    for key in ("target", "deputy"):
+        if getattr(model, key) is not None:
+            raise ScenarioError(
+                key, raw.get(key), "[[deputies]] replaces [deputy] and [target]: give one or the other"
+            )
+    seen: set[str] = set()
+    for i, d in enumerate(model.deputies):
+        if d.name in seen:
+            raise ScenarioError(f"deputies[{i}].name", d.name, "is the name of another deputy")
+        seen.add(d.name)
+
+
+def _deputy_si(d: _Deputy) -> DeputySpec:
+    return DeputySpec(
+        mass_kg=d.mass_kg,
+        inertia_kgm2=np.array(d.inertia_kgm2, dtype=float),
+        isp_s=d.isp_s,
+        r0_m=np.array(d.r0_m, dtype=float),
+        v0_mps=np.array(d.v0_mps, dtype=float),
+        q0=np.array(d.q0, dtype=float),
+        w0_radps=np.array(d.w0_radps, dtype=float),
+    )
 
 
 def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
@@ -658,21 +775,23 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
         model = _ScenarioFile.model_validate(raw)
     except ValidationError as exc:
         raise _error_from_pydantic(exc, raw) from None
+    _check_deputies(model, raw)
     _check_physics(model)
-    d, g, att = model.deputy, model.guidance, model.attitude
+    g, att = model.guidance, model.attitude
+    members = tuple(
+        FormationMember(d.name, _deputy_si(d), _orbit_si(d.target)) for d in model.deputies or ()
+    )
+    if members:
+        deputy, target = members[0].deputy, members[0].target
+    else:
+        deputy, target = _deputy_si(model.deputy), _orbit_si(model.target)
     return Scenario(
         name=model.name,
         chief=_orbit_si(model.chief),
-        target=_orbit_si(model.target),
-        deputy=DeputySpec(
-            mass_kg=d.mass_kg,
-            inertia_kgm2=np.array(d.inertia_kgm2, dtype=float),
-            isp_s=d.isp_s,
-            r0_m=np.array(d.r0_m, dtype=float),
-            v0_mps=np.array(d.v0_mps, dtype=float),
-            q0=np.array(d.q0, dtype=float),
-            w0_radps=np.array(d.w0_radps, dtype=float),
-        ),
+        target=target,
+        deputy=deputy,
+        deputies=members,
+        formation=FormationSpec(**model.formation.model_dump()) if members else None,
         guidance=GuidanceSpec(
             a_max_mps2=g.a_max_mps2,
             omega_max_rad_s=math.radians(g.omega_max_deg_s),

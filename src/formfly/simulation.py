@@ -81,6 +81,7 @@ from formfly.core.compiled import rk4_coupled_compiled
 from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.geometry import Formation, frame_tuples
 from formfly.guidance.discretize import push
+from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.scenario import Scenario
@@ -468,6 +469,15 @@ class OpenLoopGuidance:
         self.active = plan
         return plan
 
+    def adopt(self, plan: Plan) -> Plan:
+        """Fly a first plan made elsewhere (a formation's joint plan, from :attr:`planner`)."""
+        self.active = plan
+        return plan
+
+    @property
+    def planners(self) -> list[Planner]:
+        return [self.planner]
+
     def update(self, node: int, x: Array, axis: Array) -> Plan | None:
         return None
 
@@ -619,8 +629,13 @@ class MpcGuidance:
         self.t_trim = self.trim_node * g.Ts_s  #: start of the trim phase, s
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
         self.u_max_mps2 = g.a_max_mps2
+        #: A formation's keep-out (:class:`~formfly.guidance.formation.KeepApart`, set by
+        #: :func:`formfly.formation_loop.simulate_formation`): re-plans keep from the others'
+        #: current plans, and a plan that comes too close to one is re-planned; None: alone.
+        self.keep_apart: KeepApart | None = None
         self.counts: dict[str, Any] = {
             "replans": 0,
+            "replans_keep_out": 0,
             "replans_unreachable": 0,
             "replan_checks": 0,
             "replan_failures": 0,
@@ -649,6 +664,16 @@ class MpcGuidance:
             self._count_rung(rung)
             return plan
         raise InfeasiblePlan(plan)  # rung 3's: no plan within the physical limits, diagnosed
+
+    def adopt(self, plan: Plan) -> Plan:
+        """Fly a first plan made elsewhere from rung 0's planner (a formation's joint plan)."""
+        self.rung, self.active = 0, plan
+        return plan
+
+    @property
+    def planners(self) -> list[Planner]:
+        """Every planner of the ladder (a formation's half-spaces are set on all)."""
+        return [*self.ladder, *(p for pair in self.halfway_planners.values() for p in pair)]
 
     def _margin_refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
         """Rung 0's infeasible plan, its message saying that a plan exists only without the
@@ -699,6 +724,15 @@ class MpcGuidance:
         # the thrust the body cannot point)
         if self.every_node:
             on_course = False  # (re-plan regardless; counted as a re-plan off course)
+        apart = self.keep_apart
+        if apart is not None:
+            # half-spaces about the active plan against the others' current plans; a plan
+            # that now comes too close to one (the other re-planned) is re-planned itself
+            own = self.active.x_flown[:, :3]
+            apart.prepare(own, node + 1)
+            if on_course and apart.violations(own, node + 1):
+                on_course = False
+                self.counts["replans_keep_out"] += 1
         if on_course and (node >= self.trim_node or self.reachable(node, axis)):
             return None
         if on_course:
@@ -707,6 +741,13 @@ class MpcGuidance:
         new = None
         for rung, planner in self._rungs(node):
             new = planner(x, axis, node)
+            for _ in range(MAX_RESOLVES - 1):
+                # (a node the answer entered without a half-space gets one, and it is re-solved)
+                if apart is None or new is None or new.a is None:
+                    break
+                if not apart.entered(new, node + 1):
+                    break
+                new = planner(x, axis, node)
             if new is not None and new.a is not None:
                 self.rung = rung
                 self._count_rung(rung)
@@ -834,6 +875,11 @@ class Pointing:
 
 
 # -- the loop -------------------------------------------------------------------------------------
+def peak_frame_rate(formation: Formation, t_f: float) -> float:
+    """The RM frame's largest rate |ω_o| over the maneuver (9 samples), rad/s."""
+    return float(np.max(np.abs(formation.chief_state(t_f * np.linspace(0, 1, 9)).omega_o)))
+
+
 class FlightSoftware:
     """formfly's side of the loop, its parts stepped at their rates: navigation and attitude
     control at every attitude step T, guidance at every node Ts. The plant is the caller's:
@@ -857,6 +903,11 @@ class FlightSoftware:
     X0 : list
         The plant's initial 13-state.
 
+    guidance : MpcGuidance or OpenLoopGuidance, optional
+        Made by the caller (default: one of ``mode`` for the scenario) ...
+    first : Plan, optional
+        ... with its first plan, made by its own planners (default: its ``first_plan``).
+
     Raises
     ------
     InfeasiblePlan
@@ -871,6 +922,8 @@ class FlightSoftware:
         mode: str,
         plant: Any,
         X0: list,
+        guidance: MpcGuidance | OpenLoopGuidance | None = None,
+        first: Plan | None = None,
     ) -> None:
         g, att, dep = scenario.guidance, scenario.attitude, scenario.deputy
         self.formation, self.plant = formation, plant
@@ -881,14 +934,14 @@ class FlightSoftware:
         # vectorized computation instead of thousands of scalar ones (a perturbed chief)
         formation.tabulate(0.5 * T * np.arange(2 * self.n_steps + 1))
         self.nav = nav = make_navigation(scenario, formation, disturbances)
-        frame_rate_max = float(
-            np.max(np.abs(formation.chief_state(g.t_f_s * np.linspace(0, 1, 9)).omega_o))
-        )
-        self.guidance = guidance = (
-            MpcGuidance(scenario, formation, frame_rate_max)
-            if mode == "mpc"
-            else OpenLoopGuidance(scenario, formation)
-        )
+        frame_rate_max = peak_frame_rate(formation, g.t_f_s)
+        if guidance is None:
+            guidance = (
+                MpcGuidance(scenario, formation, frame_rate_max)
+                if mode == "mpc"
+                else OpenLoopGuidance(scenario, formation)
+            )
+        self.guidance = guidance
         slew = guidance.slew_rate if mode == "mpc" else PLAN_RATE_FRACTION * g.omega_max_rad_s
         self.controller = SlidingModeController(
             att.k, att.G, att.epsilon, dep.inertia_kgm2,
@@ -897,7 +950,11 @@ class FlightSoftware:
         )  # fmt: skip
         nav.observe(0.0, X0)
         q_est, _ = nav.attitude(X0)
-        self.first = first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
+        if first is not None:  # (a formation's joint plan, made with guidance's own planners)
+            self.first = guidance.adopt(first)
+        else:
+            first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
+            self.first = first
         self.pointing = Pointing(first, dep.q0, formation, g.a_max_mps2, slew)
         self.threshold = first.summary["include_angle_threshold_mps2"]
         self.rows: list[list] = []

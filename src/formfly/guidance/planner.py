@@ -41,6 +41,7 @@ from formfly.guidance.discretize import (
     n_controls,
     push,
 )
+from formfly.guidance.keep_out import KeepOut, program_rows
 from formfly.guidance.program import (
     BACKENDS,
     SOLVERS,
@@ -215,6 +216,7 @@ def live_data(data: ProgramData) -> ProgramData:
         burns=cut(data.burns),
         sigma_cap=cut(data.sigma_cap),
         chain_from=None if data.chain_from is None else max(0, data.chain_from - k),
+        keep_out=None if data.keep_out is None else (data.keep_out[0][:, 3 * k :], data.keep_out[1]),
     )
 
 
@@ -293,6 +295,19 @@ class PlanOptions:
     #: dropped, where the solver takes one (formfly's banded interior point:
     #: :class:`~formfly.guidance.banded.WarmStart`); False: every solve starts cold.
     warm_start: bool = True
+
+
+def keep_out_program_rows(rows: int) -> int:
+    """The program's keep-out rows for ``rows`` half-spaces: a few sizes, so that successive
+    solves re-use their programs (6, 12, 18, then multiples of 16; with the six terminal
+    equations formfly's banded solver takes up to 128, :data:`~formfly.guidance.banded.
+    MAX_DENSE_ROWS`, and Clarabel answers beyond)."""
+    if rows <= 0:
+        return 0
+    for size in (6, 12, 18):
+        if rows <= size:
+            return size
+    return 16 * math.ceil(rows / 16)
 
 
 def _box(scenario: Scenario) -> Array:
@@ -385,6 +400,27 @@ class Planner:
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
         self._warm: tuple[tuple, Any] | None = None  # (shape, iterate) of the last solve
         self._last_tmap = None
+        #: A formation's keep-out half-spaces on this deputy's node positions
+        #: (:mod:`formfly.guidance.keep_out`), set by the caller before a plan; None: none.
+        self.keep_out: KeepOut | None = None
+
+    def _keep_out_data(self, data: ProgramData, disc: Discretization, x0: Array) -> None:
+        """The keep-out half-spaces of the nodes still to fly, as rows of this linearization."""
+        keep = self.keep_out
+        if keep is None or not len(keep):
+            return
+        live = keep.nodes > disc.k_start
+        if not live.all():
+            keep = KeepOut(keep.nodes[live], keep.normals[live], keep.bounds[live],
+                           keep.others[live])  # fmt: skip
+        if len(keep):
+            data.keep_out = program_rows(disc, x0, keep)
+
+    def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
+        shape = (n, self.hold, form, self.respect, self.options.objective)
+        if data.keep_out is None:
+            return shape
+        return (*shape, keep_out_program_rows(len(data.keep_out[1])))
 
     # -- one solve -------------------------------------------------------------------------------
     def _data(
@@ -478,7 +514,7 @@ class Planner:
         if k > 0 and self.hold == "zoh" and o.backend == "direct":
             # shrinking horizon: the nodes already flown are no variables of the program (a
             # direct program of n − k nodes is built in a fraction of a millisecond) ...
-            shape = (self.n - k, self.hold, form, self.respect, o.objective)
+            shape = self._shape(self.n - k, form, data)
             # ... and it starts from the last solve's iterate, its flown nodes dropped
             # (banded.WarmStart: the first plan, at k = 0, always starts cold)
             warm = self._warm if o.warm_start else None
@@ -488,7 +524,7 @@ class Planner:
                              gap_tolerance=o.gap_tolerance, warm=warm)  # fmt: skip
             self._keep(shape, solution)
             return _padded(solution, k)
-        shape = (self.n, self.hold, form, self.respect, o.objective)
+        shape = self._shape(self.n, form, data)
         solution = solve(shape, data, o.scaling, solvers, backend=o.backend,
                          gap_tolerance=o.gap_tolerance)  # fmt: skip
         self._keep(shape, solution)
@@ -558,6 +594,7 @@ class Planner:
             previous = solution.a if solution is not None else a_ref
             data = self._data(tmap, None, form, d0, k_start, previous, exact_pass,
                               chain=solution is not None)  # fmt: skip
+            self._keep_out_data(data, disc, x0)
             exact_pass += TURN_LIMITS[form].successive
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s
@@ -619,6 +656,7 @@ class Planner:
             )
             tmap = condense(disc)
         data = self._data(tmap, x0, self.formulation, d0, k_start, a_last, 0)
+        self._keep_out_data(data, disc, x0)
         solution = self._solve(data, self.formulation)
         if solution.status != "optimal":
             return self.plan(x0, initial_axis, k_start, reference=a_last)

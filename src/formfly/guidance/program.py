@@ -227,6 +227,10 @@ class ProgramData:
     #: predecessor burns in the previous iterate is reached from that node's direction, by one
     #: node's turn (see :func:`turn_origins`)
     chain_from: int | None = None
+    #: Keep-out half-spaces of a formation (M (K, 3 n), h (K,)), m: M a + h ≥ 0, each row
+    #: n̂ᵀ r_k − b of one node's position, affine in the thrusts (:mod:`formfly.guidance.
+    #: formation`); None: none
+    keep_out: tuple[Array, Array] | None = None
 
 
 @dataclass
@@ -437,6 +441,7 @@ class _ProgramShape:
         formulation: str,
         respect_initial_attitude: bool,
         objective: str = "fuel",
+        keep_out_rows: int = 0,
     ):
         if formulation not in TURN_LIMITS:
             raise ValueError(
@@ -447,6 +452,8 @@ class _ProgramShape:
         self.n, self.hold, self.formulation, self.objective = n, hold, formulation, objective
         self.turn = TURN_LIMITS[formulation]  #: the formulation's constraints, both forms
         self.respect_initial_attitude = respect_initial_attitude
+        #: rows of keep-out half-spaces (a formation's; padded rows are slack)
+        self.keep_out_rows = keep_out_rows
         self.weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
         self._build()
 
@@ -479,6 +486,10 @@ class SocpProgram(_ProgramShape):
             terminal = cp.abs(self.G @ u + self.h) <= self.box * miss
             objective = miss + MISS_FUEL_WEIGHT * (weights @ sigma) / n
         cons = [cp.SOC(sigma, a, axis=1), sigma <= self.sigma_max, terminal]
+        if self.keep_out_rows:  # a formation's keep-out half-spaces, M̃ ã + h̃ ≥ 0
+            self.keep_M = cp.Parameter((self.keep_out_rows, 3 * n), name="keep_out_map")
+            self.keep_h = cp.Parameter(self.keep_out_rows, name="keep_out_offset")
+            cons.append(self.keep_M @ u + self.keep_h >= 0)
         turn_cons, turn_cost = self.turn.cvxpy_constraints(self, a, sigma)
         cons += turn_cons
         if turn_cost is not None:
@@ -500,12 +511,15 @@ class SocpProgram(_ProgramShape):
 
     def set_data(self, data: ProgramData, scaling: Scaling) -> None:
         """Scale the numbers of one solve into the parameters."""
-        v = scaled_numbers(self.n, self.formulation, self.respect_initial_attitude, data, scaling)
+        v = scaled_numbers(self.n, self.formulation, self.respect_initial_attitude, data, scaling,
+                           self.keep_out_rows)  # fmt: skip
         self.unit = v.unit
         self.sigma_max.value, self.G.value, self.h.value, self.box.value = (
             v.sigma_max, v.G, v.h, v.box
         )  # fmt: skip
         self.turn.cvxpy_set(self, v)
+        if self.keep_out_rows:
+            self.keep_M.value, self.keep_h.value = v.keep_M, v.keep_h
         if self.respect_initial_attitude:
             self.D0.value, self.C0.value, self.W0.value = v.D0, v.C0[:, None], v.W0
 
@@ -559,10 +573,17 @@ class ScaledNumbers:
     D0: Array | None = None  #: initial-attitude cones: (n, 3) axes (zero rows: no cone)
     C0: Array | None = None  #: (n,) cosines of their radii (0: no cone)
     W0: Array | None = None  #: (n,) 1 where a node has no cone (then |ã_k| ≤ σ̃_k alone)
+    keep_M: Array | None = None  #: keep-out: (K, 3n) M unit / L (padded rows zero) ...
+    keep_h: Array | None = None  #: ... (K,) h / L (padded rows 1): M̃ ã + h̃ ≥ 0
 
 
 def scaled_numbers(
-    n: int, formulation: str, respect_initial_attitude: bool, data: ProgramData, scaling: Scaling
+    n: int,
+    formulation: str,
+    respect_initial_attitude: bool,
+    data: ProgramData,
+    scaling: Scaling,
+    keep_out_rows: int = 0,
 ) -> ScaledNumbers:
     """Scale the numbers of one solve (SI, :class:`ProgramData`) into program units."""
     P = scaling.state_weights()
@@ -577,6 +598,16 @@ def scaled_numbers(
         box=P * data.box,
     )
     TURN_LIMITS[formulation].numbers(v, n, data)
+    if keep_out_rows:
+        # position rows in the program's length unit; rows past the data's are slack (0 ≥ −1)
+        v.keep_M, v.keep_h = np.zeros((keep_out_rows, 3 * n)), np.ones(keep_out_rows)
+        if data.keep_out is not None:
+            M, h = data.keep_out
+            rows = len(h)
+            if rows > keep_out_rows:
+                raise ValueError(f"{rows} keep-out rows for a program of {keep_out_rows}")
+            v.keep_M[:rows] = np.asarray(M) * (unit / scaling.length_m)
+            v.keep_h[:rows] = np.asarray(h) / scaling.length_m
     if respect_initial_attitude:
         growth = data.theta_max if data.theta_cone is None else data.theta_cone
         half = reach_angles(n, data.k_start, growth, data.cone_cap)
@@ -623,6 +654,10 @@ class ConicProgram(_ProgramShape):
         # becomes 6 equations, and the box acts on e alone (two opposite inequalities on the
         # dense rows themselves, a slab 5e-4 wide at offsets of order 1, stalled Clarabel)
         self.i_e, nvar = np.arange(nvar, nvar + 6), nvar + 6
+        # a formation's keep-out half-spaces: each dense row an equation with a slack of its
+        # own, p = M̃ ã + h̃ ≥ 0 (dense rows enter formfly's banded solver only as equations)
+        K = self.keep_out_rows
+        self.i_keep, nvar = np.arange(nvar, nvar + K), nvar + K
         self.nvar = nvar
         # (block name, first row, rows) and the coefficient pattern, filled block by block
         self._rows: list[Array] = []
@@ -633,6 +668,9 @@ class ConicProgram(_ProgramShape):
         self.m = self._nnz = 0
         self._add("terminal_map", np.r_[np.repeat(np.arange(6), 3 * n), np.arange(6)],
                   np.r_[np.tile(np.arange(3 * n), 6), self.i_e], 6, "once")  # fmt: skip
+        if K:  # M̃ ã − p + s = −h̃, s = 0
+            self._add("keep_out_map", np.r_[np.repeat(np.arange(K), 3 * n), np.arange(K)],
+                      np.r_[np.tile(np.arange(3 * n), K), self.i_keep], K, "once")  # fmt: skip
         self.zero = self.m
         self._linear(n)
         self.nonneg = self.m - self.zero
@@ -679,6 +717,9 @@ class ConicProgram(_ProgramShape):
             self._add(f"terminal_{sign}", rows, cols, 6, "once")
         if self.i_miss is not None:
             self._add("miss_nonneg", [0], [self.i_miss], 1, "once")
+        if self.keep_out_rows:  # p ≥ 0
+            K = self.keep_out_rows
+            self._add("keep_out", np.arange(K), self.i_keep, K, "once")
         self.turn.conic_linear(self)
 
     def _cones(self, n: int) -> None:
@@ -720,15 +761,25 @@ class ConicProgram(_ProgramShape):
                 self._fill(f"terminal_{sign}", np.full(6, s))
         if self.i_miss is not None:
             self._fill("miss_nonneg", [-1.0])
+        if self.keep_out_rows:
+            K = self.keep_out_rows
+            self._coefficients("keep_out_map", (1, K * (3 * n + 1)))[0, 3 * n * K :] = -1.0
+            self._fill("keep_out", -np.ones(K))
         self.turn.conic_constants(self)
         self._fill("thrust", -np.ones(4 * n))
 
     def set_data(self, data: ProgramData, scaling: Scaling) -> None:
         """Fill the coefficients of one solve (A x + s = b, s ∈ K: A = −(cone rows))."""
         n = self.n
-        v = scaled_numbers(n, self.formulation, self.respect_initial_attitude, data, scaling)
+        v = scaled_numbers(n, self.formulation, self.respect_initial_attitude, data, scaling,
+                           self.keep_out_rows)  # fmt: skip
         self.unit = v.unit
         b = np.zeros(self.m)
+        if self.keep_out_rows:
+            K = self.keep_out_rows
+            self._coefficients("keep_out_map", (K, 3 * n))[:] = v.keep_M
+            row = self._row("keep_out_map")
+            b[row : row + K] = -v.keep_h
         self.G_scaled, self.h_scaled = v.G, v.h
         # G̃ ã − e + s = −h, s = 0 (the −1 on e filled once per shape)
         self._coefficients("terminal_map", (6, 3 * n))[:] = v.G
@@ -808,6 +859,9 @@ class ConicProgram(_ProgramShape):
         if self.i_nu is not None:
             variables_new.append(self.i_nu)
             variables_old.append(source.i_nu[dk:])
+        if self.keep_out_rows:
+            variables_new.append(self.i_keep)
+            variables_old.append(source.i_keep)
         return rows_new, rows_old, np.concatenate(variables_new), np.concatenate(variables_old)
 
     # --- solving and checking ------------------------------------------------------------------
@@ -1165,6 +1219,7 @@ def get_program(
     objective: str = "fuel",
     solver: str = SOLVERS[0],
     backend: str = BACKENDS[0],
+    keep_out_rows: int = 0,
 ) -> SocpProgram | ConicProgram:
     """The cached program of one shape (and, through CVXPY, one solver), re-used after.
 
@@ -1173,10 +1228,10 @@ def get_program(
     The direct program serves every solver (call with ``solver=""``).
     """
     if backend == "direct":
-        return ConicProgram(n, hold, formulation, respect_initial_attitude, objective)
+        return ConicProgram(n, hold, formulation, respect_initial_attitude, objective, keep_out_rows)
     if backend != "cvxpy":
         raise ValueError(f"backend must be one of {BACKENDS}, not {backend!r}")
-    return SocpProgram(n, hold, formulation, respect_initial_attitude, objective)
+    return SocpProgram(n, hold, formulation, respect_initial_attitude, objective, keep_out_rows)
 
 
 def solve(
@@ -1193,7 +1248,7 @@ def solve(
 
     Parameters
     ----------
-    shape : (n, hold, formulation, respect_initial_attitude, objective)
+    shape : (n, hold, formulation, respect_initial_attitude, objective[, keep_out_rows])
     data : ProgramData
     scaling : Scaling, optional
     solvers : tuple of str
@@ -1230,12 +1285,13 @@ def solve(
         key = "" if backend == "direct" else solver
         if program is None or key:  # (the direct program serves every solver: set once)
             build = get_program if cached else get_program.__wrapped__
-            program = build(*shape, key, backend)
+            program = build(*shape[:5], key, backend, *shape[5:])
             program.set_data(data, scaling)
             if backend == "direct":  # (a solver that keeps its iterate keeps it here)
                 start = None
                 if warm is not None:
-                    start = program.carry_over(warm[1], get_program(*warm[0], "", backend))
+                    source = get_program(*warm[0][:5], "", backend, *warm[0][5:])
+                    start = program.carry_over(warm[1], source)
                 warm_start = WarmStart(start)
         t0 = time.perf_counter()
         status, seconds = program.run(solver, gap_tolerance, warm_start)
