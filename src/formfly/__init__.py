@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 from formfly.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
 if TYPE_CHECKING:  # the names below load on first use: CVXPY alone takes over a second
+    from formfly.formation_loop import plan_formation, simulate_formation
     from formfly.geometry import Formation, KeplerOrbit
     from formfly.guidance import Plan, PlanOptions, plan
     from formfly.guidance.planner import Planner
@@ -27,6 +28,8 @@ _LAZY = {
     "PlanOptions": "formfly.guidance",
     "plan": "formfly.guidance",
     "Planner": "formfly.guidance.planner",
+    "plan_formation": "formfly.formation_loop",
+    "simulate_formation": "formfly.formation_loop",
     "propagate_coupled": "formfly.propagate",
     "propagate_relative": "formfly.propagate",
 }
@@ -58,6 +61,8 @@ __all__ = [
     "builtin_scenarios",
     "load_scenario",
     "plan",
+    "plan_formation",
     "propagate_coupled",
     "propagate_relative",
+    "simulate_formation",
 ]

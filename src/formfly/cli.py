@@ -218,11 +218,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _plan_formation(args: argparse.Namespace, scenario: Scenario, out) -> int:
     from formfly.figures import formation_plan_figures
-    from formfly.formation_loop import plan_scenario, plan_table
+    from formfly.formation_loop import plan_formation, plan_table
     from formfly.output import write_json, write_named_table
     from formfly.report import format_formation_plan
 
-    fp = plan_scenario(scenario)
+    fp = plan_formation(scenario)
     write_json(out / "summary.json", fp.summary)
     if fp.status != "infeasible":
         write_named_table(out / "plan_independent.csv", *plan_table(fp.independent, fp.names))

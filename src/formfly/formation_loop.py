@@ -5,7 +5,7 @@ Scenario.for_deputy>`: its own state, attitude, thruster, target slot, planners,
 sliding-mode tracker, navigation and plant (formfly's). They share the chief, the node grid and
 the attitude steps, and are coupled by the keep-out only:
 
-* **first plan**: the joint plan of :func:`formfly.guidance.formation.plan_formation`
+* **first plan**: the joint plan of :func:`formfly.guidance.formation.joint_plan`
   (sequential convex programming over the deputies' programs; each deputy's program is the
   one its loop would plan its first plan with, rung 0 of the MPC ladder with its margins);
 * **re-plans**: at a node, deputy 1, then 2, …, D, in turn (Gauss–Seidel). A deputy that
@@ -40,7 +40,7 @@ from formfly.guidance.formation import (
     KeepApart,
     Separation,
     check_separation,
-    plan_formation,
+    joint_plan,
 )
 from formfly.guidance.keep_out import fine_times, hermite_positions
 from formfly.guidance.planner import NODE_TABLE_COLUMNS, Planner, check_memory
@@ -89,14 +89,14 @@ def _require_formation(scenario: Scenario) -> None:
         raise ValueError("the scenario has a single [deputy]: use formfly.simulation.simulate")
 
 
-def plan_scenario(scenario: Scenario) -> FormationPlan:
+def plan_formation(scenario: Scenario) -> FormationPlan:
     """The joint plan of a formation scenario (``formfly plan``), with its summary."""
     _require_formation(scenario)
     subs = [scenario.for_deputy(i) for i in range(len(scenario.deputies))]
     check_memory(scenario, programs=len(subs))
     planners = [Planner(s) for s in subs]
     keep, chief, margin = _distances(scenario)
-    fp = plan_formation(planners, scenario.deputy_names, keep, chief, margin,
+    fp = joint_plan(planners, scenario.deputy_names, keep, chief, margin,
                         _plant_step(scenario))  # fmt: skip
     fp.summary = formation_plan_summary(fp)
     return fp
@@ -132,10 +132,9 @@ def formation_plan_summary(fp: FormationPlan) -> dict[str, Any]:
         "half-spaces about the previous iterate, Gauss-Seidel over the deputies",
         "plan_time_s": fp.plan_time_s,
         "deputies": [
-            {"name": name, **p.summary, "independent_delta_v_mps":
-             q.summary.get("delta_v_mps", math.nan)}
+            {"name": name, **p.summary, "independent_delta_v_mps": q.summary["delta_v_mps"]}
             for name, p, q in zip(fp.names, fp.plans, fp.independent, strict=True)
-        ],  # fmt: skip
+        ],
     }
 
 
@@ -199,7 +198,7 @@ def simulate_formation(
     mode : {"mpc", "open-loop"}, optional
         Overrides ``guidance.mode``.
     disturbances : list of Disturbances, optional
-        One per deputy (default: none).
+        One per deputy (default: none, deputy i's navigation noise seeded with i).
     progress : callable, optional
         progress(step, n_steps) after every attitude step.
 
@@ -224,7 +223,8 @@ def simulate_formation(
     subs = [scenario.for_deputy(i) for i in range(D)]
     check_memory(scenario, programs=(2 if mode == "mpc" else 1) * D)
     formations = [Formation.from_scenario(s) for s in subs]
-    dists = disturbances or [Disturbances() for _ in range(D)]
+    # (each deputy's sensor has its own noise stream)
+    dists = disturbances or [Disturbances(seed=i) for i in range(D)]
     T = att.T_s
     h = _plant_step(scenario)
     n_sub = max(1, round(T / h))
@@ -238,7 +238,7 @@ def simulate_formation(
     ]
     first_planners = [gd.ladder[0] if mode == "mpc" else gd.planner for gd in guidances]
     axes = [body_minus_x_axis(s.deputy.q0) for s in subs]
-    joint = plan_formation(first_planners, names, keep, chief, margin, h, axes=axes)
+    joint = joint_plan(first_planners, names, keep, chief, margin, h, axes=axes)
     joint.summary = formation_plan_summary(joint)
     if not joint.feasible:
         raise FormationInfeasible(joint)
@@ -253,8 +253,9 @@ def simulate_formation(
     ]  # fmt: skip
     if mode == "mpc":
         for gd in guidances:
+            # (soft: a re-plan from a state already inside the margin enters it at a price)
             gd.keep_apart = KeepApart(gd.planners, keep + margin if keep > 0 else 0.0,
-                                      chief + margin if chief > 0 else 0.0)  # fmt: skip
+                                      chief + margin if chief > 0 else 0.0, soft=True)  # fmt: skip
     for j in range(n_steps + 1):
         at_node = j % per_node == 0
         for i, fsw in enumerate(fsws):
@@ -318,6 +319,9 @@ def _run_summary(scenario, names, runs, joint, sep, mode, wall0) -> dict[str, An
         "replans": int(sum(r.summary["replans"] for r in runs)),
         "replan_failures": int(sum(r.summary["replan_failures"] for r in runs)),
         "replans_keep_out": int(sum(r.summary.get("replans_keep_out", 0) for r in runs)),
+        "replans_keep_out_softened": int(
+            sum(r.summary.get("replans_keep_out_softened", 0) for r in runs)
+        ),
         "max_body_rate_deg_s": max(r.summary["max_body_rate_deg_s"] for r in runs),
         "plant": "formfly",
         "wall_time_s": time.perf_counter() - wall0,

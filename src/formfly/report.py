@@ -238,8 +238,7 @@ def _write_page(
 ) -> Path:  # fmt: skip
     colour = "#1a7f37" if ok else "#b42318"
     table = "\n".join(
-        f"<tr><th scope='row'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
-        for k, v in rows
+        f"<tr><th scope='row'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in rows
     )
     items = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
     body = [
@@ -341,8 +340,10 @@ def write_formation_report_html(path: Path, summary: dict[str, Any], figures: li
 
 def format_formation_plan(s: dict[str, Any], out: Path | None = None) -> str:
     """A formation's plan summary as a short table."""
-    lines = [f"plan: {s['status']}  ({len(s['deputies'])} deputies, {plural(s['sweeps'], 'sweep')}, "
-             f"{s['plan_time_s']:.2f} s)"]  # fmt: skip
+    lines = [
+        f"plan: {s['status']}  ({len(s['deputies'])} deputies, "
+        f"{plural(s['sweeps'], 'sweep')}, {s['plan_time_s']:.2f} s)"
+    ]
     if s.get("message"):
         lines.append(f"  {s['message']}")
     lines.append(

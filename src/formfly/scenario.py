@@ -740,7 +740,7 @@ def _check_deputies(model: _ScenarioFile, raw: dict) -> None:
     for key in ("target", "deputy"):
         if getattr(model, key) is not None:
             raise ScenarioError(
-                key, raw.get(key), "[[deputies]] replaces [deputy] and [target]: give one or the other"
+                key, raw.get(key), "[[deputies]] replaces [deputy] and [target]: give one of them"
             )
     seen: set[str] = set()
     for i, d in enumerate(model.deputies):
@@ -976,12 +976,38 @@ def _default_text(field: Any) -> str:
     return json.dumps(value)
 
 
+def _model_of(ann: Any) -> Any:
+    """A section's model, its Optional stripped (``[target]``, ``[deputy]``)."""
+    import types
+    import typing
+
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):
+        kinds = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(kinds) == 1:
+            return kinds[0]
+    return ann
+
+
 def key_reference() -> list[dict[str, str]]:
     """Every scenario key: ``key``, ``type``, ``default``, ``meaning`` (its docstring), in the
     order of the file format; generated from the validation models, so it cannot drift."""
     rows = []
     for section, info in _ScenarioFile.model_fields.items():
-        model = info.annotation
+        model = _model_of(info.annotation)
+        if section == "deputies":
+            rows.append({"key": "[[deputies]]", "type": "array of tables", "default": "absent",
+                         "meaning": info.description})  # fmt: skip
+            for key in ("name", "target"):
+                sub = _FormationDeputy.model_fields[key]
+                rows.append({
+                    "key": f"deputies[].{key}", "type": "table" if key == "target" else
+                    _type_text(sub), "default": _default_text(sub),
+                    "meaning": (sub.description or "") + (
+                        " Keys: those of [target]." if key == "target" else ""),
+                })  # fmt: skip
+            rows.append({"key": "deputies[].…", "type": "", "default": "",
+                         "meaning": "Every key of [deputy], with its default."})  # fmt: skip
+            continue
         if isinstance(model, type) and issubclass(model, BaseModel):
             rows.append(
                 {"key": f"[{section}]", "type": "table", "default": "", "meaning": info.description}

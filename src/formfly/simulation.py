@@ -636,6 +636,7 @@ class MpcGuidance:
         self.counts: dict[str, Any] = {
             "replans": 0,
             "replans_keep_out": 0,
+            "replans_keep_out_softened": 0,
             "replans_unreachable": 0,
             "replan_checks": 0,
             "replan_failures": 0,
@@ -757,6 +758,9 @@ class MpcGuidance:
             self.counts["replan_failures"] += 1
             self.counts["replan_failed_nodes"].append(node)
             return None
+        if apart is not None and apart.violations(new.x_flown[:, :3], node + 1):
+            # (a softened re-plan that enters the margin: counted; the flight is checked)
+            self.counts["replans_keep_out_softened"] += 1
         if self.rung == len(self.ladder) - 1:
             # the closest approach: the box is given up on this re-plan (a failure, counted)
             self.counts["replan_box_given_up"] += 1

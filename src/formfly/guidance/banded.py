@@ -52,7 +52,7 @@ MAX_BANDWIDTH = 48
 #: Most equations the Schur complement takes: the six terminal ones and up to 128 keep-out
 #: rows of a formation (measured at N = 200: 53 keep-out rows cost 20 ms a solve here, where
 #: Clarabel's sparse factorization of the same program took 0.75 s).
-MAX_DENSE_ROWS = 6 + 128
+MAX_DENSE_ROWS = 6 + 512
 MAX_ITERATIONS = 60
 #: Stopping tolerances, in the program's units (the same as Clarabel's settings there).
 TOL_FEAS = 1e-7

@@ -7,14 +7,17 @@ programs are coupled only by the keep-out half-spaces of :mod:`formfly.guidance.
 The iteration (Gauss–Seidel over the deputies, as in Morgan, Chung & Hadaegh, JGCD 2014):
 
 0. every deputy's fuel-optimal plan alone (the independent plans: the fuel lower bound);
-1. a sweep: deputy i = 1 … D in turn re-plans with half-spaces about its previous iterate
-   against every other deputy's *current* trajectory (and the chief), at distance
-   ``keep_out + margin``. After one sweep every pair is apart at every node: deputy i's plan
-   keeps from deputy j's latest one, and for j < i that one is already final in this sweep;
-2. sweeps repeat, each deputy's half-spaces moving with the trajectories, until the flown
-   trajectories (the planned thrust through the nonlinear dynamics) keep ``keep_out`` at every
-   instant on the fine grid and the total Δv has settled; a pair too close between nodes gets
-   that deficit added to its distance.
+1. the first sweep, by priority: deputy i = 1 … D in turn plans with half-spaces about its
+   previous iterate against the chief and the deputies planned before it in this sweep, at
+   distance ``keep_out + margin`` (prioritized planning). After it every pair is apart at
+   every node, each deputy having kept from those before it. A deputy with no such plan goes
+   first and the sweep starts again (at most D times);
+2. later sweeps: each deputy in turn re-plans against every other deputy's *current*
+   trajectory. The half-spaces are drawn through its own last plan, which meets them, so each
+   program has an answer and the pairs stay apart; the sweeps repeat, the half-spaces moving
+   with the trajectories, until the flown trajectories (the planned thrust through the
+   nonlinear dynamics) keep ``keep_out`` at every instant on the fine grid and the total Δv
+   has settled; a pair too close between nodes gets that deficit added to its distance.
 
 It ends with a verdict: ``optimal`` (separated and settled), ``not_separable`` (which pairs,
 where and how close: the start or the slots themselves closer than the keep-out distance, a
@@ -184,7 +187,7 @@ def _pre_check(
     """What no plan can change: starts (and slots, within the box) closer than the keep-out."""
     conflicts = []
     D = len(x0s)
-    for where, points, slack, t in (("start", x0s, 0.0, t0), ("slot", desired_f, box_m, tf)):
+    for points, slack, t in ((x0s, 0.0, t0), (desired_f, box_m, tf)):  # (starts, slots)
         for i in range(D):
             for j in range(i + 1, D):
                 d = float(np.linalg.norm(points[i][:3] - points[j][:3]))
@@ -196,7 +199,7 @@ def _pre_check(
     return conflicts
 
 
-def plan_formation(
+def joint_plan(
     planners: list[Planner],
     names: list[str],
     keep_out: float,
@@ -262,46 +265,76 @@ def plan_formation(
                 "conflicts": len(ind_sep.conflicts)}]  # fmt: skip
     if not ind_sep.conflicts:  # the independent plans are already apart
         return result("optimal", plans, [], "", 0, history, ind_sep, ind_sep)
+    plans = []
     d_plan = keep_out + margin if keep_out > 0 else 0.0
     dc_plan = chief_keep_out + margin if chief_keep_out > 0 else 0.0
-    apart = [KeepApart([p], d_plan, dc_plan) for p in planners]
-    sep = ind_sep
-    dv_last = _dv(plans)
-    for sweep in range(1, max_sweeps + 1):
-        for i, planner in enumerate(planners):
-            apart[i].others = [None if j == i else plans[j].x_flown[:, :3] for j in range(D)]
-            new = _keep_apart(apart[i], planner, plans[i], x0s[i], axes[i])
+    order = list(range(D))
+    for restart in range(D):  # the first sweep, by priority
+        apart = [KeepApart([p], d_plan, dc_plan) for p in planners]
+        plans = list(independent)
+        failed = None
+        for rank, i in enumerate(order):
+            apart[i].others = [plans[j].x_flown[:, :3] if j in order[:rank] else None
+                               for j in range(D)]  # fmt: skip
+            new = _keep_apart(apart[i], planners[i], plans[i], x0s[i], axes[i])
             if not new.feasible:
-                conflicts = _blocking(planner.keep_out, i, plans, t)
-                apart[i].clear()
-                message = (
-                    f"not separable: {names[i]} has no plan that keeps from the others' "
-                    f"({new.status}) in sweep {sweep}"
-                    + (": " + "; ".join(c.describe(names) for c in conflicts) if conflicts else "")
-                )
-                return result("not_separable", plans, conflicts, message, sweep, history, sep,
-                              ind_sep)  # fmt: skip
+                failed = (i, new)
+                break
             plans[i] = new
-        sep = flown_separation(plans, keep_out, chief_keep_out, step)
+        if failed is None:
+            break
+        i, new = failed
+        conflicts = _blocking(planners[i].keep_out, i, plans, t)
+        for p in apart:
+            p.clear()
+        if order[0] == i or restart == D - 1:
+            message = (
+                f"not separable: {names[i]} has no plan that keeps from "
+                + ("the chief" if order[0] == i else "the deputies planned before it")
+                + f" ({new.status}, priority order {', '.join(names[k] for k in order)})"
+                + (": " + "; ".join(c.describe(names) for c in conflicts) if conflicts else "")
+            )
+            return result("not_separable", plans, conflicts, message, 1, history, ind_sep,
+                          ind_sep)  # fmt: skip
+        order.remove(i)  # it goes first: the others keep from it
+        order.insert(0, i)
+    sweep, sep, dv_last = 1, flown_separation(plans, keep_out, chief_keep_out, step), math.inf
+    while True:
         dv = _dv(plans)
         history.append({"sweep": sweep, "delta_v_mps": dv, "min_separation_m": sep.min_pair_m,
                         "min_chief_separation_m": sep.min_chief_m,
-                        "conflicts": len(sep.conflicts)})  # fmt: skip
+                        "conflicts": len(sep.conflicts),
+                        "order": [names[k] for k in order]})  # fmt: skip
         settled = abs(dv - dv_last) <= DV_SETTLED * dv
         dv_last = dv
-        if not sep.conflicts and settled:
+        if (not sep.conflicts and settled) or sweep == max_sweeps:
             break
         for c in sep.conflicts:  # too close between nodes: that pair keeps the deficit more
             deficit = c.required_m - c.distance_m
             for a, b in ((c.i, c.j), (c.j, c.i)):
                 if a != CHIEF:
                     apart[a].extra[b] = apart[a].extra.get(b, 0.0) + deficit
+        # later sweeps: every deputy against every other's current plan; its own last plan
+        # meets these half-spaces (they are drawn through it), so each program has an answer
+        kept, sweep = list(plans), sweep + 1
+        for i in order:
+            apart[i].others = [None if j == i else plans[j].x_flown[:, :3] for j in range(D)]
+            new = _keep_apart(apart[i], planners[i], plans[i], x0s[i], axes[i])
+            if not new.feasible:  # (numerically): the last sweep's plans stand
+                plans = kept
+                history.append({"sweep": sweep, "stopped": f"{names[i]}: {new.status}"})
+                break
+            plans[i] = new
+        else:
+            sep = flown_separation(plans, keep_out, chief_keep_out, step)
+            continue
+        sep = flown_separation(plans, keep_out, chief_keep_out, step)
+        break
     for p in apart:
         p.clear()
     if sep.conflicts:
-        message = (
-            f"not separable in {max_sweeps} sweeps: "
-            + "; ".join(c.describe(names) for c in sep.conflicts)
+        message = f"not separable in {max_sweeps} sweeps: " + "; ".join(
+            c.describe(names) for c in sep.conflicts
         )
         return result("not_separable", plans, sep.conflicts, message, sweep, history, sep,
                       ind_sep)  # fmt: skip
@@ -319,10 +352,17 @@ class KeepApart:
         This deputy's planners (the closed loop's ladder): all get the same half-spaces.
     distance, chief_distance : float
         What the plans keep at their nodes, m (the keep-out plus the margin; 0: none).
+    soft : bool
+        Let the programs enter the half-spaces at a price (an exact penalty) rather than have
+        no answer: the closed loop's re-plans, whose start may lie inside the margin already.
     """
 
-    def __init__(self, planners: list[Planner], distance: float, chief_distance: float) -> None:
+    def __init__(
+        self, planners: list[Planner], distance: float, chief_distance: float, soft: bool = False
+    ) -> None:
         self.planners = planners
+        #: the half-spaces may be entered at a price (the closed loop's re-plans)
+        self.soft = soft
         self.distance, self.chief_distance = distance, chief_distance
         #: the other deputies' current node positions (None: this deputy), set by the caller
         self.others: list[Array | None] = []
@@ -336,7 +376,7 @@ class KeepApart:
         """Half-spaces about this deputy's trajectory ``own`` (node positions) on the nodes
         from ``k_from``, set on every planner."""
         self.keep = half_spaces(own, self.others, self.distance, self.chief_distance, k_from,
-                                memory=self.memory, extra=self.extra)  # fmt: skip
+                                memory=self.memory, extra=self.extra, soft=self.soft)  # fmt: skip
         for p in self.planners:
             p.keep_out = self.keep
         return self.keep

@@ -38,7 +38,7 @@ Array = NDArray[np.float64]
 #: A node gets a half-space when the previous iterate passes within this fraction of the
 #: keep-out distance beyond it (the near-active nodes): each half-space is a dense row of the
 #: condensed program, so the rows are kept few; a node the next iterate enters anyway gets one
-#: then (:func:`formfly.guidance.formation.plan_formation` re-solves).
+#: then (:func:`formfly.guidance.formation.joint_plan` re-solves).
 WATCH_FRACTION = 0.25
 #: The chief, as the "other" of a half-space.
 CHIEF = -1
@@ -58,12 +58,17 @@ class KeepOut:
         b, m: the other body's n̂ᵀ r_j,k plus the distance to keep.
     others : (K,) int array
         Which body each half-space keeps away from: a deputy's index, or :data:`CHIEF`.
+    soft : bool
+        Whether the program may enter them at a price (:data:`~formfly.guidance.program.
+        KEEP_OUT_PENALTY`, an exact penalty) rather than have no answer: the closed loop's
+        re-plans, whose start may already lie inside the margin.
     """
 
     nodes: NDArray[np.int64]
     normals: Array
     bounds: Array
     others: NDArray[np.int64]
+    soft: bool = False
 
     def __len__(self) -> int:
         return len(self.nodes)
@@ -82,6 +87,7 @@ def half_spaces(
     watch: float = WATCH_FRACTION,
     memory: dict[int, Array] | None = None,
     extra: dict[int, float] | None = None,
+    soft: bool = False,
 ) -> KeepOut:
     """The keep-out half-spaces of one deputy about its previous iterate.
 
@@ -131,10 +137,11 @@ def half_spaces(
         bounds.append(np.einsum("ij,ij->i", n[near], r[near]) + d)
         who.append(np.full(int(near.sum()), j))
     if not nodes:
-        return KeepOut(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64))
+        return KeepOut(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0),
+                       np.zeros(0, np.int64), soft)  # fmt: skip
     return KeepOut(
         np.concatenate(nodes), np.concatenate(normals), np.concatenate(bounds),
-        np.concatenate(who),
+        np.concatenate(who), soft,
     )  # fmt: skip
 
 

@@ -206,7 +206,7 @@ def live_data(data: ProgramData) -> ProgramData:
     nodes k … n − 1 alone (zoh: node j's thrust acts on interval j only), as from node 0."""
     k = data.k_start
     cut = lambda v: None if v is None else np.asarray(v)[k:]  # noqa: E731
-    goal = data.d_goal
+    goal, keep = data.d_goal, data.keep_out
     return replace(
         data,
         G=np.asarray(data.G)[:, 3 * k :],
@@ -216,7 +216,7 @@ def live_data(data: ProgramData) -> ProgramData:
         burns=cut(data.burns),
         sigma_cap=cut(data.sigma_cap),
         chain_from=None if data.chain_from is None else max(0, data.chain_from - k),
-        keep_out=None if data.keep_out is None else (data.keep_out[0][:, 3 * k :], data.keep_out[1]),
+        keep_out=None if keep is None else (np.asarray(keep[0])[:, 3 * k :], keep[1]),
     )
 
 
@@ -412,7 +412,7 @@ class Planner:
         live = keep.nodes > disc.k_start
         if not live.all():
             keep = KeepOut(keep.nodes[live], keep.normals[live], keep.bounds[live],
-                           keep.others[live])  # fmt: skip
+                           keep.others[live], keep.soft)  # fmt: skip
         if len(keep):
             data.keep_out = program_rows(disc, x0, keep)
 
@@ -420,7 +420,8 @@ class Planner:
         shape = (n, self.hold, form, self.respect, self.options.objective)
         if data.keep_out is None:
             return shape
-        return (*shape, keep_out_program_rows(len(data.keep_out[1])))
+        soft = bool(self.keep_out is not None and self.keep_out.soft)
+        return (*shape, keep_out_program_rows(len(data.keep_out[1])), soft)
 
     # -- one solve -------------------------------------------------------------------------------
     def _data(

@@ -74,6 +74,10 @@ MISS_FUEL_WEIGHT = 1e-3
 VIOLATION_TOL = 1e-5
 #: ... nor one whose fuel objective is below the Δv it commands by more than this, m/s.
 OBJECTIVE_TOL_MPS = 1e-6
+#: Price of a softened keep-out (``keep_out_soft``) per program unit of length (100 m), in
+#: the fuel objective's units (a_max Δt per node): 1 m inside the half-spaces costs as much as
+#: 100 nodes at full thrust. An exact penalty: where the half-spaces can be met, they are.
+KEEP_OUT_PENALTY = 1e4
 #: The status of an answer the solver called optimal that fails :func:`constraints_hold`.
 CONSTRAINTS_VIOLATED = "constraints_violated"
 #: Solvers tried in order; the first is the default, the next ones the fallback. ``BANDED``,
@@ -442,6 +446,7 @@ class _ProgramShape:
         respect_initial_attitude: bool,
         objective: str = "fuel",
         keep_out_rows: int = 0,
+        keep_out_soft: bool = False,
     ):
         if formulation not in TURN_LIMITS:
             raise ValueError(
@@ -454,6 +459,9 @@ class _ProgramShape:
         self.respect_initial_attitude = respect_initial_attitude
         #: rows of keep-out half-spaces (a formation's; padded rows are slack)
         self.keep_out_rows = keep_out_rows
+        #: whether they may be entered at :data:`KEEP_OUT_PENALTY` (the closed loop's re-plans,
+        #: whose start may already be inside the margin): then the program always has an answer
+        self.keep_out_soft = bool(keep_out_soft and keep_out_rows)
         self.weights = node_weights(n, hold)  # the objective's quadrature is Δv's (Eq. 46)
         self._build()
 
@@ -489,7 +497,12 @@ class SocpProgram(_ProgramShape):
         if self.keep_out_rows:  # a formation's keep-out half-spaces, M̃ ã + h̃ ≥ 0
             self.keep_M = cp.Parameter((self.keep_out_rows, 3 * n), name="keep_out_map")
             self.keep_h = cp.Parameter(self.keep_out_rows, name="keep_out_offset")
-            cons.append(self.keep_M @ u + self.keep_h >= 0)
+            if self.keep_out_soft:
+                soft = cp.Variable(self.keep_out_rows, nonneg=True, name="keep_out_slack")
+                cons.append(self.keep_M @ u + self.keep_h + soft >= 0)
+                objective = objective + KEEP_OUT_PENALTY * cp.sum(soft)
+            else:
+                cons.append(self.keep_M @ u + self.keep_h >= 0)
         turn_cons, turn_cost = self.turn.cvxpy_constraints(self, a, sigma)
         cons += turn_cons
         if turn_cost is not None:
@@ -658,6 +671,9 @@ class ConicProgram(_ProgramShape):
         # own, p = M̃ ã + h̃ ≥ 0 (dense rows enter formfly's banded solver only as equations)
         K = self.keep_out_rows
         self.i_keep, nvar = np.arange(nvar, nvar + K), nvar + K
+        # (softened: p = M̃ ã + h̃ + s, s ≥ 0 at a price)
+        K_soft = K if self.keep_out_soft else 0
+        self.i_soft, nvar = np.arange(nvar, nvar + K_soft), nvar + K_soft
         self.nvar = nvar
         # (block name, first row, rows) and the coefficient pattern, filled block by block
         self._rows: list[Array] = []
@@ -668,9 +684,10 @@ class ConicProgram(_ProgramShape):
         self.m = self._nnz = 0
         self._add("terminal_map", np.r_[np.repeat(np.arange(6), 3 * n), np.arange(6)],
                   np.r_[np.tile(np.arange(3 * n), 6), self.i_e], 6, "once")  # fmt: skip
-        if K:  # M̃ ã − p + s = −h̃, s = 0
-            self._add("keep_out_map", np.r_[np.repeat(np.arange(K), 3 * n), np.arange(K)],
-                      np.r_[np.tile(np.arange(3 * n), K), self.i_keep], K, "once")  # fmt: skip
+        if K:  # M̃ ã − p (+ s_soft) + s = −h̃, s = 0
+            rows = np.r_[np.repeat(np.arange(K), 3 * n), np.arange(K), np.arange(K_soft)]
+            cols = np.r_[np.tile(np.arange(3 * n), K), self.i_keep, self.i_soft]
+            self._add("keep_out_map", rows, cols, K, "once")
         self.zero = self.m
         self._linear(n)
         self.nonneg = self.m - self.zero
@@ -720,6 +737,8 @@ class ConicProgram(_ProgramShape):
         if self.keep_out_rows:  # p ≥ 0
             K = self.keep_out_rows
             self._add("keep_out", np.arange(K), self.i_keep, K, "once")
+            if self.keep_out_soft:  # s_soft ≥ 0
+                self._add("keep_out_soft", np.arange(K), self.i_soft, K, "once")
         self.turn.conic_linear(self)
 
     def _cones(self, n: int) -> None:
@@ -763,8 +782,12 @@ class ConicProgram(_ProgramShape):
             self._fill("miss_nonneg", [-1.0])
         if self.keep_out_rows:
             K = self.keep_out_rows
-            self._coefficients("keep_out_map", (1, K * (3 * n + 1)))[0, 3 * n * K :] = -1.0
+            coef = self._coefficients("keep_out_map", (1, K * (3 * n + 1) + len(self.i_soft)))
+            coef[0, 3 * n * K : 3 * n * K + K] = -1.0
+            coef[0, 3 * n * K + K :] = 1.0
             self._fill("keep_out", -np.ones(K))
+            if self.keep_out_soft:
+                self._fill("keep_out_soft", -np.ones(K))
         self.turn.conic_constants(self)
         self._fill("thrust", -np.ones(4 * n))
 
@@ -805,6 +828,7 @@ class ConicProgram(_ProgramShape):
             q[self.i_miss] = 1.0
             q[self.i_sigma] = MISS_FUEL_WEIGHT * self.weights / n
         self.turn.conic_objective(self, q, v)
+        q[self.i_soft] = KEEP_OUT_PENALTY
         self.b, self.q = b, q
         self.x = self._A = None
 
@@ -860,8 +884,8 @@ class ConicProgram(_ProgramShape):
             variables_new.append(self.i_nu)
             variables_old.append(source.i_nu[dk:])
         if self.keep_out_rows:
-            variables_new.append(self.i_keep)
-            variables_old.append(source.i_keep)
+            variables_new += [self.i_keep, self.i_soft]
+            variables_old += [source.i_keep, source.i_soft]
         return rows_new, rows_old, np.concatenate(variables_new), np.concatenate(variables_old)
 
     # --- solving and checking ------------------------------------------------------------------
@@ -1220,6 +1244,7 @@ def get_program(
     solver: str = SOLVERS[0],
     backend: str = BACKENDS[0],
     keep_out_rows: int = 0,
+    keep_out_soft: bool = False,
 ) -> SocpProgram | ConicProgram:
     """The cached program of one shape (and, through CVXPY, one solver), re-used after.
 
@@ -1228,10 +1253,12 @@ def get_program(
     The direct program serves every solver (call with ``solver=""``).
     """
     if backend == "direct":
-        return ConicProgram(n, hold, formulation, respect_initial_attitude, objective, keep_out_rows)
+        return ConicProgram(n, hold, formulation, respect_initial_attitude, objective,
+                            keep_out_rows, keep_out_soft)  # fmt: skip
     if backend != "cvxpy":
         raise ValueError(f"backend must be one of {BACKENDS}, not {backend!r}")
-    return SocpProgram(n, hold, formulation, respect_initial_attitude, objective, keep_out_rows)
+    return SocpProgram(n, hold, formulation, respect_initial_attitude, objective, keep_out_rows,
+                       keep_out_soft)  # fmt: skip
 
 
 def solve(
@@ -1248,7 +1275,8 @@ def solve(
 
     Parameters
     ----------
-    shape : (n, hold, formulation, respect_initial_attitude, objective[, keep_out_rows])
+    shape : (n, hold, formulation, respect_initial_attitude, objective[, keep_out_rows,
+        keep_out_soft])
     data : ProgramData
     scaling : Scaling, optional
     solvers : tuple of str
