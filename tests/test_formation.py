@@ -281,6 +281,34 @@ def test_deputies_released_too_close_are_reported_not_separable(paper, capsys):
     assert json.loads(out)["status"] == "not_separable"
 
 
+def test_a_deputy_that_cannot_go_round_the_chief_is_reported_not_separable(paper, paper_formation):
+    """A deputy whose way to its slot passes 56 m from the chief, asked to keep 145 m (its
+    start and slot are 150 m out, so only the program can tell): not separable, and the
+    message names the chief, where and how close."""
+    from formfly.constants import MU_EARTH
+    from formfly.core.orbit import rv_to_elements, true_to_mean
+
+    r, v = paper_formation.rm_to_eci(0.0, np.array([0.0, 150.0, 0.0]), np.zeros(3))
+    a, e, i, raan, argp, nu = rv_to_elements(MU_EARTH, r, v)
+    target = {"a_km": float(a) / 1e3, "e": float(e), "i_deg": float(np.degrees(i)),
+              "raan_deg": float(np.degrees(raan)), "argp_deg": float(np.degrees(argp)),
+              "mean_anomaly_deg": float(np.degrees(true_to_mean(nu, e))) % 360.0}  # fmt: skip
+    raw = _as_formation(paper, [{"name": "solo", "r0_m": [0.0, -150.0, 0.0],
+                                 "v0_mps": [0.0, 0.0, 0.0]}],
+                        {"chief_keep_out_m": 145.0})  # fmt: skip
+    raw["deputies"][0]["target"] = target
+    fp = plan_formation(load_scenario(raw))
+    assert fp.independent_separation.min_chief_m < 60.0  # (alone it passes close)
+    assert fp.status == "not_separable" and "the chief" in fp.message
+    (c,) = fp.conflicts
+    assert c.j == CHIEF and c.distance_m < 60.0 < c.required_m
+    # with room to go round (130 m) it is separated, and pays for it
+    raw["formation"]["chief_keep_out_m"] = 130.0
+    fp = plan_formation(load_scenario(raw))
+    assert fp.feasible and fp.separation.min_chief_m >= 130.0
+    assert fp.summary["delta_v_mps"] > 1.5 * fp.summary["independent_delta_v_mps"]
+
+
 def _tmp():
     import tempfile
 

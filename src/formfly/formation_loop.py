@@ -337,7 +337,8 @@ def _verdict(s: dict[str, Any], names: list[str], sep: Separation) -> str:
     parts = []
     if not s["keep_out_kept"]:
         worst = min(sep.conflicts, key=lambda c: c.distance_m / c.required_m)
-        parts.append(f"KEEP-OUT VIOLATED ({len(sep.conflicts)} pairs): " + worst.describe(names))
+        pairs = f"{len(sep.conflicts)} pair" + ("s" if len(sep.conflicts) > 1 else "")
+        parts.append(f"KEEP-OUT VIOLATED ({pairs}): " + worst.describe(names))
     if not s["landed"]:
         missed = [d["name"] for d in s["deputies"] if not d["landed"]]
         parts.append(f"MISSED the terminal box: {', '.join(missed)} of {D} deputies")

@@ -906,7 +906,6 @@ class FlightSoftware:
         ``thrust_direction`` (for the record).
     X0 : list
         The plant's initial 13-state.
-
     guidance : MpcGuidance or OpenLoopGuidance, optional
         Made by the caller (default: one of ``mode`` for the scenario) ...
     first : Plan, optional

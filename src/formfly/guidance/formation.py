@@ -434,18 +434,19 @@ def _keep_apart(apart: KeepApart, planner: Planner, last: Plan, x0: Array, axis:
 
 
 def _blocking(keep: KeepOut | None, i: int, plans: list[Plan], t: Array) -> list[Conflict]:
-    """The bodies deputy i's half-spaces kept it from, at their tightest node in its last
-    iterate (what an infeasible re-plan had to keep away from)."""
+    """The bodies deputy i's half-spaces kept it from that its last iterate comes too close
+    to, each at their closest node: what a deputy with no plan could not keep away from."""
     if keep is None or not len(keep):
         return []
-    margins = keep.margin(plans[i].x_flown[:, :3])
+    own = plans[i].x_flown[:, :3]
     out = []
-    for j in np.unique(keep.others):
+    for j in np.unique(keep.others).tolist():
+        other = np.zeros_like(own) if j == CHIEF else plans[j].x_flown[:, :3]
+        dist = np.linalg.norm(own - other, axis=1)
         mine = keep.others == j
-        m = np.flatnonzero(mine)[int(np.argmin(margins[mine]))]
-        k = int(keep.nodes[m])
-        other = np.zeros(3) if j == CHIEF else plans[j].x_flown[k, :3]
-        d = float(np.linalg.norm(plans[i].x_flown[k, :3] - other))
-        need = float(keep.bounds[m] - keep.normals[m] @ other)
-        out.append(Conflict(i, int(j), float(t[k]), d, need))
+        need = float(np.max(keep.bounds[mine] - np.einsum("ij,ij->i", keep.normals[mine],
+                                                          other[keep.nodes[mine]])))  # fmt: skip
+        m = int(np.nanargmin(dist))
+        if dist[m] < need:
+            out.append(Conflict(i, j, float(t[m]), float(dist[m]), need))
     return out

@@ -25,6 +25,9 @@ Formulation, scaling and solver choice are separate steps:
      from its initial −x axis d₀ by t_{k+1}; a node after a coast, in the cone it can reach
      from the burn before the coast (:func:`turn_origins`);
    * nodes before ``k_start`` (already flown, in a re-plan) are held at zero;
+   * several deputies: keep-out half-spaces n̂ᵀ r_k ≥ b on node positions, each a dense row
+     M a + h ≥ 0 of the condensed program (:mod:`formfly.guidance.keep_out`), optionally
+     softened at :data:`KEEP_OUT_PENALTY` per unit entered;
    * objective Σ_k w_k Δt σ̃_k (Eq. 46), w_k = 1 (``zoh``) or the trapezoid's (``foh``).
 
 3. **Solver** (:func:`solve`): Clarabel first; on anything but a clean ``optimal`` or
@@ -76,8 +79,11 @@ VIOLATION_TOL = 1e-5
 OBJECTIVE_TOL_MPS = 1e-6
 #: Price of a softened keep-out (``keep_out_soft``) per program unit of length (100 m), in
 #: the fuel objective's units (a_max Δt per node): 1 m inside the half-spaces costs as much as
-#: 100 nodes at full thrust. An exact penalty: where the half-spaces can be met, they are.
-KEEP_OUT_PENALTY = 1e4
+#: 10 nodes at full thrust (0.1 m/s at the paper's a_max and Ts), above what keeping out costs
+#: (a plan sent 27 m round a point pays 0.6 m/s, 0.02 m/s per metre): an exact penalty, where
+#: the half-spaces can be met they are (tested). 1e4 was as exact, but its re-plans, scaled
+#: 1e4 : 1, flew one deputy of the J2 + GPS family into a miss that 1e3 and 3e2 landed.
+KEEP_OUT_PENALTY = 1e3
 #: The status of an answer the solver called optimal that fails :func:`constraints_hold`.
 CONSTRAINTS_VIOLATED = "constraints_violated"
 #: Solvers tried in order; the first is the default, the next ones the fallback. ``BANDED``,
@@ -647,8 +653,9 @@ class ConicProgram(_ProgramShape):
     makes index arrays of variables × parameter entries).
 
     Variables x = [ã (3n, node-major), σ̃ (n), miss (``miss`` objective), ν (n − 1, ``exact``),
-    e (6: the scaled terminal error)]. Rows, in order: the equations e = G̃ ã + h; the linear
-    inequalities (σ̃ ≤ σ̃_max; the terminal box on e, both signs; miss ≥ 0; ν ≥ 0); the cones
+    e (6: the scaled terminal error), p (K keep-out rows), s (K, softened keep-out)]. Rows, in
+    order: the equations e = G̃ ã + h and p = M̃ ã + h̃ (+ s); the linear inequalities (σ̃ ≤
+    σ̃_max; the terminal box on e, both signs; miss ≥ 0; p ≥ 0; s ≥ 0; ν ≥ 0); the cones
     (|ã_k| ≤ σ̃_k; the wu2010 pairs or the exact cones; the initial-attitude cones).
     """
 
