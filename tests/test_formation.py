@@ -281,6 +281,20 @@ def test_deputies_released_too_close_are_reported_not_separable(paper, capsys):
     assert json.loads(out)["status"] == "not_separable"
 
 
+def test_a_deputy_with_no_plan_alone_makes_the_formation_infeasible(formation4, capsys):
+    """At N = 130 (650 s) some deputy of formation4 has no plan even alone: the joint plan
+    says which, with the single-deputy diagnosis, and the closed loop is refused (exit 3)."""
+    short = formation4.with_overrides({"guidance.N": 130})
+    fp = plan_formation(short)
+    assert fp.status == "infeasible" and "no plan even alone for d" in fp.message
+    assert "shortest feasible horizon" in fp.message
+    with pytest.raises(FormationInfeasible):
+        simulate_formation(short)
+    status = main(["plan", "formation4", "--set", "guidance.N=130", "--out", _tmp()])
+    _, err = capsys.readouterr()
+    assert status == 3 and err.count("\n") == 1 and "infeasible" in err
+
+
 def test_a_deputy_that_cannot_go_round_the_chief_is_reported_not_separable(paper, paper_formation):
     """A deputy whose way to its slot passes 56 m from the chief, asked to keep 145 m (its
     start and slot are 150 m out, so only the program can tell): not separable, and the

@@ -49,6 +49,7 @@ from formfly.simulation import (
     TRAJECTORY_COLUMNS,
     Disturbances,
     FlightSoftware,
+    InfeasiblePlan,
     MpcGuidance,
     OpenLoopGuidance,
     Plant,
@@ -132,7 +133,7 @@ def formation_plan_summary(fp: FormationPlan) -> dict[str, Any]:
         "half-spaces about the previous iterate, Gauss-Seidel over the deputies",
         "plan_time_s": fp.plan_time_s,
         "deputies": [
-            {"name": name, **p.summary, "independent_delta_v_mps": q.summary["delta_v_mps"]}
+            {"name": name, **p.summary, "independent_delta_v_mps": q.summary.get("delta_v_mps")}
             for name, p, q in zip(fp.names, fp.plans, fp.independent, strict=True)
         ],
     }
@@ -239,6 +240,12 @@ def simulate_formation(
     first_planners = [gd.ladder[0] if mode == "mpc" else gd.planner for gd in guidances]
     axes = [body_minus_x_axis(s.deputy.q0) for s in subs]
     joint = joint_plan(first_planners, names, keep, chief, margin, h, axes=axes)
+    if joint.status == "infeasible" and mode == "mpc":
+        # (the loop's first planner keeps margins and says nothing: its diagnosis, as alone)
+        joint.message = "; ".join(
+            f"{names[i]}: {_refusal(guidances[i], subs[i], axes[i])}"
+            for i, p in enumerate(joint.independent) if not p.feasible
+        )  # fmt: skip
     joint.summary = formation_plan_summary(joint)
     if not joint.feasible:
         raise FormationInfeasible(joint)
@@ -283,6 +290,16 @@ def simulate_formation(
     sep = flown_separation(runs, keep, chief, h)
     summary = _run_summary(scenario, names, runs, joint, sep, mode, wall0)
     return FormationRunResult(names, runs, joint, sep, summary, scenario)
+
+
+def _refusal(guidance: MpcGuidance, scenario: Scenario, axis: Array) -> str:
+    """Why a deputy's loop has no first plan: its own first plan's refusal (the binding limit,
+    or a plan only without the margins, which a formation does not fly)."""
+    try:
+        guidance.first_plan(np.r_[scenario.deputy.r0_m, scenario.deputy.v0_mps], axis)
+    except InfeasiblePlan as exc:
+        return " ".join((exc.plan.message or exc.plan.status).split())
+    return "a plan exists only without the closed loop's margins, which a formation keeps"
 
 
 def _run_summary(scenario, names, runs, joint, sep, mode, wall0) -> dict[str, Any]:
