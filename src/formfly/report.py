@@ -346,10 +346,11 @@ def format_formation_plan(s: dict[str, Any], out: Path | None = None) -> str:
     ]
     if s.get("message"):
         lines.append(f"  {s['message']}")
-    lines.append(
-        f"  planned alone     delta-v {s['independent_delta_v_mps']:.6f} m/s, least distance "
-        f"{_m(s['independent_min_separation_m'])} (keep-out {s['keep_out_m']:g} m)"
-    )
+    if s["status"] != "infeasible":
+        lines.append(
+            f"  planned alone     delta-v {s['independent_delta_v_mps']:.6f} m/s, least distance "
+            f"{_m(s['independent_min_separation_m'])} (keep-out {s['keep_out_m']:g} m)"
+        )
     if s["status"] == "optimal":
         lines.append(
             f"  joint plan        delta-v {s['delta_v_mps']:.6f} m/s "
