@@ -176,6 +176,44 @@ def test_a_softened_keep_out_is_exact_where_it_can_hold_and_answers_where_it_can
     assert dv[0] == pytest.approx(dv[1], rel=1e-4)
 
 
+def test_keep_out_rows_of_a_re_plan_mid_maneuver_hold_in_both_formulations(paper):
+    """A re-plan from node 40 (the direct program of its live nodes alone, the CVXPY one of all
+    nodes with the flown ones held at zero), kept 15 m from a point its free path passes 2 m
+    from at node 100: the same Δv, more than the free re-plan's, and the half-spaces hold from
+    node 41 on."""
+    free = Planner(paper).plan()
+    x40 = free.x_flown[40]
+    r = free.x_flown[:, :3]
+    other = np.tile(r[100] + [0.0, 2.0, 0.0], (len(r), 1))
+    keep = half_spaces(r, [other], 15.0, 0.0, 41, watch=3.0)
+    alone = Planner(paper).plan(x40, k_start=40).summary["delta_v_mps"]
+    dv = []
+    for backend in ("direct", "cvxpy"):
+        planner = Planner(paper, options=PlanOptions(backend=backend))
+        planner.keep_out = keep
+        plan = planner.plan(x40, k_start=40)
+        assert plan.feasible and np.max(np.abs(plan.a[:40])) < 1e-9  # (flown: held at 0)
+        assert np.min(keep.margin(plan.x[:, :3])) > -1e-4
+        dv.append(plan.summary["delta_v_mps"])
+    assert dv[0] == pytest.approx(dv[1], rel=1e-5)
+    assert dv[0] > alone + 0.1
+
+
+def test_an_unknown_position_is_a_conflict():
+    """A trajectory with a NaN is never called apart (the check's comparisons are written so
+    that NaN fails them)."""
+    t = np.arange(5.0)
+    a = np.tile([0.0, 100.0, 0.0], (5, 1))
+    b = np.tile([0.0, 50.0, 0.0], (5, 1))
+    b[3] = np.nan
+    sep = check_separation(t, [a, b], KEEP_OUT, KEEP_OUT)
+    pair, chief = sep.conflicts  # (b and a; b and the chief)
+    assert (pair.i, pair.j, chief.i, chief.j) == (0, 1, 1, CHIEF)
+    for c in (pair, chief):
+        assert c.t_s == 3.0 and np.isnan(c.distance_m) and "NaN" in c.describe(["a", "b"])
+    assert np.isnan(sep.pair_min[0, 1])
+
+
 @given(
     arrays(np.float64, (3, 12, 3), elements=st.floats(-80.0, 80.0)),
     st.floats(1.0, 40.0),
@@ -253,19 +291,24 @@ def test_random_clusters_keep_apart_or_say_which_pair(seed):
     else:
         assert fp.conflicts
         for c in fp.conflicts:
-            assert scn.deputy_names[c.i] in fp.message
+            assert c.describe(scn.deputy_names) in fp.message
             assert c.distance_m < c.required_m
 
 
 def test_the_random_family_exercises_the_keep_out():
     """Of the first 15 clusters, most have plans alone that come too close (so the keep-out is
-    exercised) and all are separated."""
+    exercised) and all are separated; of the last five, some cannot be (both branches of the
+    randomized test run)."""
     crossing = 0
     for seed in range(15):
         fp = plan_formation(random_cluster(seed, KEEP_OUT))
         crossing += bool(fp.independent_separation.conflicts)
         assert fp.feasible
     assert crossing >= 8
+    refused = sum(
+        not plan_formation(random_cluster(s, KEEP_OUT, 0.0)).feasible for s in range(15, 20)
+    )
+    assert 1 <= refused < 5
 
 
 def test_deputies_released_too_close_are_reported_not_separable(paper, capsys):
@@ -386,6 +429,20 @@ def test_the_formation_files_carry_the_deputy_column(flown):
     assert "formation_separation.png" in (out / "report.html").read_text()
 
 
+def test_a_flight_that_breaks_the_keep_out_says_so_first_and_exits_6(capsys):
+    """Flown open loop (the joint plans, no re-plan), formation4's deputies drift off their
+    plans and two come within 14 m: the run's first line and its exit status say so."""
+    out = _tmp()
+    status = main(["run", "formation4", "--set", 'guidance.mode="open-loop"', "--out", out])
+    text, _ = capsys.readouterr()
+    assert status == 6
+    assert text.splitlines()[0].startswith("KEEP-OUT VIOLATED")
+    s = json.loads(open(f"{out}/summary.json").read())
+    assert not s["keep_out_kept"] and s["min_separation_m"] < KEEP_OUT and s["conflicts"]
+    worst = min(d["min_separation_m"] for d in s["deputies"])
+    assert worst == pytest.approx(s["min_separation_m"])
+
+
 def test_a_keep_out_violation_is_the_verdicts_first_word():
     s = {"keep_out_kept": False, "landed": True, "deputies": [{"name": "a", "landed": True}]}
     sep = Separation(np.zeros(1), np.zeros(1), np.zeros(1), [Conflict(0, 1, 10.0, 12.0, 20.0)])
@@ -403,3 +460,24 @@ def test_campaigns_take_one_deputy(capsys):
     status = main(["montecarlo", "formation4", "--runs", "2"])
     _, err = capsys.readouterr()
     assert status == 2 and err.count("\n") == 1 and "deputies" in err
+
+
+def test_describe_gives_every_deputys_slot(capsys, formation4):
+    status = main(["describe", "formation4", "--json"])
+    out, _ = capsys.readouterr()
+    assert status == 0
+    s = json.loads(out)
+    assert [d["name"] for d in s["deputies"]] == ["d1", "d2", "d3", "d4"]
+    slots = np.array([d["desired_state_tf"][:3] for d in s["deputies"]])
+    # each slot is its own target's desired state, and the slots keep the keep-out
+    for i, d in enumerate(s["deputies"]):
+        alone = Planner(formation4.for_deputy(i)).desired[-1]
+        np.testing.assert_allclose(d["desired_state_tf"], alone, atol=1e-9)
+    gaps = [np.linalg.norm(a - b) for i, a in enumerate(slots) for b in slots[i + 1 :]]
+    assert min(gaps) > KEEP_OUT
+
+
+def test_several_deputies_fly_on_formflys_plant_only(capsys):
+    status = main(["run", "formation4", "--plant", "basilisk", "--out", _tmp()])
+    _, err = capsys.readouterr()
+    assert status == 2 and err.count("\n") == 1 and "simulation.plant" in err

@@ -55,6 +55,7 @@ from formfly.simulation import (
     Plant,
     RunResult,
     _summary,
+    make_navigation,
     peak_frame_rate,
 )
 
@@ -119,6 +120,7 @@ def formation_plan_summary(fp: FormationPlan) -> dict[str, Any]:
         "independent_delta_v_mps": dv_alone,
         "safety_delta_v_mps": dv - dv_alone,
         "safety_delta_v_fraction": (dv - dv_alone) / dv_alone if dv_alone > 0 else math.nan,
+        # (the joint plans', when there are: none for a formation refused at its start)
         "min_separation_m": None if sep is None else sep.min_pair_m,
         "min_chief_separation_m": None if sep is None else sep.min_chief_m,
         "independent_min_separation_m": None if alone is None else alone.min_pair_m,
@@ -238,12 +240,20 @@ def simulate_formation(
         for s, f in zip(subs, formations, strict=True)
     ]
     first_planners = [gd.ladder[0] if mode == "mpc" else gd.planner for gd in guidances]
-    axes = [body_minus_x_axis(s.deputy.q0) for s in subs]
-    joint = joint_plan(first_planners, names, keep, chief, margin, h, axes=axes)
+    # the first plans start where each deputy's loop believes it is, as one deputy's does
+    # (FlightSoftware then makes the same first estimate: the sensors are seeded)
+    x0s, axes = [], []
+    for s, f, d in zip(subs, formations, dists, strict=True):
+        nav = make_navigation(s, f, d)
+        nav.observe(0.0, s.deputy.initial_state.tolist())
+        q_est, _ = nav.attitude(s.deputy.initial_state.tolist())
+        x0s.append(nav.guidance_state())
+        axes.append(body_minus_x_axis(q_est))
+    joint = joint_plan(first_planners, names, keep, chief, margin, h, x0s=x0s, axes=axes)
     if joint.status == "infeasible" and mode == "mpc":
         # (the loop's first planner keeps margins and says nothing: its diagnosis, as alone)
         joint.message = "; ".join(
-            f"{names[i]}: {_refusal(guidances[i], subs[i], axes[i])}"
+            f"{names[i]}: {_refusal(guidances[i], x0s[i], axes[i])}"
             for i, p in enumerate(joint.independent) if not p.feasible
         )  # fmt: skip
     joint.summary = formation_plan_summary(joint)
@@ -292,11 +302,11 @@ def simulate_formation(
     return FormationRunResult(names, runs, joint, sep, summary, scenario)
 
 
-def _refusal(guidance: MpcGuidance, scenario: Scenario, axis: Array) -> str:
+def _refusal(guidance: MpcGuidance, x0: Array, axis: Array) -> str:
     """Why a deputy's loop has no first plan: its own first plan's refusal (the binding limit,
     or a plan only without the margins, which a formation does not fly)."""
     try:
-        guidance.first_plan(np.r_[scenario.deputy.r0_m, scenario.deputy.v0_mps], axis)
+        guidance.first_plan(x0, axis)
     except InfeasiblePlan as exc:
         return " ".join((exc.plan.message or exc.plan.status).split())
     return "a plan exists only without the closed loop's margins, which a formation keeps"
@@ -308,13 +318,13 @@ def _run_summary(scenario, names, runs, joint, sep, mode, wall0) -> dict[str, An
     per = []
     for i, (name, run) in enumerate(zip(names, runs, strict=True)):
         mine = [c for c in sep.conflicts if i in (c.i, c.j)]
-        pos = [r.trajectory[:, 1:4] for r in runs]
-        others = [np.linalg.norm(pos[i] - pos[k], axis=1).min() for k in range(D) if k != i]
+        others = [sep.pair_min[i, k] for k in range(D) if k != i]  # (the plant's grid)
         per.append({
             "name": name,
             **run.summary,
             "min_separation_m": float(min(others)) if others else math.inf,
-            "min_chief_separation_m": float(np.linalg.norm(pos[i], axis=1).min()),
+            "min_chief_separation_m": float(np.min(np.linalg.norm(run.trajectory[:, 1:4],
+                                                                  axis=1))),
             "keep_out_conflicts": len(mine),
         })  # fmt: skip
     landed = all(r.landed for r in runs)
@@ -332,7 +342,9 @@ def _run_summary(scenario, names, runs, joint, sep, mode, wall0) -> dict[str, An
         "conflicts": [c.as_dict(names) for c in sep.conflicts],
         "delta_v_mps": float(sum(r.summary["delta_v_mps"] for r in runs)),
         "guidance_mode": mode,
-        "coordination": COORDINATION,
+        "coordination": COORDINATION
+        if mode == "mpc"
+        else "none: each deputy flies its joint plan open loop",
         "replans": int(sum(r.summary["replans"] for r in runs)),
         "replan_failures": int(sum(r.summary["replan_failures"] for r in runs)),
         "replans_keep_out": int(sum(r.summary.get("replans_keep_out", 0) for r in runs)),

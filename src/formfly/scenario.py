@@ -345,8 +345,9 @@ class _Navigation(BaseModel):
 class _FormationDeputy(_Deputy):
     """One deputy of a formation: the keys of ``[deputy]``, a name and its own target orbit."""
 
-    name: Annotated[str, Field(min_length=1)]
-    """The deputy's name (the ``deputy`` column of the output files). Required, unique."""
+    name: Annotated[str, Field(min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_-]+$")]
+    """The deputy's name (the ``deputy`` column of the output files, and its figures' file
+    names): letters, digits, ``_`` and ``-``. Required, unique."""
     target: _Orbit
     """This deputy's desired natural orbit (its formation slot), classical elements at t = 0.
     Required."""
@@ -771,6 +772,11 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     """
     if not isinstance(raw, dict):
         raise ScenarioError("scenario", raw, "expected a table")
+    if "deputies" in raw:  # (before the models: a [deputy] key set by --set is this mistake)
+        for key in ("deputy", "target"):
+            if key in raw:
+                why = "[[deputies]] replaces [deputy] and [target]: set them in each [[deputies]]"
+                raise ScenarioError(key, raw[key], why)
     try:
         model = _ScenarioFile.model_validate(raw)
     except ValidationError as exc:

@@ -84,7 +84,7 @@ from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.scenario import Scenario
+from formfly.scenario import Scenario, ScenarioError
 
 Array = NDArray[np.float64]
 
@@ -1072,6 +1072,11 @@ def simulate(
         No plan from the initial state, within the physical limits, reaches the box.
     """
     wall0 = time.perf_counter()
+    if scenario.is_formation:
+        raise ScenarioError(
+            "deputies", f"{len(scenario.deputies)} deputies",
+            "simulate flies one deputy (Scenario.for_deputy), all of them: simulate_formation",
+        )  # fmt: skip
     g, att, dep = scenario.guidance, scenario.attitude, scenario.deputy
     mode = mode or g.mode
     if mode not in ("mpc", "open-loop"):

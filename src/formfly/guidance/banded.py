@@ -49,9 +49,9 @@ Array = NDArray[np.float64]
 
 #: Half-bandwidth above which a program is not this solver's (the next solver answers).
 MAX_BANDWIDTH = 48
-#: Most equations the Schur complement takes: the six terminal ones and up to 128 keep-out
+#: Most equations the Schur complement takes: the six terminal ones and up to 512 keep-out
 #: rows of a formation (measured at N = 200: 53 keep-out rows cost 20 ms a solve here, where
-#: Clarabel's sparse factorization of the same program took 0.75 s).
+#: Clarabel's sparse factorization of the same program took 0.75 s; 270 rows, 0.12 s).
 MAX_DENSE_ROWS = 6 + 512
 MAX_ITERATIONS = 60
 #: Stopping tolerances, in the program's units (the same as Clarabel's settings there).

@@ -19,7 +19,8 @@ The iteration (Gauss–Seidel over the deputies, as in Morgan, Chung & Hadaegh, 
    nonlinear dynamics) keep ``keep_out`` at every instant on the fine grid and the total Δv
    has settled; a pair too close between nodes gets that deficit added to its distance.
 
-It ends with a verdict: ``optimal`` (separated and settled), ``not_separable`` (which pairs,
+It ends with a verdict: ``optimal`` (separated: the cheapest sweep that kept apart, once the
+fuel has settled or at the last sweep), ``not_separable`` (which pairs,
 where and how close: the start or the slots themselves closer than the keep-out distance, a
 deputy with no plan that keeps from the others, or no separation in
 :data:`MAX_SWEEPS` sweeps), or ``infeasible`` (a deputy has no plan even alone). Never a plan
@@ -76,6 +77,8 @@ class Conflict:
 
     def describe(self, names: list[str]) -> str:
         other = "the chief" if self.j == CHIEF else names[self.j]
+        if not math.isfinite(self.distance_m):
+            return f"{names[self.i]} and {other}: no position at t = {self.t_s:g} s (NaN)"
         return (
             f"{names[self.i]} and {other}: {self.distance_m:.3g} m apart at t = {self.t_s:g} s "
             f"(keep-out {self.required_m:g} m)"
@@ -99,6 +102,8 @@ class Separation:
     pair: Array  #: (m,) the least pairwise distance at each time, m (inf: one deputy)
     chief: Array  #: (m,) the least deputy–chief distance at each time, m
     conflicts: list[Conflict]  #: every pair (and deputy–chief) closer than required
+    #: (D, D) each pair's least distance, m (inf on the diagonal; NaN: a position missing)
+    pair_min: Array | None = None
 
     @property
     def min_pair_m(self) -> float:
@@ -116,20 +121,27 @@ def check_separation(
     chief_keep_out: float,
 ) -> Separation:
     """Pairwise and chief distances of positions sampled at times t, and the conflicts: for
-    each pair closer than ``keep_out`` (deputy–chief: ``chief_keep_out``) its closest point."""
+    each pair closer than ``keep_out`` (deputy–chief: ``chief_keep_out``) its closest point.
+    A position that is not a number is a conflict too (distance NaN): nothing unknown passes."""
     pair, chief = separations(positions)
     D = len(positions)
     conflicts = []
+
+    def closest(d: Array) -> int:
+        bad = ~np.isfinite(d) & ~np.isposinf(d)
+        return int(np.argmax(bad)) if bad.any() else int(np.argmin(d))
+
     for i in range(D):
         for j in range(i + 1, D):
-            m = int(np.argmin(pair[i, j]))
-            if pair[i, j, m] < keep_out:
+            m = closest(pair[i, j])
+            if not pair[i, j, m] >= keep_out:
                 conflicts.append(Conflict(i, j, float(t[m]), float(pair[i, j, m]), keep_out))
-        m = int(np.argmin(chief[i]))
-        if chief[i, m] < chief_keep_out:
+        m = closest(chief[i])
+        if not chief[i, m] >= chief_keep_out:
             conflicts.append(Conflict(i, CHIEF, float(t[m]), float(chief[i, m]), chief_keep_out))
     least = np.min(pair.reshape(D * D, -1), axis=0) if D > 1 else np.full(len(t), np.inf)
-    return Separation(np.asarray(t, float), least, np.min(chief, axis=0), conflicts)
+    pair_min = np.array([[pair[i, j, closest(pair[i, j])] for j in range(D)] for i in range(D)])
+    return Separation(np.asarray(t, float), least, np.min(chief, axis=0), conflicts, pair_min)
 
 
 def flown_separation(
@@ -187,7 +199,8 @@ def _pre_check(
     """What no plan can change: starts (and slots, within the box) closer than the keep-out."""
     conflicts = []
     D = len(x0s)
-    for points, slack, t in ((x0s, 0.0, t0), (desired_f, box_m, tf)):  # (starts, slots)
+    # (starts; slots, each anywhere in its box: √3 δ from its centre)
+    for points, slack, t in ((x0s, 0.0, t0), (desired_f, math.sqrt(3.0) * box_m, tf)):
         for i in range(D):
             for j in range(i + 1, D):
                 d = float(np.linalg.norm(points[i][:3] - points[j][:3]))
@@ -258,14 +271,13 @@ def joint_plan(
                        float(t[0]), float(t[-1]))  # fmt: skip
     if fixed:
         message = "not separable (starts or slots): " + "; ".join(c.describe(names) for c in fixed)
-        return result("not_separable", independent, fixed, message, 0, [], ind_sep, ind_sep)
+        return result("not_separable", independent, fixed, message, 0, [], None, ind_sep)
     plans = list(independent)
     history = [{"sweep": 0, "delta_v_mps": _dv(plans), "min_separation_m": ind_sep.min_pair_m,
                 "min_chief_separation_m": ind_sep.min_chief_m,
                 "conflicts": len(ind_sep.conflicts)}]  # fmt: skip
     if not ind_sep.conflicts:  # the independent plans are already apart
         return result("optimal", plans, [], "", 0, history, ind_sep, ind_sep)
-    plans = []
     d_plan = keep_out + margin if keep_out > 0 else 0.0
     dc_plan = chief_keep_out + margin if chief_keep_out > 0 else 0.0
     order = list(range(D))
@@ -294,20 +306,24 @@ def joint_plan(
                 + f" ({new.status}, priority order {', '.join(names[k] for k in order)})"
                 + (": " + "; ".join(c.describe(names) for c in conflicts) if conflicts else "")
             )
-            return result("not_separable", plans, conflicts, message, 1, history, ind_sep,
+            return result("not_separable", plans, conflicts, message, 1, history, None,
                           ind_sep)  # fmt: skip
         order.remove(i)  # it goes first: the others keep from it
         order.insert(0, i)
     sweep, sep, dv_last = 1, flown_separation(plans, keep_out, chief_keep_out, step), math.inf
+    best = None  # (Δv, sweep, plans, separation) of the cheapest sweep found apart
+    stopped = ""
     while True:
         dv = _dv(plans)
+        if not sep.conflicts and (best is None or dv < best[0]):
+            best = (dv, sweep, list(plans), sep)
         history.append({"sweep": sweep, "delta_v_mps": dv, "min_separation_m": sep.min_pair_m,
                         "min_chief_separation_m": sep.min_chief_m,
                         "conflicts": len(sep.conflicts),
                         "order": [names[k] for k in order]})  # fmt: skip
         settled = abs(dv - dv_last) <= DV_SETTLED * dv
         dv_last = dv
-        if (not sep.conflicts and settled) or sweep == max_sweeps:
+        if (not sep.conflicts and settled) or sweep >= max_sweeps:
             break
         for c in sep.conflicts:  # too close between nodes: that pair keeps the deficit more
             deficit = c.required_m - c.distance_m
@@ -321,8 +337,9 @@ def joint_plan(
             apart[i].others = [None if j == i else plans[j].x_flown[:, :3] for j in range(D)]
             new = _keep_apart(apart[i], planners[i], plans[i], x0s[i], axes[i])
             if not new.feasible:  # (numerically): the last sweep's plans stand
-                plans = kept
-                history.append({"sweep": sweep, "stopped": f"{names[i]}: {new.status}"})
+                plans, sweep = kept, sweep - 1
+                stopped = f"{names[i]}: {new.status} in sweep {sweep + 1}"
+                history.append({"sweep": sweep + 1, "stopped": stopped})
                 break
             plans[i] = new
         else:
@@ -332,13 +349,18 @@ def joint_plan(
         break
     for p in apart:
         p.clear()
+    if best is not None and (sep.conflicts or best[0] < _dv(plans)):
+        _, sweep, plans, sep = best  # (the cheapest sweep that kept apart)
+    for p, plan in zip(planners, plans, strict=True):
+        p.remember(plan)  # (a later re-plan starts from the plan returned, not a discarded one)
     if sep.conflicts:
-        message = f"not separable in {max_sweeps} sweeps: " + "; ".join(
+        message = f"not separable in {sweep} sweeps: " + "; ".join(
             c.describe(names) for c in sep.conflicts
         )
         return result("not_separable", plans, sep.conflicts, message, sweep, history, sep,
                       ind_sep)  # fmt: skip
-    return result("optimal", plans, [], "", sweep, history, sep, ind_sep)
+    return result("optimal", plans, [], stopped and f"stopped early ({stopped})", sweep,
+                  history, sep, ind_sep)  # fmt: skip
 
 
 class KeepApart:

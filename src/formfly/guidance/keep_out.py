@@ -16,8 +16,8 @@ The program is condensed (only thrusts are variables), so node k's position is a
 of the thrusts, r_k = r̄_k + Ψ_k (x₀ − x̄_k₀) + S_k (a − ā), from the discretization
 (:func:`node_position_maps`); each half-space becomes one dense row M a + h ≥ 0 of the program
 (:attr:`formfly.guidance.program.ProgramData.keep_out`). Only nodes within
-:data:`WATCH_FACTOR` keep-out distances of another body in the previous iterate get a row: the
-rest are free, and a later iterate that comes closer there gets rows there.
+(1 + :data:`WATCH_FRACTION`) keep-out distances of another body in the previous iterate get a
+row: the rest are free, and a later iterate that comes closer there gets rows there.
 
 Nodes alone do not bound the motion between them: :func:`min_separation` checks trajectories on
 a fine grid, between nodes by the cubic Hermite interpolant of the node states (exact to

@@ -297,10 +297,19 @@ class PlanOptions:
     warm_start: bool = True
 
 
+def _one_deputy(scenario: Scenario) -> None:
+    """A planner plans one deputy: a formation goes through :func:`formfly.plan_formation`."""
+    if scenario.is_formation:
+        raise ScenarioError(
+            "deputies", f"{len(scenario.deputies)} deputies",
+            "plan one deputy (Scenario.for_deputy), or all with formfly.plan_formation",
+        )  # fmt: skip
+
+
 def keep_out_program_rows(rows: int) -> int:
     """The program's keep-out rows for ``rows`` half-spaces: a few sizes, so that successive
     solves re-use their programs (6, 12, 18, then multiples of 16; with the six terminal
-    equations formfly's banded solver takes up to 128, :data:`~formfly.guidance.banded.
+    equations formfly's banded solver takes up to 512, :data:`~formfly.guidance.banded.
     MAX_DENSE_ROWS`, and Clarabel answers beyond)."""
     if rows <= 0:
         return 0
@@ -367,6 +376,7 @@ class Planner:
         formation: Formation | None = None,
     ) -> None:
         g = scenario.guidance
+        _one_deputy(scenario)
         self.scenario = scenario
         self.options = options or PlanOptions()
         self.formulation = formulation or g.relaxation
@@ -415,6 +425,17 @@ class Planner:
                            keep.others[live], keep.soft)  # fmt: skip
         if len(keep):
             data.keep_out = program_rows(disc, x0, keep)
+
+    def remember(self, plan: Plan) -> None:
+        """Take ``plan`` (one of this planner's, from node 0) as the last: the next
+        :meth:`replan` linearizes about it and starts cold (a formation's joint plan keeps the
+        plan of its cheapest sweep, which need not be the last solved)."""
+        if plan.a is None or plan.linearization is None:
+            return
+        disc = plan.linearization
+        disc = type(disc)(disc.hold, disc.x_ref, disc.a_ref, disc.Phi, disc.Gamma_minus,
+                          disc.Gamma_plus, 0)  # fmt: skip
+        self._last, self._last_tmap, self._warm = (plan.a, 0), (disc, condense(disc)), None
 
     def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
         shape = (n, self.hold, form, self.respect, self.options.objective)
@@ -722,7 +743,11 @@ class Planner:
     def _failed_plan(self, run: _Run, solution: ProgramSolution | None, base: dict) -> Plan:
         status = solution.status if solution else "solver_error"
         message = ""
-        if status == "infeasible" and self.options.diagnose:
+        kept_apart = self.keep_out is not None and len(self.keep_out) > 0
+        if status == "infeasible" and kept_apart:
+            # (the diagnosis's probes have no keep-out: they would blame something else)
+            message = "no plan that keeps the keep-out half-spaces"
+        elif status == "infeasible" and self.options.diagnose:
             message = self.diagnose_infeasible(run.x0, run.d0, run.k_start)
         elif status != "infeasible":
             tried = ", ".join(f"{s} {w}" for s, w in (solution.attempts if solution else []))

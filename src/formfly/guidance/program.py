@@ -506,7 +506,8 @@ class SocpProgram(_ProgramShape):
             if self.keep_out_soft:
                 soft = cp.Variable(self.keep_out_rows, nonneg=True, name="keep_out_slack")
                 cons.append(self.keep_M @ u + self.keep_h + soft >= 0)
-                objective = objective + KEEP_OUT_PENALTY * cp.sum(soft)
+                self.keep_price = cp.Parameter(nonneg=True, name="keep_out_price")
+                objective = objective + self.keep_price * cp.sum(soft)
             else:
                 cons.append(self.keep_M @ u + self.keep_h >= 0)
         turn_cons, turn_cost = self.turn.cvxpy_constraints(self, a, sigma)
@@ -539,6 +540,8 @@ class SocpProgram(_ProgramShape):
         self.turn.cvxpy_set(self, v)
         if self.keep_out_rows:
             self.keep_M.value, self.keep_h.value = v.keep_M, v.keep_h
+            if self.keep_out_soft:
+                self.keep_price.value = KEEP_OUT_PENALTY * v.a_max_units
         if self.respect_initial_attitude:
             self.D0.value, self.C0.value, self.W0.value = v.D0, v.C0[:, None], v.W0
 
@@ -592,6 +595,7 @@ class ScaledNumbers:
     D0: Array | None = None  #: initial-attitude cones: (n, 3) axes (zero rows: no cone)
     C0: Array | None = None  #: (n,) cosines of their radii (0: no cone)
     W0: Array | None = None  #: (n,) 1 where a node has no cone (then |ã_k| ≤ σ̃_k alone)
+    a_max_units: float = 1.0  #: a_max in the program's thrust unit (a_max / unit)
     keep_M: Array | None = None  #: keep-out: (K, 3n) M unit / L (padded rows zero) ...
     keep_h: Array | None = None  #: ... (K,) h / L (padded rows 1): M̃ ã + h̃ ≥ 0
 
@@ -615,6 +619,7 @@ def scaled_numbers(
         G=(P[:, None] * data.G) * unit,
         h=P * data.offset,
         box=P * data.box,
+        a_max_units=data.a_max / unit,
     )
     TURN_LIMITS[formulation].numbers(v, n, data)
     if keep_out_rows:
@@ -835,7 +840,8 @@ class ConicProgram(_ProgramShape):
             q[self.i_miss] = 1.0
             q[self.i_sigma] = MISS_FUEL_WEIGHT * self.weights / n
         self.turn.conic_objective(self, q, v)
-        q[self.i_soft] = KEEP_OUT_PENALTY
+        # (in a_max Δt per 100 m whatever the program's thrust unit: σ̃ is σ / unit)
+        q[self.i_soft] = KEEP_OUT_PENALTY * v.a_max_units
         self.b, self.q = b, q
         self.x = self._A = None
 
