@@ -74,6 +74,8 @@ def test_each_deputy_of_deputies_is_the_single_deputy_scenario(paper):
     [
         (lambda raw, paper: raw.update(deputy=paper.raw["deputy"]), "deputy"),
         (lambda raw, paper: raw["deputies"][1].update(name="a"), "deputies[1].name"),
+        (lambda raw, paper: raw["deputies"][1].update(name="x/y"), "deputies[1].name"),
+        (lambda raw, paper: raw.update(deputy={"mass_kg": 5.0}), "deputy"),  # (a --set)
         (lambda raw, paper: raw["deputies"][1].pop("target"), "deputies[1].target"),
         (lambda raw, paper: raw["deputies"][0].update(mass_kg=-1.0), "deputies[0].mass_kg"),
         (lambda raw, paper: raw["formation"].update(keep_out_m=-5.0), "formation.keep_out_m"),

@@ -61,6 +61,14 @@ from formfly.simulation import (
 
 Array = NDArray[np.float64]
 
+#: The closed loop's re-plans keep the keep-out plus this fraction of the plan margin (the
+#: first plan keeps all of it): the active plan's half-spaces then have room left for the
+#: navigation and tracking errors of the next re-plan, as the MPC aims at a quarter of the
+#: box. With the whole margin, re-plans from a noisy estimate rode their half-spaces at full
+#: thrust and put burns off: over 20 clusters with J2 and relative GPS, 85 of 88 deputies
+#: landed either way, but the worst miss was 3.93 boxes with the whole margin and 1.07 with
+#: half (the least distance flown 20.44 m).
+REPLAN_MARGIN_FRACTION = 0.5
 #: How the deputies share their plans in the closed loop (the summary says it).
 COORDINATION = (
     "centralized, sequential: at a node the deputies re-plan in turn, each against the "
@@ -271,8 +279,9 @@ def simulate_formation(
     if mode == "mpc":
         for gd in guidances:
             # (soft: a re-plan from a state already inside the margin enters it at a price)
-            gd.keep_apart = KeepApart(gd.planners, keep + margin if keep > 0 else 0.0,
-                                      chief + margin if chief > 0 else 0.0, soft=True)  # fmt: skip
+            m = REPLAN_MARGIN_FRACTION * margin
+            gd.keep_apart = KeepApart(gd.planners, keep + m if keep > 0 else 0.0,
+                                      chief + m if chief > 0 else 0.0, soft=True)  # fmt: skip
     for j in range(n_steps + 1):
         at_node = j % per_node == 0
         for i, fsw in enumerate(fsws):

@@ -81,8 +81,8 @@ OBJECTIVE_TOL_MPS = 1e-6
 #: the fuel objective's units (a_max Δt per node): 1 m inside the half-spaces costs as much as
 #: 10 nodes at full thrust (0.1 m/s at the paper's a_max and Ts), above what keeping out costs
 #: (a plan sent 27 m round a point pays 0.6 m/s, 0.02 m/s per metre): an exact penalty, where
-#: the half-spaces can be met they are (tested). 1e4 was as exact, but its re-plans, scaled
-#: 1e4 : 1, flew one deputy of the J2 + GPS family into a miss that 1e3 and 3e2 landed.
+#: the half-spaces can be met they are (tested), and the program stays scaled (1e4 was as
+#: exact, but with it one deputy of the J2 + GPS family of docs/formation.md missed).
 KEEP_OUT_PENALTY = 1e3
 #: The status of an answer the solver called optimal that fails :func:`constraints_hold`.
 CONSTRAINTS_VIOLATED = "constraints_violated"
