@@ -267,11 +267,9 @@ def _run_formation(args: argparse.Namespace, scenario: Scenario, out, progress) 
 
 def _single_deputy(scenario: Scenario, command: str) -> None:
     """Campaigns and the C export take one deputy: a formation is bad input for them."""
-    if scenario.is_formation:
-        raise ScenarioError(
-            "deputies", f"{len(scenario.deputies)} deputies",
-            f"formfly {command} takes a single [deputy]; plan and run take [[deputies]]",
-        )  # fmt: skip
+    scenario.require_single_deputy(
+        f"formfly {command} takes a single [deputy]; plan and run take [[deputies]]"
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -651,8 +651,6 @@ def formation_separation(
 
 def formation_plan_figures(fp, out: Path) -> list[Path]:
     """The joint plan: trajectories in 3-D (the plans alone dashed) and the separations."""
-    from formfly.guidance.formation import flown_separation
-
     slots = [p.desired[-1] for p in fp.plans]
     figs = [
         formation_trajectories_3d(
@@ -660,8 +658,7 @@ def formation_plan_figures(fp, out: Path) -> list[Path]:
             "Joint plan, every deputy (RM frame)", dashed=[p.x_flown for p in fp.independent],
         )
     ]  # fmt: skip
-    step = fp.separation.t[1] - fp.separation.t[0] if fp.separation is not None else 0.1
-    alone = flown_separation(fp.independent, fp.keep_out_m, fp.chief_keep_out_m, step)
+    alone = fp.independent_separation  # (the plans alone, checked on the same grid)
     curves = [("planned alone", alone.t, alone.pair)]
     chief = [("planned alone", alone.t, alone.chief)]
     if fp.feasible:
@@ -686,11 +683,7 @@ def formation_run_figures(result, out: Path) -> list[Path]:
             dashed=[p.x_flown for p in fp.independent],
         )
     ]  # fmt: skip
-    from formfly.guidance.formation import flown_separation
-
-    step = result.separation.t[1] - result.separation.t[0]
-    alone = flown_separation(fp.independent, fp.keep_out_m, fp.chief_keep_out_m, step)
-    sep = result.separation
+    alone, sep = fp.independent_separation, result.separation
     curves = [("planned alone", alone.t, alone.pair), ("joint plan", fp.separation.t,
               fp.separation.pair), ("flown, closed loop", sep.t, sep.pair)]  # fmt: skip
     chief = [("planned alone", alone.t, alone.chief), ("joint plan", fp.separation.t,

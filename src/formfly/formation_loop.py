@@ -39,10 +39,9 @@ from formfly.guidance.formation import (
     FormationPlan,
     KeepApart,
     Separation,
-    check_separation,
     joint_plan,
+    sampled_separation,
 )
-from formfly.guidance.keep_out import fine_times, hermite_positions
 from formfly.guidance.planner import NODE_TABLE_COLUMNS, Planner, check_memory
 from formfly.scenario import Scenario, ScenarioError
 from formfly.simulation import (
@@ -185,14 +184,6 @@ class FormationRunResult:
         return ["deputy", *TRAJECTORY_COLUMNS], who, np.vstack([r.trajectory for r in self.runs])
 
 
-def flown_separation(runs: list[RunResult], keep_out: float, chief: float, step: float):
-    """The runs' separation on the plant's grid (module docstring)."""
-    t = runs[0].t
-    fine = fine_times(t, step)
-    positions = [hermite_positions(t, r.trajectory[:, 1:7], fine) for r in runs]
-    return check_separation(fine, positions, keep_out, chief)
-
-
 def simulate_formation(
     scenario: Scenario,
     *,
@@ -306,7 +297,8 @@ def simulate_formation(
         summary = _summary(s, f, fsw.guidance, fsw.nav, fsw.first, traj, desired, fsw.stats,
                            plant, n_steps, wall0)  # fmt: skip
         runs.append(RunResult(traj, summary, fsw.first, desired, s))
-    sep = flown_separation(runs, keep, chief, h)
+    # (the runs' separation on the plant's grid: module docstring)
+    sep = sampled_separation(runs[0].t, [r.trajectory[:, 1:7] for r in runs], keep, chief, h)
     summary = _run_summary(scenario, names, runs, joint, sep, mode, wall0)
     return FormationRunResult(names, runs, joint, sep, summary, scenario)
 

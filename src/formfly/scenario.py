@@ -591,6 +591,12 @@ class Scenario:
         """The deputies' names (a single ``[deputy]``: ``["deputy"]``)."""
         return [m.name for m in self.deputies] or ["deputy"]
 
+    def require_single_deputy(self, use: str) -> None:
+        """Refuse a formation where one deputy is taken (:class:`ScenarioError` on
+        ``deputies``); ``use`` says what takes one and what takes all."""
+        if self.is_formation:
+            raise ScenarioError("deputies", f"{len(self.deputies)} deputies", use)
+
     def for_deputy(self, i: int) -> Scenario:
         """The single-deputy scenario of deputy i of ``[[deputies]]``: its ``[deputy]`` and
         ``[target]``, every other section shared (what one deputy's planner and loop take)."""

@@ -84,7 +84,7 @@ from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.scenario import Scenario, ScenarioError
+from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
 
@@ -730,12 +730,13 @@ class MpcGuidance:
             # half-spaces about the active plan against the others' current plans; a plan
             # that now comes too close to one (the other re-planned) is re-planned itself
             own = self.active.x_flown[:, :3]
-            apart.prepare(own, node + 1)
             if on_course and apart.violations(own, node + 1):
                 on_course = False
                 self.counts["replans_keep_out"] += 1
         if on_course and (node >= self.trim_node or self.reachable(node, axis)):
             return None
+        if apart is not None:  # (set only when a re-plan follows)
+            apart.prepare(own, node + 1)
         if on_course:
             self.counts["replans_unreachable"] += 1
         self.counts["replans"] += 1
@@ -1072,11 +1073,9 @@ def simulate(
         No plan from the initial state, within the physical limits, reaches the box.
     """
     wall0 = time.perf_counter()
-    if scenario.is_formation:
-        raise ScenarioError(
-            "deputies", f"{len(scenario.deputies)} deputies",
-            "simulate flies one deputy (Scenario.for_deputy), all of them: simulate_formation",
-        )  # fmt: skip
+    scenario.require_single_deputy(
+        "simulate flies one deputy (Scenario.for_deputy), all of them: simulate_formation"
+    )
     g, att, dep = scenario.guidance, scenario.attitude, scenario.deputy
     mode = mode or g.mode
     if mode not in ("mpc", "open-loop"):

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from formfly.guidance.keep_out import (
     CHIEF,
     KeepOut,
+    bodies,
     fine_times,
     half_spaces,
     hermite_positions,
@@ -148,11 +149,19 @@ def flown_separation(
     plans: list[Plan], keep_out: float, chief_keep_out: float, step: float
 ) -> Separation:
     """:func:`check_separation` of the plans' flown trajectories (planned thrust through the
-    nonlinear dynamics) on the grid of ``step`` (the plant's), between nodes by the cubic
-    Hermite interpolant of the node states."""
-    t = plans[0].t
+    nonlinear dynamics) on the grid of ``step`` (the plant's)."""
+    states = [p.x_flown for p in plans]
+    return sampled_separation(plans[0].t, states, keep_out, chief_keep_out, step)
+
+
+def sampled_separation(
+    t: Array, states: list[Array], keep_out: float, chief_keep_out: float, step: float
+) -> Separation:
+    """:func:`check_separation` of trajectories sampled at times t (states (len(t), ≥ 6): RM
+    position and velocity first), on the grid of ``step``: between the samples by their cubic
+    Hermite interpolant."""
     fine = fine_times(t, step)
-    positions = [hermite_positions(t, p.x_flown, fine) for p in plans]
+    positions = [hermite_positions(t, x[:, :6], fine) for x in states]
     return check_separation(fine, positions, keep_out, chief_keep_out)
 
 
@@ -412,12 +421,7 @@ class KeepApart:
         (by more than :data:`NODE_TOLERANCE_M`)."""
         out = {}
         k = np.arange(len(own))
-        bodies = [(j, r, self.distance) for j, r in enumerate(self.others) if r is not None]
-        if self.chief_distance > 0.0:
-            bodies.append((CHIEF, np.zeros_like(own), self.chief_distance))
-        for j, r, d in bodies:
-            if d <= 0.0:
-                continue
+        for j, r, d in bodies(own, self.others, self.distance, self.chief_distance):
             need = d + self.extra.get(j, 0.0) - NODE_TOLERANCE_M
             with np.errstate(invalid="ignore"):
                 inside = (np.linalg.norm(own - r, axis=1) < need) & (k >= k_from)

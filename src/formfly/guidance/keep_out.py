@@ -115,12 +115,7 @@ def half_spaces(
     own = np.asarray(own, dtype=float)
     nodes, normals, bounds, who = [], [], [], []
     k = np.arange(own.shape[0])
-    bodies = [(j, np.asarray(r, float), distance) for j, r in enumerate(others) if r is not None]
-    if chief_distance > 0.0:
-        bodies.append((CHIEF, np.zeros_like(own), chief_distance))
-    for j, r, d in bodies:
-        if d <= 0.0:
-            continue
+    for j, r, d in bodies(own, others, distance, chief_distance):
         d = d + (extra or {}).get(j, 0.0)
         sep = own - r
         dist = np.linalg.norm(sep, axis=1)  # (NaN on nodes a trajectory does not cover)
@@ -152,14 +147,21 @@ def near_nodes(
     """Per other body (deputy index or :data:`CHIEF`), the nodes where ``own`` passes within
     (1 + ``watch``) times the distance to keep (bool arrays): what ``memory`` records."""
     out = {}
-    for j, r in enumerate(others):
-        if r is not None and distance > 0.0:
-            with np.errstate(invalid="ignore"):
-                out[j] = np.linalg.norm(own - r, axis=1) < (1.0 + watch) * distance
-    if chief_distance > 0.0:
+    for j, r, d in bodies(own, others, distance, chief_distance):
         with np.errstate(invalid="ignore"):
-            out[CHIEF] = np.linalg.norm(own, axis=1) < (1.0 + watch) * chief_distance
+            out[j] = np.linalg.norm(own - r, axis=1) < (1.0 + watch) * d
     return out
+
+
+def bodies(
+    own: Array, others: list[Array | None], distance: float, chief_distance: float
+) -> list[tuple[int, Array, float]]:
+    """The bodies one deputy keeps from, (index or :data:`CHIEF`, node positions, distance):
+    the other deputies with a trajectory, and the chief at the RM origin; those with a
+    distance of 0 (not enforced) left out."""
+    out = [(j, np.asarray(r, float), distance) for j, r in enumerate(others) if r is not None]
+    out.append((CHIEF, np.zeros_like(own), chief_distance))
+    return [(j, r, d) for j, r, d in out if d > 0.0]
 
 
 def _unit_separations(sep: Array, dist: Array) -> Array:

@@ -297,15 +297,6 @@ class PlanOptions:
     warm_start: bool = True
 
 
-def _one_deputy(scenario: Scenario) -> None:
-    """A planner plans one deputy: a formation goes through :func:`formfly.plan_formation`."""
-    if scenario.is_formation:
-        raise ScenarioError(
-            "deputies", f"{len(scenario.deputies)} deputies",
-            "plan one deputy (Scenario.for_deputy), or all with formfly.plan_formation",
-        )  # fmt: skip
-
-
 def keep_out_program_rows(rows: int) -> int:
     """The program's keep-out rows for ``rows`` half-spaces: a few sizes, so that successive
     solves re-use their programs (6, 12, 18, then multiples of 16; with the six terminal
@@ -376,7 +367,9 @@ class Planner:
         formation: Formation | None = None,
     ) -> None:
         g = scenario.guidance
-        _one_deputy(scenario)
+        scenario.require_single_deputy(
+            "plan one deputy (Scenario.for_deputy), or all with formfly.plan_formation"
+        )
         self.scenario = scenario
         self.options = options or PlanOptions()
         self.formulation = formulation or g.relaxation
@@ -432,9 +425,7 @@ class Planner:
         plan of its cheapest sweep, which need not be the last solved)."""
         if plan.a is None or plan.linearization is None:
             return
-        disc = plan.linearization
-        disc = type(disc)(disc.hold, disc.x_ref, disc.a_ref, disc.Phi, disc.Gamma_minus,
-                          disc.Gamma_plus, 0)  # fmt: skip
+        disc = plan.linearization  # (from node 0: the joint plan's plans all are)
         self._last, self._last_tmap, self._warm = (plan.a, 0), (disc, condense(disc)), None
 
     def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
