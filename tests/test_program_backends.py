@@ -18,6 +18,7 @@ import formfly.guidance.planner as planner_module
 from formfly.guidance import PlanOptions, plan
 from formfly.guidance.planner import Planner
 from formfly.guidance.program import (
+    SOLVER_OPTIONS,
     VIOLATION_TOL,
     ConicProgram,
     ProgramData,
@@ -70,6 +71,21 @@ def _family_programs(paper, monkeypatch):
     return _captured(monkeypatch, plans)
 
 
+#: Machine epsilon (2u: twice the unit roundoff of a float64 operation).
+EPS = float(np.finfo(float).eps)
+
+
+def clarabel_feasibility(conic: ConicProgram) -> float:
+    """How far Clarabel's "Solved" answer may be outside a row of the program: its stopping
+    test is ‖A x + s − b‖∞ ≤ tol_feas · max(1, ‖b‖∞ + ‖x‖∞ + ‖s‖∞) (Clarabel 0.11's info.rs,
+    equilibration off as the program runs it), with s its slack inside the cone; s = b − A x
+    is that slack to within the residual itself, a relative 1e-7 of the bound."""
+    x = conic.x
+    s = conic.b - conic.matrix() @ x
+    size = np.max(np.abs(conic.b)) + np.max(np.abs(x)) + np.max(np.abs(s))
+    return SOLVER_OPTIONS["CLARABEL"]["tol_feas"] * max(1.0, size)
+
+
 def _values_into(program: SocpProgram, conic: ConicProgram) -> None:
     """The direct answer's variables, set on the CVXPY program (CVXPY refuses a nonnegative
     variable at -1e-12: those are clipped, after checking they are within tolerance)."""
@@ -78,7 +94,9 @@ def _values_into(program: SocpProgram, conic: ConicProgram) -> None:
     program.sigma.value = x[conic.i_sigma]
     for variable, index in ((program.miss, conic.i_miss), (program.nu, conic.i_nu)):
         if variable is not None:
-            assert np.min(x[index]) >= -1e-7
+            # x ≥ 0 rows held to Clarabel's residual (7e-7 on these programs, measured down to
+            # -1.04e-7); a missing or sign-flipped row leaves a buffer of order one negative
+            assert np.min(x[index]) >= -clarabel_feasibility(conic)
             variable.value = np.maximum(x[index], 0.0)
 
 
@@ -125,16 +143,27 @@ def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkey
         # (the miss, in boxes, is known to the solver's feasibility tolerance over a box
         # of 2e-4 program units: 1e-5 too)
         rel = 1e-5 if shape[4] == "miss" else rel
-        assert optimum_direct == pytest.approx(reference.problem.value, rel=rel, abs=1e-9)
+        # (abs: each answer is within Clarabel's absolute gap tol_gap_abs of the optimum, so
+        # the two within twice that when the optimum is below 1; the values here are 10-90)
+        gap_abs = 2 * SOLVER_OPTIONS["CLARABEL"]["tol_gap_abs"]
+        assert optimum_direct == pytest.approx(reference.problem.value, rel=rel, abs=gap_abs)
         # the direct answer meets the CVXPY model's own constraints (program units) ...
+        clipped = conic.x.copy()
+        for index in (conic.i_miss, conic.i_nu):
+            if index is not None:
+                clipped[index] = np.maximum(clipped[index], 0.0)
         _values_into(reference, conic)
         assert reference.max_violation() <= VIOLATION_TOL, shape
-        # (the clipped -1e-8 buffers carry the exact cones' large price: 1e-6)
-        assert reference.problem.objective.value == pytest.approx(optimum_direct, rel=1e-6)
+        # the clipped point's objective: the very same sum in CVXPY's order, rounding only
+        # (≤ nvar eps Σ|q x|, 1e-13 relative with q, x ≥ 0); a dropped or mispriced term of
+        # the objective moves it by its share of the optimum, 1e-7 at the least (a 1e4-priced
+        # buffer of 1e-9)
+        assert reference.problem.objective.value == pytest.approx(conic.q @ clipped, rel=1e-9)
         # ... and the CVXPY answer the direct program's rows
         reference.run("CLARABEL")
         _reference_into(conic, reference)
         assert conic.max_violation() <= VIOLATION_TOL, shape
+        # (the same point's objective again, in two summation orders: rounding only, as above)
         assert conic.q @ conic.x == pytest.approx(reference.problem.value, rel=1e-9)
     assert {"optimal", "infeasible"} <= statuses  # (and both agree on the harder ones)
 
@@ -170,9 +199,16 @@ def test_the_compiled_residual_is_the_cone_residual(seed, zero, nonneg, dims):
     b, x = rng.normal(size=m), rng.normal(size=n)
     dims = np.asarray(dims, dtype=np.int64)
     got = _cone_violation(A.indptr, A.indices, A.data, x, b, zero, nonneg, dims)
-    assert got == pytest.approx(_cone_residual(b - A.toarray() @ x, zero, nonneg, dims), abs=1e-12)
+    # each side's rounding ≤ (n + d) u (|b| + |A| |x|) (Higham's bound on a sum of n ≤ 8
+    # products, then a norm of d ≤ 7 entries): 32 eps of that covers both with a factor 2;
+    # a wrong row, sign or cone boundary is off by O(1)
+    size = max(1.0, np.max(np.abs(b) + abs(A).toarray() @ np.abs(x)))
+    expected = _cone_residual(b - A.toarray() @ x, zero, nonneg, dims)
+    assert got == pytest.approx(expected, abs=32 * EPS * size)
     x[rng.integers(n)] = np.nan
-    if A.nnz and np.isnan(b - A.toarray() @ x).any():
+    # (NaN where it reaches s through A's stored entries: a dense product would also spread
+    # it through a column with none, 0 × NaN, a variable the residual rightly never reads)
+    if A.nnz and np.isnan(b - A @ x).any():
         assert _cone_violation(A.indptr, A.indices, A.data, x, b, zero, nonneg, dims) == math.inf
 
 
@@ -193,9 +229,15 @@ def test_max_violation_is_the_programs_cone_residual(paper):
         program.set_data(data, Scaling())
         for scale in (1e-3, 1.0):
             program.x = rng.normal(0.0, scale, program.nvar)
-            s = program.b - program.matrix().toarray() @ program.x
+            A = program.matrix()
+            s = program.b - A.toarray() @ program.x
             expected = _cone_residual(s, program.zero, program.nonneg, program.soc_dims)
-            assert program.max_violation() == pytest.approx(expected, rel=1e-12)
+            # the same residual summed in two orders (a compiled loop, a BLAS product): each
+            # ≤ nvar u (|b| + |A| |x|) off, twice that for both, again for a cone's norm; a
+            # wrong row is off by a relative O(1)
+            size = np.max(np.abs(program.b) + abs(A) @ np.abs(program.x))
+            rounding = 4 * program.nvar * EPS * size
+            assert program.max_violation() == pytest.approx(expected, rel=0, abs=rounding)
 
 
 def test_direct_program_memory_grows_as_n():
@@ -341,6 +383,8 @@ def test_a_formulation_is_one_object(paper, monkeypatch):
     again = plan(paper, formulation="pairs", options=PlanOptions(backend="cvxpy"))
     reference = plan(paper)
     assert ours.status == again.status == "optimal"
+    # (the same numbers through the same solver, only the name differs: the same arithmetic,
+    # bit for bit up to summation; a formulation that built other rows is off by ≥ 1e-6)
     assert ours.summary["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], 1e-9)
     assert again.summary["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], 1e-6)
     with pytest.raises(ValueError, match="formulation must be one of"):
@@ -430,7 +474,11 @@ def test_an_iterate_carries_over_to_the_live_program(paper):
             slack = full.b - full.matrix() @ x
             carried = live.carry_over(Iterate(x, slack, -slack, np.ones(6), 1.0), full)
             own = live.b - live.matrix() @ carried.x
-            assert np.allclose(carried.s, own, rtol=0, atol=1e-9 * max(1, np.abs(own).max()))
+            # the same slacks summed over the full and the live rows: ≤ nvar u (|b| + |A||x|)
+            # each (full.nvar bounds both programs' rows); twice that, a factor 2 more; a row
+            # or a variable landing in the wrong place is off by O(|own|)
+            size = max(np.max(np.abs(full.b) + abs(full.matrix()) @ np.abs(x)), 1.0)
+            assert np.allclose(carried.s, own, rtol=0, atol=4 * full.nvar * EPS * size)
             assert np.array_equal(carried.z, -carried.s) and np.all(carried.y == 1.0)
             checked += 1
     assert checked == 12
