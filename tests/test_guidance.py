@@ -14,11 +14,28 @@ from formfly.cli import main
 from formfly.core.dynamics import relative_jacobian, relative_rhs
 from formfly.core.thrust import include_angles
 from formfly.guidance import PlanOptions, plan
-from formfly.guidance.discretize import Grid, discretize, push
-from formfly.guidance.planner import Planner
-from formfly.guidance.program import Scaling
+from formfly.guidance.banded import TOL_FEAS, TOL_GAP_REL
+from formfly.guidance.discretize import Grid, condense, discretize, push
+from formfly.guidance.planner import REACH_TOLERANCE_RAD, Planner
+from formfly.guidance.program import MIN_CONE, OBJECTIVE_TOL_MPS, Scaling
 
 A_MAX = 0.002
+
+
+def _row_slack(p) -> float:
+    """How far a solver's "optimal" answer may sit outside one row of the plan's program,
+    program units: the feasibility tolerance (banded's TOL_FEAS, Clarabel's tol_feas, both
+    1e-7) times the program's size, max(1, ‖b‖∞) for the banded solver and ‖b‖∞ + ‖x‖∞ +
+    ‖s‖∞ for Clarabel, at most 3 max(1, ‖b‖∞) (thrusts ≤ 1, box-sized errors and slacks);
+    b's largest entry is the scaled terminal offset (5.2 for the paper: 1.5e-6 in all)."""
+    offset = condense(p.linearization).offset(p.x[0]) - p.desired[-1]
+    return 3 * TOL_FEAS * max(1.0, np.max(np.abs(Scaling().state_weights() * offset)))
+
+
+def _cone_slack(p, dim: int) -> float:
+    """The same for a second-order cone of ``dim`` rows: |s₁ − r₁| − (s₀ − r₀) ≤ (1 +
+    √(dim − 1)) ‖r‖∞ off the solver's slack s inside the cone."""
+    return (1.0 + math.sqrt(dim - 1)) * _row_slack(p)
 
 
 @pytest.fixture(scope="module")
@@ -57,11 +74,14 @@ def test_constraint_residuals(paper, paper_plan):
     dx = p.x - lin.x_ref
     da = p.a - lin.a_ref
     pred = np.einsum("kij,kj->ki", lin.Phi, dx[:-1]) + np.einsum("kij,kj->ki", lin.Gamma_minus, da)
+    # (p.x is this recursion itself, compiled: rounding of |x| ≤ 10 program units, ~1e-14 a
+    # step over 200; 1e-8 is far above it, a wrong Φ or Γ entry far below its 1e-4 and up)
     assert np.max(np.abs((dx[1:] - pred) * scale)) < 1e-8
     norms = np.linalg.norm(p.a, axis=1)
-    # to the solver's feasibility tolerance, 1e-7 in program units (thrust unit a_max here)
-    assert np.all(norms <= p.sigma + 1e-7 * A_MAX)
-    assert np.all(p.sigma <= A_MAX * (1 + 1e-7))
+    # to the solver's feasibility tolerance in program units (thrust unit a_max here): a node
+    # whose σ did not bound its thrust would be off by a fraction of a_max
+    assert np.all(norms <= p.sigma + _cone_slack(p, 4) * A_MAX)
+    assert np.all(p.sigma <= A_MAX * (1 + _row_slack(p)))
     # the paper's relaxed direction-rate cone (Eq. 41), in units of a_max
     kappa = math.cos(paper.guidance.omega_max_rad_s * paper.guidance.Ts_s)
     a = p.a / A_MAX
@@ -70,7 +90,8 @@ def test_constraint_residuals(paper, paper_plan):
         np.hstack([math.sqrt(3) / 2 * (a[1:] - a[:-1]), 0.5 * (a[1:] + a[:-1])]), axis=1
     )
     rhs = math.sqrt(1 - kappa / 2) * (sig[1:] + sig[:-1]) / math.sqrt(2)
-    assert np.all(lhs <= rhs + 1e-7)
+    # (the program's pair cone row for row, SOC(7); a wrong κ moves rhs by percents)
+    assert np.all(lhs <= rhs + _cone_slack(p, 7))
     assert np.all(np.abs(p.x[-1] - p.desired[-1]) <= _box(paper))
 
 
@@ -96,15 +117,21 @@ def test_discretization_matches_independent_variational_integration(paper, paper
             rhs, (grid.t[k], grid.t[k + 1]), z0, method="DOP853", rtol=1e-12, atol=1e-14
         )
         z = sol.y[:, -1]
+        # (np.allclose's default rtol 1e-5 is the bound on these entries of order 1-1000: no
+        # rounding near it; RK4's error is (n h)⁵ ≈ 1e-13 of the state, a wrong term ≥ 1e-4)
         assert np.allclose(z[:6], lin.x_ref[k + 1], atol=1e-9)
         assert np.allclose(z[6:42].reshape(6, 6), lin.Phi[k], atol=1e-11)
         assert np.allclose(z[42:].reshape(6, 3), lin.Gamma_minus[k], atol=1e-11)
 
 
 def test_ordering_of_formulations(paper_plan, none_plan):
-    assert none_plan.summary["objective_mps"] <= paper_plan.summary["objective_mps"] + 1e-9
+    # the relaxation is no dearer, up to each solve's relative gap (2.6e-3 m/s cheaper here)
+    paper_objective = paper_plan.summary["objective_mps"]
+    assert none_plan.summary["objective_mps"] <= paper_objective * (1 + 2 * TOL_GAP_REL)
     for p in (paper_plan, none_plan):
-        assert p.summary["delta_v_mps"] <= p.summary["objective_mps"] * (1 + 1e-7)
+        # (a plan's Δv exceeds its objective by at most OBJECTIVE_TOL_MPS, the a-posteriori
+        # check's; a σ not bounding a node's thrust is off by up to a_max Δt = 0.01 m/s)
+        assert p.summary["delta_v_mps"] <= p.summary["objective_mps"] + OBJECTIVE_TOL_MPS
 
 
 def test_two_solvers_agree(paper):
@@ -198,7 +225,7 @@ def test_include_angles_on_hand_made_sequences():
     theta = include_angles(a, threshold=1e-6)
     assert theta[0] == pytest.approx(math.atan(0.1))
     assert np.isnan(theta[1]) and np.isnan(theta[2])  # a zero node breaks the pair
-    assert theta[3] == pytest.approx(0.0, abs=1e-15)
+    assert theta[3] == pytest.approx(0.0, abs=1e-15)  # (parallel: their cross product is 0)
     assert np.isnan(theta[4])  # below threshold
     tiny = include_angles(np.array([[1.0, 0, 0], [1.0, 1e-9, 0]]), 0.0)
     assert tiny[0] == pytest.approx(1e-9, rel=1e-6)  # the atan2 form resolves tiny angles
@@ -223,6 +250,8 @@ def test_include_angles_are_the_angles_between_successive_thrusts(seed):
     both = on[1:] & on[:-1]
     assert np.array_equal(np.isnan(theta), ~both)
     ok = both & (np.abs(cos) < math.cos(0.05))
+    # (arccos's relative condition 1/(θ sin θ) ≤ 400 on 0.05-3.09 rad times a few eps in cos:
+    # 1e-13; 1e-9 is no machine's rounding, a wrong angle is off by O(1))
     np.testing.assert_allclose(theta[ok], np.arccos(cos[ok]), rtol=1e-9)
     for k in np.flatnonzero(np.abs(cos) < math.cos(0.05)):
         assert angle_between(a[k + 1], a[k]) == pytest.approx(np.arccos(cos[k]), rel=1e-9)
@@ -237,10 +266,10 @@ def test_exact_meets_the_limit_where_wu2010_does_not(paper):
     theta = include_angles(exact.a, exact.summary["include_angle_threshold_mps2"])
     assert np.nanmax(theta) <= scn.guidance.omega_max_rad_s * scn.guidance.Ts_s
     assert all(exact.summary["in_box"]) and exact.summary["consistent"]
-    # it pays for the limit: no cheaper than the unlimited lower bound
-    assert (
-        exact.summary["delta_v_mps"] >= plan(scn, formulation="none").summary["delta_v_mps"] - 1e-9
-    )
+    # it pays for the limit: no cheaper than the unlimited lower bound (up to both solves'
+    # relative gap; it pays 5.9e-4 m/s more here)
+    unlimited = plan(scn, formulation="none").summary["delta_v_mps"]
+    assert exact.summary["delta_v_mps"] >= unlimited * (1 - 2 * TOL_GAP_REL)
 
 
 def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, paper):
@@ -258,10 +287,19 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
     # the paper's first burn is ~32° off the initial axis
     assert paper_plan.summary["first_burn_angle_from_initial_axis_deg"] > 20.0
     p = plan(paper, formulation=formulation, respect_initial_attitude=True)
-    assert p.status == "optimal"
+    assert p.status == "optimal" and p.summary["consistent"]
     d0 = body_minus_x_axis(paper.deputy.q0)
     theta = paper.guidance.omega_max_rad_s * paper.guidance.Ts_s
     norms = np.linalg.norm(p.a, axis=1)
+
+    def beyond(k):
+        """How far past its cone node k may point: the cone row's slack over |ã_k| sin r,
+        r ≥ MIN_CONE the cone's radius (4.7e-4 rad at full thrust), at most the planner's
+        REACH_TOLERANCE_RAD (1 mrad, which "consistent" certifies); a cone one node too wide
+        lets a burn θ = 0.07 rad further."""
+        angle = _cone_slack(p, 4) / (norms[k] / A_MAX * math.sin(MIN_CONE))
+        return min(angle, REACH_TOLERANCE_RAD)
+
     # node k's direction is reached by the middle of its interval, where the pointing centres
     # it: within (k + 1/2) omega_max Ts of the initial axis — and the first burns chase that
     # bound (the paper's first burn wants to be 32 degrees away)
@@ -269,15 +307,16 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
     for k in range(20):
         if norms[k] > 1e-3 * A_MAX:
             angle = math.acos(np.clip(p.a[k] @ d0 / norms[k], -1, 1))
-            assert angle <= (k + 0.5) * theta + 1e-6
+            assert angle <= (k + 0.5) * theta + beyond(k)
             used.append(angle / ((k + 0.5) * theta))
     assert max(used) > 0.99
-    assert (
-        p.summary["first_burn_angle_from_initial_axis_deg"]
-        <= math.degrees((p.summary["first_burn_node"] + 0.5) * theta) + 1e-4
+    first = p.summary["first_burn_node"]
+    assert p.summary["first_burn_angle_from_initial_axis_deg"] <= math.degrees(
+        (first + 0.5) * theta + beyond(first)
     )
+    # (the cones cost fuel: 7.2e-3 m/s here; up to both solves' relative gap when they don't)
     assert (
-        p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] - 1e-9
+        p.summary["delta_v_mps"] >= paper_plan.summary["delta_v_mps"] * (1 - 2 * TOL_GAP_REL)
         or formulation == "exact"
     )
 
@@ -295,7 +334,7 @@ def test_replan_from_a_flown_node_reproduces_the_tail(paper, formulation, k):
     tail = planner.replan(first.x_flown[k], k_start=k)
     assert tail.status == "optimal"
     assert np.max(np.abs(tail.a[k:] - first.a[k:])) < 1e-3 * A_MAX  # solver tolerance 1e-7
-    assert np.all(np.abs(tail.a[:k]) < 1e-7 * A_MAX)
+    assert np.all(tail.a[:k] == 0.0)  # (flown nodes are no variables of the re-plan: held at 0)
     assert tail.summary["delta_v_mps"] == pytest.approx(
         first.summary["delta_v_mps"] - 5.0 * np.linalg.norm(first.a[:k], axis=1).sum(), rel=1e-6
     )
