@@ -3,6 +3,7 @@ called from Python, it gives the Python planner's plans, on the loop's own progr
 family of initial states and attitudes; its solve calls no allocator."""
 
 import json
+import math
 import subprocess
 
 import numpy as np
@@ -42,6 +43,20 @@ def exported(tmp_path_factory):
     out = tmp_path_factory.mktemp("export")
     info = export_solver(load_scenario("wu2010"), out)
     return out, info, ExportedSolver(out)
+
+
+#: The C solver against the Python banded solver, both at one gap: the same iterations (it is
+#: a transliteration) summed in other orders (C loops; BLAS dot and gemm in numba), so they
+#: agree to the rounding of the last Newton steps, measured 3e-14 of the objective on three
+#: OpenBLAS kernels; 1e-9 leaves that 1e4 of room (the KKT's condition near the optimum),
+#: and a solver that stopped elsewhere would differ by up to the gap, 1e-4.
+SAME_ITERATIONS_REL = 1e-9
+
+
+def _printed_9g(value: float) -> float:
+    """Half a unit in the last digit of ``value`` printed as %.9g (the example's output):
+    0.5 × 10^(e − 8), e its decimal exponent; up to 5e-9 of it."""
+    return 0.5 * 10.0 ** (math.floor(math.log10(abs(value))) - 8)
 
 
 def _thrust_scale(program):
@@ -87,7 +102,7 @@ def test_the_c_solver_gives_the_python_plan_on_a_family(exported):
             ref_status, x_ref, _ = CONIC_SOLVERS["CLARABEL"](*program.args())
             assert py_status == ref_status == "optimal"
             q = program.q
-            assert q @ x == pytest.approx(q @ x_py, rel=1e-9)
+            assert q @ x == pytest.approx(q @ x_py, rel=SAME_ITERATIONS_REL)
             optimum = q @ x_ref
             assert optimum * (1 - 1e-6) <= q @ x <= optimum * (1 + gap + 1e-6)
             assert np.max(np.abs(x - x_py)) <= 1e-6 * _thrust_scale(program)
@@ -146,7 +161,10 @@ def test_the_solve_calls_no_allocator_and_the_example_checks_itself(exported):
 
     example = run_example(out)
     assert example["matches"] and example["status"] == "optimal"
-    assert example["objective"] == pytest.approx(info["objective"], rel=1e-9)
+    # (the example prints its objective to 9 digits: that rounding, and the same iterations)
+    assert example["objective"] == pytest.approx(
+        info["objective"], rel=SAME_ITERATIONS_REL, abs=_printed_9g(info["objective"])
+    )
     # the loop's re-plan, as the loop solves it: its duality gap, in the code and the record
     assert info["settings"]["tol_gap_rel"] == simulation.MPC_GAP_TOLERANCE
     define = f"#define FF_TOL_GAP_REL {simulation.MPC_GAP_TOLERANCE!r}\n"
@@ -171,7 +189,7 @@ def test_a_folder_exported_anew_loads_its_new_solver(tmp_path):
     program = next(p for p in _first_plan_programs(shorter) if p.status == "optimal")
     status, x, _ = new(*program.args())
     assert status == "optimal"
-    assert program.q @ x == pytest.approx(info["objective"], rel=1e-9)
+    assert program.q @ x == pytest.approx(info["objective"], rel=SAME_ITERATIONS_REL)
 
 
 def test_export_solver_command(tmp_path, capsys):
