@@ -2,9 +2,10 @@
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
 traceback); 3 no feasible plan (several deputies: also no plan that keeps them apart); 4 the run
-was flown but ended outside the terminal box (``run``; ``study robustness``: some feasible point
-did); 5 a numerical failure no solver resolved; 6 several deputies flown came closer than the
-keep-out distance; 130 interrupted (one line: what was kept, how to resume).
+was flown but ended outside the terminal box (``run``; ``study robustness`` and ``study
+random``: some feasible point did); 5 a numerical failure no solver resolved; 6 several deputies
+flown came closer than the keep-out distance; 130 interrupted (one line: what was kept, how to
+resume).
 """
 
 from __future__ import annotations
@@ -96,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace a grid axis: KEY=[v1, v2, ...] or KEY=start:stop:count "
         "(robustness: KEY=[] drops that part of the family)",
     )
+    p.add_argument(
+        "--runs", type=_positive_int, help="random: number of scenarios drawn (default 100)"
+    )
+    p.add_argument("--seed", type=int, help="random: campaign seed (default 0)")
     p = commands.add_parser("montecarlo", help="closed-loop runs under dispersions")
     _scenario_args(p)
     _out_arg(p)
@@ -323,6 +328,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
         study_figure,
     )
 
+    if args.name == "random":
+        return _cmd_study_random(args)
+    if args.runs is not None or args.seed is not None:
+        raise ScenarioError("--runs/--seed", args.name, "only study random takes them")
     scenario = _load(args)
     _single_deputy(scenario, "study")
     out = _out_dir(args, scenario, f"study-{args.name}")
@@ -359,6 +368,51 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if closed_loop and summary["missed"]:
         return EXIT_MISSED
     if closed_loop and summary["failed"]:
+        return EXIT_NUMERICAL
+    return EXIT_OK
+
+
+def _cmd_study_random(args: argparse.Namespace) -> int:
+    """``formfly study random``: closed-loop runs over drawn scenarios (docs/studies.md)."""
+    from formfly.figures import random_study_plot
+    from formfly.output import write_json
+    from formfly.random_study import (
+        DEFAULT_RUNS,
+        build_random_study,
+        format_random,
+        random_summary,
+    )
+    from formfly.scenario import parse_override
+
+    if args.grid:
+        raise ScenarioError("--grid", args.grid[0], "study random has no grid (--runs, --seed)")
+    _load(args)  # the base scenario with the --set keys: bad input refused before any run
+    base = load_scenario(args.scenario)
+    _single_deputy(base, "study")
+    runs = DEFAULT_RUNS if args.runs is None else args.runs
+    seed = 0 if args.seed is None else args.seed
+    out = _out_dir(args, base, "study-random", suffix=f"s{seed}")
+    user = dict(parse_override(text) for text in args.overrides)
+    campaign = build_random_study(base, out, runs, seed, user, source=args.scenario)
+    rows = campaign.run(args.workers, args.scheduler, desc="study random")
+    figure = random_study_plot(rows, out / "study_random.png")
+    summary = {
+        **random_summary(rows, args.scenario, seed),
+        "resumed": campaign.resumed,
+        "figure": figure.name,
+        "results": "results.csv",
+    }
+    write_json(out / "summary.json", summary)
+    if args.json:
+        print(dumps(rows))
+    else:
+        print(format_random(summary, out))
+        if campaign.resumed:
+            print(_resumed_text(campaign.resumed, len(rows), out))
+    counts = summary["counts"]
+    if counts["missed"]:
+        return EXIT_MISSED
+    if counts["failed"]:
         return EXIT_NUMERICAL
     return EXIT_OK
 

@@ -694,3 +694,67 @@ def formation_run_figures(result, out: Path) -> list[Path]:
         figs.append(run_position_error(run, out / f"{name}_fig04_position_error.png"))
         figs.append(run_thrust_magnitude(run, out / f"{name}_fig09_thrust_magnitude.png"))
     return figs
+
+
+#: ``study random``: marker, colour and whether filled, per outcome class.
+_RANDOM_STYLE = {
+    "landed": ("o", "C0", True),
+    "landed_reduced_margins": ("s", "C1", True),
+    "missed": ("D", "C3", False),
+    "refused": ("x", "0.45", True),
+    "failed": ("X", "C4", True),
+}
+
+
+def random_study_plot(rows, path: Path) -> Path:
+    """``study random``: terminal position and velocity errors (∞-norm, in boxes, log scale)
+    against a_max, one marker per outcome class, the box edge at 1; scenarios not flown
+    (refused, failed) as crosses along the bottom; the legend below the axes."""
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.4), sharey=True)
+    panels = (("terminal_position_error_boxes", "position"),
+              ("terminal_velocity_error_boxes", "velocity"))  # fmt: skip
+    flown = [r for r in rows if r.get(panels[0][0]) is not None and r.get("a_max_mps2")]
+    values = [r[k] for r in flown for k, _ in panels if r[k] > 0]
+    lo = min([0.1, *values]) / 2.0
+    hi = max([2.0, *values]) * 2.0
+    for ax, (key, what) in zip(axes, panels, strict=True):
+        for r in flown:
+            marker, color, filled = _RANDOM_STYLE.get(r.get("class"), ("o", "k", True))
+            ax.plot(r["a_max_mps2"] * 1e3, max(r[key], lo), marker, color=color,
+                    mfc=color if filled else "none", mew=1.4, ms=6)  # fmt: skip
+        for r in rows:
+            if r.get("class") in ("refused", "failed") and r.get("a_max_mps2"):
+                marker, color, _ = _RANDOM_STYLE[r["class"]]
+                ax.plot(r["a_max_mps2"] * 1e3, 0.04, marker, color=color, ms=8, mew=2,
+                        clip_on=False, transform=ax.get_xaxis_transform())  # fmt: skip
+        ax.axhline(1.0, color="k", lw=1.2)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_ylim(lo, hi)
+        a_mm = [r["a_max_mps2"] * 1e3 for r in rows if r.get("a_max_mps2")]
+        ax.set_xlim(min([0.3, *a_mm]) / 1.2, max([30.0, *a_mm]) * 1.2)  # the drawn range
+        ax.yaxis.set_major_locator(LogLocator(base=10.0))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.set_xlabel("thrust acceleration bound a_max, mm/s$^2$")
+        ax.set_title(f"terminal {what} error")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("|terminal error|$_\\infty$ / box half-width")
+    counts = {c: sum(r.get("class") == c for r in rows) for c in _RANDOM_STYLE}
+    handles = [
+        Line2D([], [], ls="", marker=m, color=c, mfc=c if f else "none", mew=1.4,
+               label=f"{name.replace('_', ' ')} ({counts[name]})")
+        for name, (m, c, f) in _RANDOM_STYLE.items()
+    ]  # fmt: skip
+    handles.append(Line2D([], [], color="k", lw=1.2, label="box edge (1)"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+               bbox_to_anchor=(0.5, -0.06), frameon=False)  # fmt: skip
+    landed = counts["landed"] + counts["landed_reduced_margins"]
+    fig.suptitle(
+        f"Random scenarios, closed loop — {landed} of {landed + counts['missed']} flown landed, "
+        f"{counts['refused'] + counts['failed']} not flown (crosses at the bottom)"
+    )
+    return _save(fig, path)

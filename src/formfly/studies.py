@@ -51,6 +51,8 @@ import numpy as np
 
 from formfly.campaign import Campaign
 from formfly.geometry import Formation
+from formfly.random_study import NAME as RANDOM_STUDY
+from formfly.random_study import random_scenario  # noqa: F401  (the public generator)
 from formfly.scenario import Scenario, ScenarioError, apply_overrides, scenario_from_dict
 
 
@@ -544,8 +546,9 @@ def _points(study: StudyDef, axes: dict, scenario: Scenario) -> list[dict]:
 
 
 def study_names() -> list[str]:
-    """Every study ``formfly study`` takes: the paper's plan studies, then the closed-loop ones."""
-    return [*STUDIES, *CLOSED_LOOP]
+    """Every study ``formfly study`` takes: the paper's plan studies, then the closed-loop ones,
+    then ``random`` (closed-loop runs over drawn scenarios, :mod:`formfly.random_study`)."""
+    return [*STUDIES, *CLOSED_LOOP, RANDOM_STUDY]
 
 
 def study_definition(name: str) -> StudyDef:
