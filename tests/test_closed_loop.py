@@ -25,11 +25,13 @@ def test_target_points_minus_x_along_command_by_the_smallest_rotation(q_prev, d)
     q_prev = np.array(q_prev) / np.linalg.norm(q_prev)
     d = np.array(d) / np.linalg.norm(d)
     q = align_minus_x(q_prev, d)
-    assert np.allclose(body_minus_x_axis(q), d, atol=1e-9)
+    assert np.allclose(body_minus_x_axis(q), d, atol=1e-9)  # (unit vectors: a few eps)
     # the slew is the smallest rotation: its angle equals the angle between the two −x axes
     slew = attitude_matrix(q) @ attitude_matrix(q_prev).T
     angle = math.acos(np.clip((np.trace(slew) - 1) / 2, -1, 1))
     between = math.acos(np.clip(body_minus_x_axis(q_prev) @ d, -1, 1))
+    # (acos near 0 or π turns a few eps in its argument into √(2 · few eps) ≈ 3e-8 rad; a
+    # rotation that is not the smallest one is off by O(1))
     assert angle == pytest.approx(between, abs=1e-6)
 
 
@@ -61,9 +63,12 @@ def test_target_rate_matches_finite_difference(paper_formation, paper_schedule):
         q_dot = (qp - qm) / (2 * h)
         # q̄̇ = ½ Ξ(q̄)(ω_e − M ẑ ω_o)  ⇒  ω_e = 2 Ξᵀ q̄̇ + M ẑ ω_o
         w_fd = 2 * xi_matrix(tgt.q).T @ q_dot + attitude_matrix(tgt.q) @ z * chief.radial(t)[1]
+        # (a central difference at h = 1 ms: rounding eps/h ≈ 2e-13, truncation h² ω‴/6, and
+        # np.allclose's default rtol 1e-5 of ω; a missing frame rate ω_o is 1e-3 rad/s off)
         assert np.allclose(w_fd, tgt.omega, atol=1e-8), t
         wd_fd = (paper_schedule.at(t + h).omega - paper_schedule.at(t - h).omega) / (2 * h)
         assert np.allclose(wd_fd, tgt.omega_dot, atol=1e-7), t
+    # (the limit holds by construction: rounding only, a few eps)
     assert paper_schedule.max_slew_rate() <= 0.8 * math.radians(0.8) * (1 + 1e-9)
 
 
@@ -94,6 +99,7 @@ def test_controller_brings_a_90_degree_error_to_a_tenth_of_a_degree(
         target = TargetState(qe, M @ z * w_o, M @ z * wd_o, body_minus_x_axis(qe), np.zeros(3))
         out = ctrl(np.array(X[6:10]), np.array(X[10:13]), target, w_o)
         if j == 0:
+            # (a quaternion built from sin and cos of π/4: a few eps of 90°)
             assert math.degrees(out.error_angle) == pytest.approx(90.0, abs=1e-6)
         rows = paper_formation.frame_table(t + T / 10 * np.arange(11)).array
         X, peak = rk4_coupled(
@@ -125,6 +131,8 @@ def test_torque_free_plant_conserves_momentum(paper, paper_formation):
             X, 0.0, [0.0, 0.0, 0.0], rows, 0.1, 5, 200.0, J.tolist(), np.linalg.inv(J).tolist()
         )
     H, E = momentum(1000.0, X), 0.5 * np.array(X[10:]) @ J @ np.array(X[10:])
+    # RK4's local error (|ω| h)⁵ / 120 ≈ 8e-14 at |ω| h = 6e-3 rad, 8e-10 over 10 000 steps
+    # (measured 7e-12 for H, 2e-14 for E); a first-order error would be (|ω| h)² = 4e-5 a step
     assert np.linalg.norm(H - H0) < 1e-9 * np.linalg.norm(H0)
     assert abs(E - E0) < 1e-9 * E0
 
@@ -152,6 +160,8 @@ def test_mpc_lands_in_the_box_with_the_planned_fuel(paper, mpc_run):
     assert abs(s["delta_v_mps"] / s["plan"]["delta_v_mps"] - 1.0) < 0.03
     # applied Δv equals the integral of the applied thrust in the trajectory
     a = mpc_run.trajectory[:-1, TRAJECTORY_COLUMNS.index("ax_mps2") :][:, :3]
+    # (the same 2000 terms summed in two orders: ≤ 2000 eps ≈ 4e-13 relative; one row's thrust
+    # missed or doubled is ~1e-3 of Δv)
     assert np.linalg.norm(a, axis=1).sum() * 0.5 == pytest.approx(s["delta_v_mps"], rel=1e-9)
     from formfly.simulation import MPC_FINAL_NODES
 
@@ -180,6 +190,7 @@ def test_mpc_with_rate_limit_and_torque_bound_lands(paper):
     run = simulate(scn)
     s = run.summary
     assert all(s["in_box"]) and s["max_body_rate_deg_s"] <= 0.8
+    # (each component is clipped to ±0.05 N m: exactly the bound, 1e-12 spare)
     assert s["max_torque_Nm"] <= 0.05 + 1e-12 and s["torque_limited_steps"] > 0
 
 
@@ -310,21 +321,39 @@ def test_run_exit_status_tells_a_miss_and_an_infeasible_plan(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("seed", [3, 8])
-def test_run_refuses_a_plan_that_exists_only_without_the_loops_margins(tmp_path, capsys, seed):
+def test_a_plan_without_room_for_the_margins_is_flown_with_the_largest_that_fit(
+    tmp_path, capsys, seed
+):
     """N = 150 from a random attitude: the fuel-optimal plan exists at the physical limits
-    (checked with the planner alone) but not with the loop's thrust, rate and aim margins;
-    flown, such plans missed the box by metres, so the run refuses them before flying (exit 3),
-    names the margins and gives the shortest horizon that has room for them, which does."""
+    (checked with the planner alone) but not with the loop's nominal margins. By default the
+    run flies the largest share of them that has a plan, says so on its first line and in
+    ``margin_scale``; the bisection's answer plans, and one step more margin does not.
+    ``guidance.require_margins = true`` refuses before flying (exit 3), names the margins and
+    gives the shortest horizon that has room for them, which does."""
     from formfly.guidance import plan
-    from formfly.simulation import MpcGuidance
+    from formfly.simulation import MARGIN_SCALE_STEPS, MpcGuidance
     from formfly.studies import random_attitude
 
     q0 = random_attitude(seed).tolist()
     scn = load_scenario("wu2010", {"guidance.N": 150, "deputy.q0": q0})
     at_limits = plan(scn, respect_initial_attitude=True)
     assert at_limits.status == "optimal" and at_limits.a is not None
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    axis = body_minus_x_axis(scn.deputy.q0)
+    # flown by default, with reduced margins, said first
     args = ["run", "--set", "guidance.N=150", "--set", f"deputy.q0={q0}", "--json"]
-    status = main([*args, "--out", str(tmp_path / "margins")])
+    status = main([*args, "--out", str(tmp_path / "reduced")])
+    out, err = capsys.readouterr()
+    s = json.loads(out)
+    assert status in (0, 4) and status == (0 if s["landed"] else 4)
+    assert 0.0 < s["margin_scale"] < 1.0 and "REDUCED MARGINS" in s["notes"][0]
+    mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
+    step = 0.5**MARGIN_SCALE_STEPS
+    for scale, feasible in ((s["margin_scale"], True), (s["margin_scale"] + step, False)):
+        assert (mpc._rung0(mpc.nominal.scaled(scale)).plan(x0, axis).a is not None) == feasible
+    # refused on request
+    strict = [*args, "--set", "guidance.require_margins=true"]
+    status = main([*strict, "--out", str(tmp_path / "margins")])
     out, err = capsys.readouterr()
     assert status == 3
     assert err.startswith("formfly: infeasible: a plan exists only without the closed loop's")
@@ -333,13 +362,7 @@ def test_run_refuses_a_plan_that_exists_only_without_the_loops_margins(tmp_path,
     n_min = int(err.split("shortest feasible horizon at Ts = 5 s: N = ")[1].split()[0])
     assert 150 < n_min <= 200
     # the horizon it names has a first plan with every margin, and the one before it none
-    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
-    axis = body_minus_x_axis(scn.deputy.q0)
     for n, feasible in ((n_min, True), (n_min - 1, False)):
         longer = scn.with_overrides({"guidance.N": n})
         mpc = MpcGuidance(longer, Formation.from_scenario(longer), frame_rate_max=1.2e-3)
         assert (mpc.ladder[0].plan(x0, axis).a is not None) == feasible
-    # guidance.require_margins = false flies it from the first rung that answers
-    anyway = scn.with_overrides({"guidance.require_margins": False})
-    mpc = MpcGuidance(anyway, Formation.from_scenario(anyway), frame_rate_max=1.2e-3)
-    assert mpc.first_plan(x0, axis).a is not None and mpc.rung >= 1

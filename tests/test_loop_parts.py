@@ -15,8 +15,8 @@ from formfly.core.atmosphere import drag_acceleration
 from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones, turn_origins
 from formfly.navigation import chi2_average_bounds
 from formfly.simulation import (
-    POINTING_THRESHOLD_FRACTION,
     Disturbances,
+    InfeasiblePlan,
     MpcGuidance,
     Plant,
     ThrustCalibration,
@@ -119,14 +119,14 @@ def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
     turn (at its rung's rate) of the node before."""
     # (each rung plans at its own rate: rungs 1–3 with the whole ω_max)
     plans = [
-        (mpc.trim_node, mpc.ladder[rung].theta_cone, new.a)
+        (mpc.trim_node, mpc.ladder[rung].theta_cone, new.a, mpc.policy)
         for mpc, rung, _, _, new in _fly_draws(paper, monkeypatch, (773, 868))
         if new.summary.get("consistent")
     ]
     worst = []
-    for trim, theta, a in plans:
+    for trim, theta, a, policy in plans:
         norms = np.linalg.norm(a, axis=1)
-        pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+        pointed = norms > policy.pointing_threshold_fraction * paper.guidance.a_max_mps2
         for j in range(trim, len(a)):
             if pointed[j] and pointed[j - 1]:
                 turn = math.acos(np.clip(a[j] @ a[j - 1] / (norms[j] * norms[j - 1]), -1, 1))
@@ -147,7 +147,7 @@ def test_a_trim_re_plan_may_point_off_the_body_axis_as_far_as_it_can_turn(paper,
             continue
         a = new.a[node:]
         norms = np.linalg.norm(a, axis=1)
-        pointed = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+        pointed = norms > mpc.policy.pointing_threshold_fraction * paper.guidance.a_max_mps2
         if np.any(pointed):
             cos = (a[pointed] @ axis) / norms[pointed]
             offsets.append(float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
@@ -164,13 +164,16 @@ def test_a_plan_turns_the_body_between_burns_no_faster_than_it_can(paper):
     for n, seed in [(170, 1), (155, 3), (160, 7), (180, 11), (200, 5)]:
         scn = paper.with_overrides({"guidance.N": n, "deputy.q0": random_attitude(seed).tolist()})
         mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=0.0)
-        planner = mpc.ladder[0]
-        a = planner.plan(None, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0)).a
-        if a is None:
+        try:  # (the first plan, with the largest margins that have one)
+            a = mpc.first_plan(None, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0)).a
+        except InfeasiblePlan:
             continue
+        planner = mpc.ladder[0]
         planned += 1
         norms = np.linalg.norm(a, axis=1)
-        pointed = np.flatnonzero(norms > POINTING_THRESHOLD_FRACTION * scn.guidance.a_max_mps2)
+        pointed = np.flatnonzero(
+            norms > mpc.policy.pointing_threshold_fraction * scn.guidance.a_max_mps2
+        )
         for i, j in itertools.pairwise(pointed):
             if j > i + 1:
                 turn = math.acos(np.clip(a[i] @ a[j] / (norms[i] * norms[j]), -1.0, 1.0))
@@ -402,7 +405,10 @@ def test_trim_replan_aims_inside_the_box_within_the_bodys_reach(paper):
     plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
     k = paper.guidance.N - 4
     axis = plan.a[k] / np.linalg.norm(plan.a[k])
-    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 3e-3, 0.0]  # 3 mm/s along-track, late
+    # late, an along-track velocity error of a third of what the trim's cap delivers over
+    # the four intervals left: within the box's reach, not within the aim's
+    dv = 0.3 * mpc.policy.trim_fraction * paper.guidance.a_max_mps2 * 4 * paper.guidance.Ts_s
+    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, dv, 0.0]
     new = mpc.update(k, x, axis)
     assert new is not None and mpc.rung == 2  # the margins' aim is out of reach
 
@@ -415,7 +421,7 @@ def test_trim_replan_aims_inside_the_box_within_the_bodys_reach(paper):
     assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] - 1e-9  # margin costs fuel
     a = new.a[k:]
     norms = np.linalg.norm(a, axis=1)
-    live = norms > POINTING_THRESHOLD_FRACTION * paper.guidance.a_max_mps2
+    live = norms > mpc.policy.pointing_threshold_fraction * paper.guidance.a_max_mps2
     angle = np.arccos(np.clip(a[live] @ axis / norms[live], -1.0, 1.0))
     reach = (np.flatnonzero(live) + 0.5) * mpc.ladder[2].theta_cone + 1e-3
     assert np.all(angle <= reach)

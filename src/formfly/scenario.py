@@ -198,9 +198,11 @@ class _Guidance(BaseModel):
     """Closed loop: "mpc" (checked every Ts, re-planned when off course or out of the body's
     reach) or "open-loop" (the paper's: the first plan flown).
     """
-    require_margins: bool = True
-    """mpc: refuse (exit 3) a first plan that exists only without the loop's margins (10 % of
-    a_max, 20 % of ω_max, aim at 25 % of the box); false flies it anyway.
+    require_margins: bool = False
+    """mpc: true refuses (exit 3) a first plan that has no room for the loop's nominal margins
+    (its thrust and turn-rate reserves, aim and trim cap, derived from the scenario:
+    formfly.policy); false flies with the largest share of them that has a plan
+    (summary margin_scale), refusing only where no plan exists at the physical limits.
     """
     replan: Literal["event", "every-node"] = "event"
     """mpc: "event" re-plans when the active plan's predicted terminal error leaves 70 % of the
@@ -477,9 +479,9 @@ class GuidanceSpec:
     #: Closed loop: ``mpc`` (checked every Ts, re-planned when off course or out of reach) or
     #: ``open-loop`` (fly the initial plan).
     mode: str = "mpc"
-    #: ``mpc``: refuse (exit 3) a first plan that exists only without the loop's margins;
-    #: false flies it anyway, on the first rung of the ladder that answers.
-    require_margins: bool = True
+    #: ``mpc``: refuse (exit 3) a first plan that has no room for the loop's nominal margins;
+    #: false flies with the largest share of them that has a plan (``margin_scale``).
+    require_margins: bool = False
     #: ``mpc``: ``event`` (re-plan when off course or out of reach) or ``every-node``.
     replan: str = "event"
 

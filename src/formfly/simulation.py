@@ -84,23 +84,17 @@ from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
+from formfly.policy import FINAL_NODES, MpcPolicy
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
 
-#: The MPC re-plans aim at this fraction of the terminal box ...
-MPC_BOX_FRACTION = 0.25
-#: ... and plan with this fraction of a_max, keeping authority in reserve for the loop.
-MPC_THRUST_FRACTION = 0.9
-#: Re-plans turn the thrust between nodes by at most this fraction of ω_max Ts ...
-PLAN_RATE_FRACTION = 0.8
-#: ... while the target attitude may turn, inertially, at up to this fraction of ω_max: the
-#: body has room to catch up with a plan it lags.
-POINTING_RATE_FRACTION = 0.95
-#: Re-plan when the active plan's predicted terminal error leaves this fraction of the box.
-REPLAN_BAND = 0.7
 #: Final approach: no re-plan at the last node (it would have one interval to act in).
-MPC_FINAL_NODES = 1
+MPC_FINAL_NODES = FINAL_NODES
+#: A first plan without the nominal margins: the margin scale is bisected this many times
+#: between the physical limits (0) and the nominal margins (1), a resolution of 1/64 of every
+#: reserve, at one plan each.
+MARGIN_SCALE_STEPS = 6
 #: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans,
 #: 2–3 times faster than QOCO or Clarabel on them with the same answers (README, "Speed");
 #: a program it does not solve goes to Clarabel, which solves it or says "infeasible".
@@ -118,27 +112,6 @@ MPC_GAP_TOLERANCE = 1e-4
 #: the paper run with J2 and relative GPS, 5–16 iterations a solve, 8.3 on average, against
 #: 12–18 and 13.8 from the cold start (docs/solver.md).
 MPC_WARM_START = True
-#: Nodes below this fraction of a_max do not steer the target attitude.
-POINTING_THRESHOLD_FRACTION = 0.05
-#: No thrust while the body −x axis is further than this from the commanded direction (mpc):
-#: the re-plans make up what was not flown ...
-POINTING_GATE_DEG = 20.0
-#: ... except in the terminal trim phase, where there is no time left to: 5° off is 9 % of the
-#: thrust across the command, a quarter of the velocity box in 10 s at the trim's 30 % of a_max
-#: (measured: with 20° throughout, 4 % of perfect-navigation Monte Carlo runs ended just out).
-TRIM_GATE_DEG = 5.0
-#: The re-plans' terminal trim phase: the last nodes thrust at most this fraction of a_max
-#: (:class:`~formfly.guidance.planner.PlanOptions` ``trim_nodes``, ``trim_fraction``). Its
-#: pointed nodes are chained, each within one node's turn of the one before (the planner's
-#: ``turn_origins``), from the body's axis for a re-plan inside it. (A fixed cone of half the
-#: trim gate about the body's axis, ``trim_cone_rad``, kept the zig-zags out before the chain
-#: did; with the chain it only took the authority to correct sideways: 1000 draws with
-#: relative GPS, 963 → 968 landed, and 250 draws of seed 2, 234 → 237, none lost.)
-MPC_TRIM: dict[str, Any] = {
-    "trim_nodes": 6,
-    "trim_fraction": 0.3,
-}
-
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
     "wx_radps", "wy_radps", "wz_radps", "ax_mps2", "ay_mps2", "az_mps2",
@@ -538,96 +511,45 @@ class ThrustCalibration:
 class MpcGuidance:
     """Event-triggered MPC over the remaining horizon (rate: a check at every node).
 
-    The ladder of planners, most margin first (all respect the current body axis):
+    Its margins, gates, band and trim are an :class:`~formfly.policy.MpcPolicy`, derived from
+    the scenario's physics (:meth:`~formfly.policy.MpcPolicy.from_scenario`). The ladder of
+    planners, most margin first (all respect the current body axis):
 
-    0. aim at :data:`MPC_BOX_FRACTION` of the box, :data:`MPC_THRUST_FRACTION` of a_max,
-       :data:`PLAN_RATE_FRACTION` of ω_max between nodes, cones at the rate of a slew from rest;
+    0. aim at the policy's ``box_fraction`` of the box, with its ``thrust_fraction`` of a_max,
+       ``plan_rate_fraction`` of ω_max between nodes and for the reachable cones, and the
+       terminal trim phase;
     1. the same with the whole a_max;
     2. the whole box as well;
     3. the whole ω_max as well between nodes: the physical limits (its reachable cones still
-       grow at PLAN_RATE_FRACTION ω_max, below the pointing's rate, for a slew's ramps);
+       grow at the plan's rate, below the pointing's, for a slew's ramps);
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
     Rung 2 is :meth:`_halfway_plan` (the closest approach's error b*, then the cheapest plan
     to (1 + b*)/2 of the box), and rung 3 tries the same under the physical limits before
-    aiming at the whole box. The first plan must be rung 0's: a run whose
-    plan exists only without the margins (rungs 1–3) or not at all is refused before flying
-    (:class:`InfeasiblePlan`, with a diagnosis: rung 0's with the margins named, or rung 3's).
-    Later re-plans start from the rung last used (a margin given up is
-    not retried).
+    aiming at the whole box. The first plan is rung 0's. Where rung 0 has no plan but one
+    exists at the physical limits, the loop flies with the largest margins that have one
+    (:meth:`first_plan`: every margin scaled by one factor, ``margin_scale``), or, with
+    ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`). Later re-plans start from
+    the rung last used (a margin given up is not retried).
     """
 
     mode = "mpc"
 
-    def __init__(self, scenario: Scenario, formation: Formation, frame_rate_max: float) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        formation: Formation,
+        frame_rate_max: float,
+        policy: MpcPolicy | None = None,
+    ) -> None:
         g = scenario.guidance
-        w_max = g.omega_max_rad_s
-        slew = max(POINTING_RATE_FRACTION * w_max - frame_rate_max, 0.25 * w_max)
-        self.slew_rate = slew  #: the target's peak rate relative to RM, rad/s
-        # the reachable cones grow at the plan's turn rate, below the pointing's: the body has
-        # room for the ramps of a slew from rest and to catch up with a turn it lags
-        cones = w_max * PLAN_RATE_FRACTION
-        slow = {"guidance.omega_max_deg_s": math.degrees(w_max * PLAN_RATE_FRACTION)}
-        margins = scenario.with_overrides(
-            {**slow, "guidance.a_max_mps2": g.a_max_mps2 * MPC_THRUST_FRACTION}
-        )
-        full_thrust = scenario.with_overrides(slow)
-
-        def planner(scn: Scenario, cone_rate: float | None, **opts: Any) -> Planner:
-            quiet = {
-                "suggest_horizon": False,
-                "diagnose": False,
-                "solvers": MPC_SOLVERS,
-                "gap_tolerance": MPC_GAP_TOLERANCE,
-                "warm_start": MPC_WARM_START,
-            }
-            return Planner(
-                scn,
-                options=PlanOptions(
-                    **{**quiet, **opts},
-                    cone_rate_radps=cone_rate,
-                    pointed_above_mps2=POINTING_THRESHOLD_FRACTION * g.a_max_mps2,
-                ),
-                respect_initial_attitude=True,
-                hold="zoh",
-                formation=formation,
-            )
-
-        aim = {"box_fraction": MPC_BOX_FRACTION, **MPC_TRIM}
-        self.ladder = [
-            planner(margins, cones, **aim),
-            planner(full_thrust, cones, **aim),
-            planner(full_thrust, cones, **MPC_TRIM),
-            planner(scenario, cones, diagnose=True, suggest_horizon=True),
-            planner(scenario, cones, objective="miss"),
-        ]
-        #: In place of rung 2 (the whole box): the tightest aim still reachable under rung 1's
-        #: limits, found by the closest approach, then the cheapest plan to the aim halfway
-        #: between it and the box's edge. A fuel-optimal plan ends on the edge of its box, and
-        #: a loop that re-plans to the edge rides it with no room for the execution errors
-        #: still to come (measured: runs ended 1.000–1.001 boxes out). Rung 3 (the physical
-        #: limits) tries the same with its limits before aiming at the edge. (The closest
-        #: approach is not flown itself: with fuel nearly free its σ are slack, and the wu2010
-        #: turn limit with them.)
-        self.halfway_planners = {
-            rung: (
-                planner(scn, cones, objective="miss", **MPC_TRIM),
-                planner(scn, cones, **MPC_TRIM),
-            )
-            for rung, scn in ((2, full_thrust), (3, scenario))
-        }
-        self.rung = 0
+        self.scenario, self.formation, self.frame_rate_max = scenario, formation, frame_rate_max
+        #: the nominal policy (margin_scale 1), derived from the scenario
+        self.nominal = policy or MpcPolicy.from_scenario(scenario, formation)
         self.require_margins = g.require_margins
         self.every_node = g.replan == "every-node"
-        self.box = self.ladder[0].box
-        self.desired_N = self.ladder[0].desired[-1]
         self.N = g.N
         self.active: Plan | None = None
-        self.gate = math.cos(math.radians(POINTING_GATE_DEG))
-        self.trim_gate = math.cos(math.radians(TRIM_GATE_DEG))
-        self.trim_node = g.N - MPC_TRIM["trim_nodes"]  #: first node of the trim phase
-        self.t_trim = self.trim_node * g.Ts_s  #: start of the trim phase, s
-        self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
         self.u_max_mps2 = g.a_max_mps2
         #: A formation's keep-out (:class:`~formfly.guidance.formation.KeepApart`, set by
         #: :func:`formfly.formation_loop.simulate_formation`): re-plans keep from the others'
@@ -644,27 +566,138 @@ class MpcGuidance:
             "replan_fallbacks": {},
             "replan_failed_nodes": [],
         }
+        self._build(self.nominal)
+        self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
+
+    def _planner(self, policy: MpcPolicy, scn: Scenario, **opts: Any) -> Planner:
+        """A planner of the ladder: the scenario's limits ``scn``, the policy's cones and
+        pointed nodes, the MPC's solver settings."""
+        g = self.scenario.guidance
+        quiet = {
+            "suggest_horizon": False,
+            "diagnose": False,
+            "solvers": MPC_SOLVERS,
+            "gap_tolerance": MPC_GAP_TOLERANCE,
+            "warm_start": MPC_WARM_START,
+        }
+        return Planner(
+            scn,
+            options=PlanOptions(
+                **{**quiet, **opts},
+                cone_rate_radps=g.omega_max_rad_s * policy.plan_rate_fraction,
+                pointed_above_mps2=policy.pointing_threshold_fraction * g.a_max_mps2,
+            ),
+            respect_initial_attitude=True,
+            hold="zoh",
+            formation=self.formation,
+        )
+
+    def _limits(self, policy: MpcPolicy) -> tuple[Scenario, Scenario, dict[str, Any]]:
+        """Rung 0's scenario (the policy's thrust and turn-rate reserves), rung 1's (the whole
+        a_max), and the trim phase's planner options."""
+        g = self.scenario.guidance
+        slow = {
+            "guidance.omega_max_deg_s": math.degrees(g.omega_max_rad_s * policy.plan_rate_fraction)
+        }
+        margins = self.scenario.with_overrides(
+            {**slow, "guidance.a_max_mps2": g.a_max_mps2 * policy.thrust_fraction}
+        )
+        trim = {"trim_nodes": policy.trim_nodes, "trim_fraction": policy.trim_fraction}
+        return margins, self.scenario.with_overrides(slow), trim
+
+    def _rung0(self, policy: MpcPolicy) -> Planner:
+        margins, _, trim = self._limits(policy)
+        return self._planner(policy, margins, box_fraction=policy.box_fraction, **trim)
+
+    def _build(self, policy: MpcPolicy) -> None:
+        """The ladder, the halfway planners, the gates and the trim phase of ``policy``."""
+        g, w_max = self.scenario.guidance, self.scenario.guidance.omega_max_rad_s
+        self.policy = policy
+        # the target's peak rate relative to RM, rad/s: the pointing's share of ω_max less the
+        # frame's own rate (at least a quarter of ω_max)
+        self.slew_rate = max(policy.pointing_rate_fraction * w_max - self.frame_rate_max,
+                             0.25 * w_max)  # fmt: skip
+        margins, full_thrust, trim = self._limits(policy)
+        aim = {"box_fraction": policy.box_fraction, **trim}
+        self.ladder = [
+            self._planner(policy, margins, **aim),
+            self._planner(policy, full_thrust, **aim),
+            self._planner(policy, full_thrust, **trim),
+            self._planner(policy, self.scenario, diagnose=True, suggest_horizon=True),
+            self._planner(policy, self.scenario, objective="miss"),
+        ]
+        #: In place of rung 2 (the whole box): the tightest aim still reachable under rung 1's
+        #: limits, found by the closest approach, then the cheapest plan to the aim halfway
+        #: between it and the box's edge. A fuel-optimal plan ends on the edge of its box, and
+        #: a loop that re-plans to the edge rides it with no room for the execution errors
+        #: still to come (measured: runs ended 1.000–1.001 boxes out). Rung 3 (the physical
+        #: limits) tries the same with its limits before aiming at the edge. (The closest
+        #: approach is not flown itself: with fuel nearly free its σ are slack, and the wu2010
+        #: turn limit with them.)
+        self.halfway_planners = {
+            rung: (
+                self._planner(policy, scn, objective="miss", **trim),
+                self._planner(policy, scn, **trim),
+            )
+            for rung, scn in ((2, full_thrust), (3, self.scenario))
+        }
+        self.rung = 0
+        self.box = self.ladder[0].box
+        self.desired_N = self.ladder[0].desired[-1]
+        self.gate = math.cos(math.radians(policy.pointing_gate_deg))
+        self.trim_gate = math.cos(math.radians(policy.trim_gate_deg))
+        self.trim_node = g.N - policy.trim_nodes  #: first node of the trim phase
+        self.t_trim = self.trim_node * g.Ts_s  #: start of the trim phase, s
 
     def first_plan(self, x0: Array, axis: Array) -> Plan:
-        """The first plan, with all of rung 0's margins, or the run is refused.
+        """The first plan, with the largest margins that have one.
 
-        A plan that exists only without them (rungs 1–3: the whole a_max, the whole box, the
-        whole ω_max) leaves the loop nothing to correct its execution errors with: flown, such
-        plans mostly missed the box (docs/closed_loop.md). The refusal says which it is.
-        ``guidance.require_margins = false`` flies the first rung among 0–3 that answers.
+        Rung 0 with the nominal policy first. Without a plan there, the physical limits are
+        asked (the whole a_max, ω_max and box, no trim cap: :meth:`MpcPolicy.scaled` (0), the
+        problem ``formfly plan --set guidance.respect_initial_attitude=true`` solves); none
+        there either, and the run is refused with that plan's diagnosis (the binding limit,
+        the shortest feasible horizon). Otherwise the margin scale s is bisected between the
+        two (:data:`MARGIN_SCALE_STEPS` halvings, a full plan at each: feasibility shrinks
+        monotonically as every margin grows with s) and the ladder is rebuilt with the largest
+        s that plans; the summary's ``margin_scale`` says which, and its first line that the
+        margins were reduced. ``guidance.require_margins = true`` refuses instead
+        (:class:`InfeasiblePlan`, saying which margins are missing).
         """
-        for rung in range(len(self.ladder) - 1):
-            plan = self.ladder[rung].plan(x0, axis)
-            if rung == 0:
-                margins = plan  # rung 0's answer, kept for the refusal's diagnosis
-            if plan.a is None:
-                continue
-            if rung and self.require_margins:
-                raise InfeasiblePlan(self._margin_refusal(margins, x0, axis))
-            self.rung, self.active = rung, plan
-            self._count_rung(rung)
+        plan = self.ladder[0].plan(x0, axis)
+        if plan.a is not None:
+            self.active = plan
             return plan
-        raise InfeasiblePlan(plan)  # rung 3's: no plan within the physical limits, diagnosed
+        if self.require_margins:
+            for rung in range(1, len(self.ladder) - 1):
+                if self.ladder[rung].plan(x0, axis).a is not None:
+                    raise InfeasiblePlan(self._margin_refusal(plan, x0, axis))
+            raise InfeasiblePlan(self.ladder[3].plan(x0, axis))
+        limits = self.nominal.scaled(0.0)
+        physical = self._rung0(limits).plan(x0, axis)
+        if physical.a is None:
+            diagnosis = Planner(
+                self.scenario,
+                options=replace(self.ladder[3].options, cone_rate_radps=None),
+                respect_initial_attitude=True,
+                hold="zoh",
+                formation=self.formation,
+            ).plan(x0, axis)
+            raise InfeasiblePlan(diagnosis if diagnosis.a is None else physical)
+        lo, best = 0.0, (limits, physical)
+        hi = 1.0
+        for _ in range(MARGIN_SCALE_STEPS):
+            mid = 0.5 * (lo + hi)
+            policy = self.nominal.scaled(mid)
+            trial = self._rung0(policy).plan(x0, axis)
+            if trial.a is not None:
+                lo, best = mid, (policy, trial)
+            else:
+                hi = mid
+        policy, plan = best
+        self._build(policy)
+        self.ladder[0].remember(plan)  # (its re-plans linearize about the plan flown)
+        self.active = plan
+        return plan
 
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere from rung 0's planner (a formation's joint plan)."""
@@ -679,7 +712,7 @@ class MpcGuidance:
     def _margin_refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
         """Rung 0's infeasible plan, its message saying that a plan exists only without the
         margins, with rung 0's diagnosis (binding limit, shortest horizon with them)."""
-        g = self.ladder[0].scenario.guidance
+        g, pol = self.ladder[0].scenario.guidance, self.nominal
         diagnosis = Planner(
             self.ladder[0].scenario,
             options=replace(self.ladder[0].options, diagnose=True, suggest_horizon=True),
@@ -690,8 +723,9 @@ class MpcGuidance:
         why = " ".join((diagnosis.message or diagnosis.status).split())
         message = (
             "a plan exists only without the closed loop's margins, which keep "
-            f"{1 - MPC_THRUST_FRACTION:.0%} of a_max and {1 - PLAN_RATE_FRACTION:.0%} of ω_max "
-            f"in reserve and aim at {MPC_BOX_FRACTION:.0%} of the box to correct execution "
+            f"{1 - pol.thrust_fraction:.0%} of a_max and {1 - pol.plan_rate_fraction:.0%} of "
+            f"ω_max in reserve, aim at {pol.box_fraction:.0%} of the box and cap the last "
+            f"{pol.trim_time_s:.3g} s at {pol.trim_fraction:.2g} a_max to correct execution "
             f"errors (planned with a_max = {g.a_max_mps2:.4g} m/s², ω_max = "
             f"{math.degrees(g.omega_max_rad_s):.3g} deg/s): {why}"
         )
@@ -716,11 +750,11 @@ class MpcGuidance:
         """At a node: keep the active plan (on course, its burns within the body's reach), or
         re-plan from x (estimate) and the body axis."""
         self.calibration.observe(node, x)
-        if not 0 < node < self.N - MPC_FINAL_NODES:
+        if not 0 < node < self.N - self.policy.final_nodes:
             return None
         self.counts["replan_checks"] += 1
         miss = self.predicted_miss(node, x)
-        on_course = np.all(np.abs(miss) <= REPLAN_BAND * self.box)
+        on_course = np.all(np.abs(miss) <= self.policy.replan_band * self.box)
         # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
         # the thrust the body cannot point)
         if self.every_node:
@@ -773,8 +807,8 @@ class MpcGuidance:
     def reachable(self, node: int, axis: Array) -> bool:
         """Whether every remaining burn of the active plan lies within reach of the body now.
 
-        Burns are the nodes above :data:`POINTING_THRESHOLD_FRACTION` of a_max (the ones the
-        body points at); node j is within reach from node k if it lies within
+        Burns are the nodes above the policy's ``pointing_threshold_fraction`` of a_max (the
+        ones the body points at); node j is within reach from node k if it lies within
         (j − k + ½) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate), as
         :meth:`Planner.unreachable_nodes` checks every plan it makes.
 
@@ -786,7 +820,8 @@ class MpcGuidance:
             Unit body −x axis now, RM.
         """
         a = self.active.a
-        pointed = np.linalg.norm(a, axis=1) > POINTING_THRESHOLD_FRACTION * self.u_max_mps2
+        above = self.policy.pointing_threshold_fraction * self.u_max_mps2
+        pointed = np.linalg.norm(a, axis=1) > above
         # the planner's own a-posteriori reach check, on the burns the body points at
         return self.ladder[0].unreachable_nodes(np.where(pointed[:, None], a, 0.0), axis, node) == 0
 
@@ -814,7 +849,7 @@ class MpcGuidance:
         reach = float(np.max(np.abs(closest.x_flown[-1] - self.desired_N) / self.box))
         if reach >= 1.0:
             return None
-        aim_planner.aim_at(max(MPC_BOX_FRACTION, 0.5 * (1.0 + reach)))
+        aim_planner.aim_at(max(self.policy.box_fraction, 0.5 * (1.0 + reach)))
         return aim_planner.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
@@ -847,15 +882,16 @@ class Pointing:
     """The target attitude from the active plan (rate: every attitude step).
 
     Rebuilt on every new plan from the target the body is tracking now (continuity), continuing
-    a turn under way if the body is in a burn; nodes under :data:`POINTING_THRESHOLD_FRACTION`
-    of a_max do not steer it (a re-plan's trickle must not turn the body from the real burn).
+    a turn under way if the body is in a burn; nodes at or under ``point_above`` (m/s², the
+    policy's ``pointing_threshold_fraction`` of a_max) do not steer it (a re-plan's trickle
+    must not turn the body from the real burn).
     """
 
     def __init__(
-        self, plan: Plan, q0: Array, formation: Formation, a_max: float, slew_rate: float
+        self, plan: Plan, q0: Array, formation: Formation, point_above: float, slew_rate: float
     ) -> None:
         self.formation = formation
-        self.point_above = POINTING_THRESHOLD_FRACTION * a_max
+        self.point_above = point_above
         self.slew = slew_rate
         self.plan = plan
         self.schedule = PointingSchedule(
@@ -946,7 +982,6 @@ class FlightSoftware:
                 else OpenLoopGuidance(scenario, formation)
             )
         self.guidance = guidance
-        slew = guidance.slew_rate if mode == "mpc" else PLAN_RATE_FRACTION * g.omega_max_rad_s
         self.controller = SlidingModeController(
             att.k, att.G, att.epsilon, dep.inertia_kgm2,
             omega_max=g.omega_max_rad_s if att.rate_limit else None,
@@ -959,7 +994,15 @@ class FlightSoftware:
         else:
             first = guidance.first_plan(nav.guidance_state(), body_minus_x_axis(q_est))
             self.first = first
-        self.pointing = Pointing(first, dep.q0, formation, g.a_max_mps2, slew)
+        # (after the first plan: flown with reduced margins, its policy is the scaled one; the
+        # open loop has no policy of its own and points as the MPC's nominal one would)
+        policy = guidance.policy if mode == "mpc" else MpcPolicy.from_scenario(scenario, formation)
+        slew = (
+            guidance.slew_rate if mode == "mpc" else policy.plan_rate_fraction * g.omega_max_rad_s
+        )
+        self.pointing = Pointing(
+            first, dep.q0, formation, policy.pointing_threshold_fraction * g.a_max_mps2, slew
+        )
         self.threshold = first.summary["include_angle_threshold_mps2"]
         self.rows: list[list] = []
         self.stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0,
@@ -1149,6 +1192,7 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
             stats["pointing_sum"] / stats["thrust_time"] if stats["thrust_time"] > 0 else 0.0
         ),
         "guidance_mode": guidance.mode,
+        "margin_scale": getattr(getattr(guidance, "policy", None), "margin_scale", 1.0),
         **guidance.counts,
         "thrust_scale_estimate": getattr(getattr(guidance, "calibration", None), "scale", 1.0),
         "dynamics": "mu+J2" if formation.j2 else "two-body",
@@ -1169,10 +1213,12 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
         "wall_time_s": time.perf_counter() - wall0,
         "plan": first.summary,
     }
+    if isinstance(guidance, MpcGuidance):
+        summary["policy"] = guidance.policy.summary()
     if isinstance(nav, FilteredNavigation):
         summary["navigation_terminal_sigma"] = nav.sigma.tolist()
         summary["navigation_mean_nees"] = nav.nees_sum / max(nav.fixes, 1)
-    notes = [_verdict(landed, err_f, box)]
+    notes = [_verdict(landed, err_f, box, summary["margin_scale"])]
     if summary.get("replan_box_given_up"):
         notes.append(
             f"{summary['replan_box_given_up']} re-plans gave the box up (closest approach)"
@@ -1187,17 +1233,24 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
     return summary
 
 
-def _verdict(landed: bool, err: Array, box: Array) -> str:
-    """One line: landed or missed, and by how much against the box."""
+def _verdict(landed: bool, err: Array, box: Array, margin_scale: float = 1.0) -> str:
+    """One line: landed or missed, and by how much against the box; and whether the loop flew
+    with reduced margins (``margin_scale`` < 1)."""
     pos = np.abs(err[:3]) / box[:3]
     vel = np.abs(err[3:]) / box[3:]
+    reduced = (
+        ""
+        if margin_scale >= 1.0
+        else f" (flown with REDUCED MARGINS: margin_scale = {margin_scale:.3g} of the nominal, "
+        "the largest with a plan)"
+    )
     if landed:
         return (
             f"landed: terminal error {pos.max():.0%} of the position box and {vel.max():.0%} of "
-            f"the velocity box (worst axes)"
+            f"the velocity box (worst axes)" + reduced
         )
     return (
         f"MISSED the terminal box: position {np.max(np.abs(err[:3])):.3g} m "
         f"({pos.max():.2g} x the box), velocity {np.max(np.abs(err[3:])) * 1e3:.3g} mm/s "
-        f"({vel.max():.2g} x the box)"
+        f"({vel.max():.2g} x the box)" + reduced
     )
