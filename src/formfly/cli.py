@@ -434,8 +434,13 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps(summary))
     else:
+        def limit(v: dict) -> str:
+            rate = v.get("navigation_limited_hit_rate")
+            return "" if rate is None else f" (the navigation allows {rate:.1%})"
+
         parts = [
-            f"{m}: hit rate {v['hit_rate']:.0%}, delta-v mean {v['delta_v_mps_mean'] or 0:.4f} m/s"
+            f"{m}: hit rate {v['hit_rate']:.1%}{limit(v)}, delta-v mean "
+            f"{v['delta_v_mps_mean'] or 0:.4f} m/s"
             for m, v in summary["by_mode"].items()
         ]
         print(f"montecarlo: {args.runs} runs; " + "; ".join(parts) + f"; files in {out}")

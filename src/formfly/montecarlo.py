@@ -62,6 +62,7 @@ ROW_KEYS = [
     *[f"navigation_terminal_position_error_m_{i}" for i in range(3)],
     *[f"navigation_terminal_velocity_error_mps_{i}" for i in range(3)],
     "ballistic_ratio_deputy", "ballistic_ratio_chief",
+    "navigation_limited_hit_probability", "margin_scale",
 ]  # fmt: skip
 
 
@@ -203,6 +204,14 @@ def summarize(rows: list[dict[str, Any]], scenario: Scenario, seed: int) -> dict
             if sel
             else None,
             "infeasible_first_plans": len(sel) - len(flown),
+            # the best the sensor allows for the burns flown (the mean over the flown runs of
+            # each run's probability of ending in the box were its last correction perfect)
+            "navigation_limited_hit_rate": (
+                float(np.mean([r["navigation_limited_hit_probability"] for r in flown]))
+                if flown and all("navigation_limited_hit_probability" in r for r in flown)
+                else None
+            ),
+            "reduced_margin_runs": sum(float(r.get("margin_scale", 1.0)) < 1.0 for r in flown),
             **miss_split(flown, g),
         }
 

@@ -541,3 +541,71 @@ class RelativeNavigationFilter:
         """
         e = self.x - _vector("x_true", x_true, _DIM)
         return float(e @ np.linalg.solve(self.P, e))
+
+
+def box_probability(cov: ArrayLike, box: ArrayLike) -> float:
+    """Probability that a zero-mean Gaussian error of covariance ``cov`` lies in the box.
+
+    P(|e_i| ≤ b_i for every i), e ~ N(0, cov): the Gaussian's mass over the box, by Genz's
+    quasi-Monte Carlo integration of the multivariate normal (scipy's
+    ``multivariate_normal.cdf`` with ``lower_limit``; absolute error about 1e-5). Axes of zero
+    variance are inside the box with certainty and are dropped.
+
+    Parameters
+    ----------
+    cov : (n, n) array_like
+        Covariance of the error (symmetric positive semi-definite), units of the box squared.
+    box : (n,) array_like
+        Half-widths b > 0.
+    """
+    from scipy.stats import multivariate_normal
+
+    cov = np.asarray(cov, dtype=float)
+    box = np.asarray(box, dtype=float)
+    live = np.diag(cov) > 0.0
+    if not np.any(live):
+        return 1.0
+    c, b = cov[np.ix_(live, live)], box[live]
+    # (scaled to unit box: the integration's tolerance is then relative to the box)
+    c = c / np.outer(b, b)
+    one = np.ones(len(b))
+    p = multivariate_normal(mean=np.zeros(len(b)), cov=c, allow_singular=True).cdf(
+        one, lower_limit=-one, rng=np.random.default_rng(0)
+    )
+    return float(min(max(p, 0.0), 1.0))
+
+
+def coast_covariance(
+    model: RelativeDynamicsModel,
+    P: ArrayLike,
+    t0: float,
+    t1: float,
+    q_accel: float = DEFAULT_Q_ACCEL,
+    x: ArrayLike | None = None,
+) -> Array:
+    """An estimate error's covariance carried from t0 to t1 without fixes: Φ P Φᵀ + Q.
+
+    The filter's own prediction (:class:`RelativeNavigationFilter`, the same model and white
+    unmodelled acceleration), from the error covariance P at t0, Φ linearized along the
+    natural motion from the state x.
+
+    Parameters
+    ----------
+    model : RelativeDynamicsModel
+    P : (6, 6) array_like
+        Error covariance at t0, m², m²/s, m²/s².
+    t0, t1 : float
+        s, t1 ≥ t0.
+    q_accel : float
+        Spectral density of the unmodelled acceleration, m²/s³ per axis.
+    x : (6,) array_like, optional
+        The state at t0 (m, m/s) the transition is linearized about; default the chief's
+        (zero: at a relative distance r the difference is of order r / R of Φ).
+    """
+    P = np.asarray(P, dtype=float)
+    if not np.any(P):
+        return np.zeros((6, 6))
+    x = np.zeros(6) if x is None else np.asarray(x, dtype=float)
+    f = RelativeNavigationFilter(model, x, P, q_accel=q_accel, t0=t0, max_step=1.0)
+    f.predict(t0, t1 - t0)
+    return f.P

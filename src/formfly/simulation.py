@@ -332,6 +332,12 @@ class TruthNavigation:
         self.error = np.zeros(6)
         return self.x
 
+    @property
+    def covariance(self) -> Array:
+        """The covariance of the estimate guidance sees (6, 6): its white errors, if any."""
+        sig_r, sig_v = self.sig
+        return np.diag([sig_r**2] * 3 + [sig_v**2] * 3)
+
     def guidance_state(self) -> Array:
         """The estimate handed to guidance at a node (plus the white errors, if any)."""
         sig_r, sig_v = self.sig
@@ -405,6 +411,11 @@ class FilteredNavigation(TruthNavigation):
     @property
     def sigma(self) -> Array:
         return self.filter.sigma
+
+    @property
+    def covariance(self) -> Array:
+        """The filter's covariance of the relative state (6, 6), m², m²/s, m²/s²."""
+        return self.filter.P[:6, :6].copy()
 
 
 def make_navigation(
@@ -974,6 +985,10 @@ class FlightSoftware:
         # vectorized computation instead of thousands of scalar ones (a perturbed chief)
         formation.tabulate(0.5 * T * np.arange(2 * self.n_steps + 1))
         self.nav = nav = make_navigation(scenario, formation, disturbances)
+        #: the last node a correction acts from: the node before the final ones, where no
+        #: re-plan follows (the open loop's: its only one, node 0)
+        self.correction_node = g.N - FINAL_NODES - 1 if mode == "mpc" else 0
+        self.correction_covariance: tuple[float, Array, Array] | None = None
         frame_rate_max = peak_frame_rate(formation, g.t_f_s)
         if guidance is None:
             guidance = (
@@ -1022,6 +1037,10 @@ class FlightSoftware:
         """Rate Ts: at a node, keep the active plan or re-plan (the pointing follows)."""
         node, at_node = divmod(j, self.per_node)
         if at_node == 0 and j < self.n_steps:
+            if node == self.correction_node:
+                # the estimate's covariance where the last correction acts from (the node
+                # limit of the sensor, navigation_limited_hit_probability)
+                self.correction_covariance = (j * self.T, self.nav.covariance, self.nav.x)
             new = self.guidance.update(node, self.nav.guidance_state(), self._axis)
             if new is not None:
                 self.pointing.retarget(new, j * self.T, self.T)
@@ -1163,7 +1182,42 @@ def simulate(
     summary = _summary(
         scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps, wall0
     )
+    summary["navigation_limited_hit_probability"] = navigation_limited_hit_probability(
+        scenario, formation, fsw.correction_covariance
+    )
     return RunResult(traj, summary, first, desired, scenario)
+
+
+def navigation_limited_hit_probability(
+    scenario: Scenario, formation: Formation, correction: tuple[float, Array, Array] | None
+) -> float:
+    """The best hit probability the navigation allows for the burns flown: the probability
+    that the terminal state lies in the box if the last correction were perfect.
+
+    The last correction acts from the estimate at its node t_c (``correction``: t_c and the
+    estimate's error covariance P_c there). Perfect, it puts the *estimated* state on the
+    target, so the true terminal error is the estimate's error at t_c carried to t_f without
+    fixes, e(t_f) = Φ(t_f, t_c) e(t_c) + the unmodelled acceleration's response, of covariance
+    P_f = Φ P_c Φᵀ + Q (:func:`~formfly.navigation.coast_covariance`, the filter's own
+    prediction). The probability is that of N(0, P_f) in the box
+    (:func:`~formfly.navigation.box_probability`). With perfect navigation it is 1.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    formation : Formation
+    correction : (t_c, P_c, x_c) or None
+        The node's time, the estimate's covariance and the estimate (the linearization
+        point); None (no correction node reached): 1.
+    """
+    from formfly.navigation import box_probability, coast_covariance
+
+    if correction is None:
+        return 1.0
+    t_c, P_c, x_c = correction
+    q = scenario.navigation.process_noise_m2ps3 if scenario.navigation.sensor != "truth" else 0.0
+    P_f = coast_covariance(formation, P_c, t_c, scenario.guidance.t_f_s, q, x_c)
+    return box_probability(P_f, scenario.guidance.box)
 
 
 def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps,
