@@ -52,8 +52,17 @@ def describe(scenario: Scenario) -> dict[str, Any]:
         "desired_state_tf": desired[1].tolist(),
         "initial_error": error.tolist(),
         "initial_error_norm": [float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))],
+        "policy": _policy(scenario, formation),
         "scenario": scenario.to_si_dict(),
     }
+
+
+def _policy(scenario: Scenario, formation: Formation) -> dict[str, Any]:
+    """The closed loop's nominal policy for the scenario, with how each value follows."""
+    from formfly.policy import MpcPolicy
+
+    policy = MpcPolicy.from_scenario(scenario, formation)
+    return {**policy.summary(), "derivation": policy.derivation}
 
 
 def _deputy_geometry(scenario: Scenario) -> dict[str, Any]:
@@ -118,4 +127,19 @@ def format_describe(summary: dict[str, Any]) -> str:
                 f"  {m['name']:<8} {_vec(d['deputy']['r0_m'], '10.3f')}   "
                 f"{_vec(m['desired_state_tf'][:3], '10.3f')}"
             )
+    if "policy" in summary:
+        p = summary["policy"]
+        lines += [
+            "",
+            "closed-loop policy (mpc, nominal margins; formfly.policy)",
+            f"  plan with {p['thrust_fraction']:.3g} a_max, turn at {p['plan_rate_fraction']:.3g}"
+            f" omega_max (pointing {p['pointing_rate_fraction']:.3g}), aim at "
+            f"{p['box_fraction']:.3g} of the box, re-plan outside {p['replan_band']:.3g} of it",
+            f"  trim: the last {p['trim_time_s']:.4g} s ({p['trim_nodes']} nodes) at most "
+            f"{p['trim_fraction']:.3g} a_max, gate {p['trim_gate_deg']:.3g} deg (elsewhere "
+            f"{p['pointing_gate_deg']:.3g} deg)",
+            f"  tracker time constant 2/k = {p['tracker_time_constant_s']:.4g} s "
+            f"({p['tracker_time_constant_s'] / g['Ts_s']:.3g} node periods); navigation filter "
+            f"{p['filter_time_constant_s']:.4g} s",
+        ]
     return "\n".join(lines)

@@ -277,6 +277,8 @@ class MpcPolicy:
 
         if base != 1.0:
             raise ValueError("scale the nominal policy (margin_scale = 1)")
+        if s == 1.0:
+            return self
         return replace(
             self,
             thrust_fraction=shrink(self.thrust_fraction),
