@@ -366,3 +366,48 @@ def test_a_plan_without_room_for_the_margins_is_flown_with_the_largest_that_fit(
         longer = scn.with_overrides({"guidance.N": n})
         mpc = MpcGuidance(longer, Formation.from_scenario(longer), frame_rate_max=1.2e-3)
         assert (mpc.ladder[0].plan(x0, axis).a is not None) == feasible
+
+
+@pytest.mark.parametrize(("omega_max_deg_s", "mass_kg"), [(0.2, 2000.0), (0.8, 200.0), (5.0, 20.0)])
+def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inertia(
+    paper, paper_formation, omega_max_deg_s, mass_kg
+):
+    """The paper's gains carried to another ω_max (formfly.scenario.scaled_tracker_gains) and a
+    deputy of another size (inertia ∝ m^(5/3), a uniform body): a 5° error decays to e⁻¹ in
+    the tracker's time constant 2/k, flown through the coupled dynamics, and the corrective
+    rate stays under ω_max. The bound: the reaching phase (ε/G) and the torque held for T lag
+    the surface's exp(−k t/2) by at most ε/G + T; the small-angle δq ≈ θ/2 at 5° is 0.1 %."""
+    from formfly.scenario import scaled_tracker_gains
+
+    gains = scaled_tracker_gains(omega_max_deg_s, 0.5)
+    k, G, eps = gains["k"], gains["G"], gains["epsilon"]
+    chief = paper_formation.chief
+    J = paper.deputy.inertia_kgm2 * (mass_kg / 200.0) ** (5.0 / 3.0)
+    ctrl = SlidingModeController(k, G * np.eye(3), np.full(3, eps), J)
+    theta0 = math.radians(5.0)
+    q0 = np.array([0.0, 0.0, 0.0, 1.0])
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    qe = np.r_[axis * math.sin(theta0 / 2), math.cos(theta0 / 2)]
+    z = np.array([0.0, 0.0, 1.0])
+    X = np.r_[np.zeros(6), q0, attitude_matrix(q0) @ z * chief.radial(0.0)[1]].tolist()
+    T, tau = 0.5, 2.0 / k
+    t_e, w_peak = None, 0.0
+    for j in range(int(6 * tau / T) + 1):
+        t = j * T
+        _, w_o, wd_o = chief.radial(t)
+        M = attitude_matrix(qe)
+        target = TargetState(qe, M @ z * w_o, M @ z * wd_o, body_minus_x_axis(qe), np.zeros(3))
+        out = ctrl(np.array(X[6:10]), np.array(X[10:13]), target, w_o)
+        if t_e is None and out.error_angle <= theta0 / math.e:
+            t_e = t
+        rows = paper_formation.frame_table(t + T / 10 * np.arange(11)).array
+        X, peak = rk4_coupled(
+            X, 0.0, out.torque.tolist(), rows, T / 5, 5, mass_kg, J.tolist(),
+            np.linalg.inv(J).tolist(),
+        )  # fmt: skip
+        w_peak = max(w_peak, peak)
+    assert t_e is not None
+    assert tau - T <= t_e <= tau + eps / G + T
+    assert out.error_angle <= theta0 * math.exp(-5.0) * 1.1  # (five time constants later)
+    # the corrective rate k δq of a 5° error, plus the frame's own: under ω_max
+    assert w_peak <= math.radians(omega_max_deg_s)

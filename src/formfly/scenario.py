@@ -210,16 +210,58 @@ class _Guidance(BaseModel):
     """
 
 
+#: The paper's tracker (Wu et al. 2010, §4): k, G, ε for its ω_max and attitude period T.
+PAPER_TRACKER = {"k": 0.06, "G": 0.02, "epsilon": 0.008, "omega_max_deg_s": 0.8, "T_s": 0.5}
+
+
+def scaled_tracker_gains(omega_max_deg_s: float, T_s: float) -> dict[str, float]:
+    """The paper's sliding-mode gains carried to another slew demand and attitude period.
+
+    The tracker's error dynamics (Eq. 47–50) are normalized by the inertia already: the torque
+    is J times an angular acceleration, so k (1/s), G (rad/s²) and ε (rad/s) mean the same
+    for any J. What changes with the scenario is the slew demand ω_max and the period T the
+    torque is held. Kept from the paper (dynamic similarity):
+
+    * k/ω_max (rad⁻¹): the corrective rate k δq for a given attitude error is the same share
+      of ω_max (the paper's 5° error asks 0.15°/s of 0.8°/s), so the error decays in
+      2/k = 2/(k/ω_max)/ω_max, faster for a faster body;
+    * ε/ω_max: the boundary layer is the same share of the slew rate;
+    * G T / ε: inside the layer ṡ = −(G/ε) s, and held for T this is stable and equally
+      damped when G T/ε is the paper's (1.25).
+
+    Parameters
+    ----------
+    omega_max_deg_s : float
+        Largest turn rate, deg/s.
+    T_s : float
+        Attitude control period, s.
+
+    Returns
+    -------
+    dict
+        ``k`` (1/s), ``G`` (rad/s², times I), ``epsilon`` (rad/s); the paper's values at its
+        0.8°/s and 0.5 s.
+    """
+    p = PAPER_TRACKER
+    r = omega_max_deg_s / p["omega_max_deg_s"]
+    eps = p["epsilon"] * r
+    return {"k": p["k"] * r, "G": p["G"] * r * p["T_s"] / T_s, "epsilon": eps}
+
+
 class _Attitude(BaseModel):
     model_config = _STRICT
-    k: Positive = 0.06
-    """Sliding-mode gain k of the sliding surface s = ω̃ + k q̃ (Eq. 47–50), 1/s."""
-    G: Any = 0.02
-    """Sliding-mode gain matrix G: a scalar (G I), 3 diagonal entries, or a 3 × 3 positive-
-    definite matrix.
+    k: Positive | None = None
+    """Sliding-mode gain k of the sliding surface s = ω̃ + k q̃ (Eq. 47–50), 1/s (absent: the
+    paper's 0.06 scaled with ω_max, formfly.scenario.scaled_tracker_gains).
     """
-    epsilon: Any = 0.008
-    """Boundary-layer width ε of the saturation (scalar or one per axis)."""
+    G: Any = None
+    """Sliding-mode gain matrix G: a scalar (G I), 3 diagonal entries, or a 3 × 3 positive-
+    definite matrix, rad/s² (absent: the paper's 0.02 scaled with ω_max and T).
+    """
+    epsilon: Any = None
+    """Boundary-layer width ε of the saturation (scalar or one per axis), rad/s (absent: the
+    paper's 0.008 scaled with ω_max).
+    """
     T_s: Positive = 0.5
     """Attitude control period T, s (the torque is held for T); divides guidance.Ts_s."""
     rate_limit: bool = False
@@ -229,7 +271,9 @@ class _Attitude(BaseModel):
 
     @field_validator("G")
     @classmethod
-    def _gain_matrix(cls, value: Any) -> list:
+    def _gain_matrix(cls, value: Any) -> list | None:
+        if value is None:
+            return None
         G = _finite_numbers(value, "scalar, 3-vector or 3x3 list")
         if G.ndim == 0:
             G = G * np.eye(3)
@@ -243,7 +287,9 @@ class _Attitude(BaseModel):
 
     @field_validator("epsilon")
     @classmethod
-    def _boundary_layer(cls, value: Any) -> list:
+    def _boundary_layer(cls, value: Any) -> list | None:
+        if value is None:
+            return None
         eps = _finite_numbers(value, "scalar or 3-vector")
         if eps.ndim == 0:
             eps = np.full(3, float(eps))
@@ -792,6 +838,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     _check_deputies(model, raw)
     _check_physics(model)
     g, att = model.guidance, model.attitude
+    gains = scaled_tracker_gains(g.omega_max_deg_s, att.T_s)  # (for the gains not given)
     members = tuple(
         FormationMember(d.name, _deputy_si(d), _orbit_si(d.target)) for d in model.deputies or ()
     )
@@ -821,9 +868,13 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             replan=g.replan,
         ),
         attitude=AttitudeSpec(
-            k=att.k,
-            G=np.array(att.G, dtype=float),
-            epsilon=np.array(att.epsilon, dtype=float),
+            k=att.k if att.k is not None else gains["k"],
+            G=np.array(att.G, dtype=float) if att.G is not None else gains["G"] * np.eye(3),
+            epsilon=(
+                np.array(att.epsilon, dtype=float)
+                if att.epsilon is not None
+                else np.full(3, gains["epsilon"])
+            ),
             T_s=att.T_s,
             rate_limit=att.rate_limit,
             torque_max_Nm=att.torque_max_Nm,
