@@ -44,6 +44,7 @@ from formfly.guidance.discretize import (
 from formfly.guidance.keep_out import KeepOut, program_rows
 from formfly.guidance.program import (
     BACKENDS,
+    MIN_CONE,
     SOLVERS,
     TURN_LIMITS,
     ProgramData,
@@ -512,7 +513,15 @@ class Planner:
         half = reach_angles(len(a), k_start, self.theta_cone, cap)
         burns = self._burns(a) if cap is None else None
         origins, half = turn_origins(half, d0, k_start, self.theta_cone, burns, self._chain_from)
-        reach = np.minimum(half, math.pi)
+        # the program's cones are never narrower than MIN_CONE (a ray has no interior), so
+        # neither is the reach granted here: at a node period under 2 MIN_CONE / ω_p (1.6 s at
+        # the paper's rates) the first node's half step of turn is less than MIN_CONE, and a
+        # check without the floor found every plan's first burn out of reach, so that the
+        # successive linearization never became consistent and ran all its iterations (30
+        # solves a plan; measured at N = 1000, Ts = 1 s: 186 solves a run, 7 with the floor).
+        # (Cones narrowed to the half step in the program instead made the paper loop at
+        # Ts = 0.5 s re-plan at nearly every node and miss: the floor absorbs the tracker's lag.)
+        reach = np.clip(half, MIN_CONE, math.pi)
         cos = np.einsum("ij,ij->i", a, origins) / np.maximum(norms, 1e-300)
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
