@@ -82,6 +82,9 @@ STEP_FRACTION = 0.99
 #: ρ |Δx|, which vanishes as the iterates converge (Friedlander & Orban 2012). Measured on
 #: random node-chained programs: 30 of 30 solved with 1e-6, 28 with 1e-7, 20 with 1e-8.
 REGULARIZATION = 1e-6
+#: The Schur complement's Gram product Vᵀ V is a loop up to this many equations, BLAS beyond
+#: (:func:`_gram`).
+SCHUR_LOOP_ROWS = 32
 #: Iterative-refinement steps per Newton solve, at most.
 REFINEMENT_STEPS = 2
 #: ... while the unreduced residual is above this fraction of the feasibility tolerance (so
@@ -426,9 +429,42 @@ def _backward(L, v):
 
 
 @njit(cache=True, error_model="numpy")
+def _dot(a, b):
+    """aᵀb as a plain loop. (numba's np.dot calls BLAS, and OpenBLAS splits a dot product
+    of more than 10 000 entries, the cone rows from N ≈ 800 on, across its threads: on a
+    loaded machine each of the iteration's products then waited for them.)"""
+    acc = 0.0
+    for i in range(len(a)):
+        acc += a[i] * b[i]
+    return acc
+
+
+@njit(cache=True, error_model="numpy")
+def _gram(V, S):
+    """The lower triangle of S = Vᵀ V, V (n, meq). A loop of O(n meq²) while meq is at most
+    :data:`SCHUR_LOOP_ROWS`; BLAS beyond, where a formation's keep-out rows make it a real
+    matrix product. (OpenBLAS splits Vᵀ V across its threads once n meq² is large: with the
+    six terminal rows, from N ≈ 500 on; measured on the paper's first plan at N = 1000,
+    2 cores shared with other work: 80–430 ms of CPU a solve with the BLAS product, 23 ms
+    with the loop, the same iterations.)"""
+    n, meq = V.shape
+    if meq > SCHUR_LOOP_ROWS:
+        S[:, :] = V.T @ V
+        return
+    for a in range(meq):
+        for b in range(a + 1):
+            S[a, b] = 0.0
+    for j in range(n):
+        for a in range(meq):
+            va = V[j, a]
+            for b in range(a + 1):
+                S[a, b] += va * V[j, b]
+
+
+@njit(cache=True, error_model="numpy")
 def _schur(L, C, V, S):
-    """V = L⁻¹ Cᵀ (n, meq), S = Vᵀ V = C H⁻¹ Cᵀ, S overwritten by its Cholesky factor.
-    False: the equations are (numerically) dependent."""
+    """V = L⁻¹ Cᵀ (n, meq), S = Vᵀ V = C H⁻¹ Cᵀ, S overwritten by its Cholesky factor
+    (lower triangle). False: the equations are (numerically) dependent."""
     n, bw = L.shape[0], L.shape[1] - 1
     meq = C.shape[0]
     V[:, :] = C.T
@@ -439,7 +475,7 @@ def _schur(L, C, V, S):
             f = L[j, d]
             for r in range(meq):
                 V[j + d, r] -= f * V[j, r]
-    S[:, :] = V.T @ V
+    _gram(V, S)
     for j in range(meq):
         s = S[j, j]
         for k in range(j):
@@ -673,9 +709,9 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
         _gx(Gp, Gi, Gx, x, rz)
         for i in range(m):
             rz[i] += s[i] - h[i]
-        gap = np.dot(s, z)
-        pcost = np.dot(q, x)
-        dcost = -np.dot(beq, y) - np.dot(h, z)
+        gap = _dot(s, z)
+        pcost = _dot(q, x)
+        dcost = -_dot(beq, y) - _dot(h, z)
         pres = max(_max_abs(ry), _max_abs(rz)) / scale_b
         dres = _max_abs(rx)
         # the gap both as sᵀz and as the costs' difference (which also carries the
@@ -696,7 +732,7 @@ def _ipm(G, pattern, h, C, beq, q, nlin, off, bw, max_iter, tol_feas, tol_abs, t
         if pres <= tol_feas and dres <= tol_dual and gap_ok:
             x_out[:] = x
             return 0, it
-        farkas = np.dot(beq, y) + np.dot(h, z)
+        farkas = _dot(beq, y) + _dot(h, z)
         if farkas < 0.0:
             worst = 0.0  # |Cᵀy + Gᵀz| = |rx − q|
             for j in range(n):
