@@ -14,6 +14,7 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_program_backends import _family_programs
+from tolerances import EPS
 
 from formfly.guidance import banded
 from formfly.guidance.program import (
@@ -64,6 +65,9 @@ def test_nt_scaling_maps_z_and_s_to_one_point(seed, nlin, dims):
     w, wbar, eta = np.empty(nlin), np.empty(m), np.empty(len(dims))
     banded._nt_scaling(s, z, nlin, off, w, wbar, eta)
     W, Winv = _W(nlin, off, w, wbar, eta), _W(nlin, off, w, wbar, eta, inverse=True)
+    # (points ≥ 0.05 inside, eigenvalues 0.05-12: κ(W) ≲ √(κ(s) κ(z)) ≤ 240, so m ≤ 31 rows
+    # round to m eps κ ≈ 2e-12 of entries of order one; 1e-9 is no rounding of any machine,
+    # a wrong scaling misses λ by O(1))
     assert np.allclose(W @ z, Winv @ s, rtol=1e-9, atol=1e-9)
     assert np.allclose(W, W.T, atol=1e-10) and np.allclose(W @ Winv, np.eye(m), atol=1e-9)
     v = rng.normal(size=m)
@@ -86,6 +90,8 @@ def test_jordan_product_inverse_and_step_to_the_boundary(seed, nlin, dims):
     prod, back = np.empty(len(u)), np.empty(len(u))
     banded._circ(lam, u, prod, nlin, off)
     banded._arrow_solve(lam, prod, back, nlin, off)
+    # (the arrow matrix's condition ≤ λmax/λmin ≤ 240 here: ~d eps κ ≈ 1e-13; a wrong product
+    # or solve is off by O(|u|))
     assert np.allclose(back, u, rtol=1e-8, atol=1e-8)
 
     def smallest(x):  # the smallest eigenvalue of x in the product cone
@@ -98,6 +104,9 @@ def test_jordan_product_inverse_and_step_to_the_boundary(seed, nlin, dims):
     d = 3.0 * rng.normal(size=len(lam))
     alpha = banded._max_step(lam, d, nlin, off)
     if math.isfinite(alpha):
+        # (x₀ − |x₁| at the boundary cancels to ~eps |x|, and a near-double root of the step's
+        # quadratic, off by √eps in α, is off by ~eps in the eigenvalue; a wrong root misses
+        # the boundary by O(|x|))
         assert abs(smallest(lam + alpha * d)) <= 1e-8 * (1 + np.max(np.abs(lam + alpha * d)))
         assert smallest(lam + 0.9 * alpha * d) > 0.0
     else:
@@ -146,7 +155,10 @@ def test_family_programs_reach_the_reference_optimum(paper, monkeypatch):
             if "BANDED" in answers:
                 answered += 1
                 reference = min(answers[s] for s in ("CLARABEL", "QOCO") if s in answers)[1]
-                assert answers["BANDED"][1] == pytest.approx(reference, rel=1e-6, abs=1e-8)
+                # (abs: each answer within the absolute gap TOL_GAP_ABS of the optimum, for
+                # an optimum below 1; those here are 10-90 and the relative part holds them)
+                gap_abs = 2 * banded.TOL_GAP_ABS
+                assert answers["BANDED"][1] == pytest.approx(reference, rel=1e-6, abs=gap_abs)
             else:
                 both = solve(shape, data, solvers=("BANDED", "CLARABEL"), cached=False)
                 assert both.status == "optimal" and both.solver == "CLARABEL"
@@ -221,7 +233,12 @@ def test_random_chained_programs_against_clarabel():
                 assert ref_status == status == "optimal", (seed, n)
                 A, b, q = args[:3]
                 assert q @ x == pytest.approx(q @ ref_x, rel=1e-6)
-                assert np.max(np.abs(A[:6] @ x - b[:6])) <= 1e-7 * max(1.0, np.max(np.abs(b)))
+                # the solver's own stopping test, TOL_FEAS max(1, |b|∞), recomputed here in
+                # another summation order: plus that rounding, 3n eps Σ|G x| (Higham); an
+                # equation it did not meet is off by its whole right-hand side
+                rounding = 3 * n * EPS * np.max(abs(A[:6]) @ np.abs(x))
+                pres = banded.TOL_FEAS * max(1.0, np.max(np.abs(b)))
+                assert np.max(np.abs(A[:6] @ x - b[:6])) <= pres + rounding
             else:
                 assert ref_status == "infeasible" and status in ("infeasible", "user_limit")
                 certified += status == "infeasible"

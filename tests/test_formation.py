@@ -15,6 +15,7 @@ from formation_cases import random_cluster
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from tolerances import cone_slack, row_slack, sum_rounding
 
 from formfly.cli import main
 from formfly.formation_loop import (
@@ -114,12 +115,22 @@ def test_node_position_maps_are_the_discrete_models_states(paper, paper_formatio
     S, Psi = node_position_maps(disc, nodes)
     a_flat = disc.a_ref.copy()
     a_flat[:k_start] = 0.0
-    r = disc.x_ref[nodes, :3] + Psi @ (x1 - disc.x_ref[k_start]) + S @ (a - a_flat).ravel()
+    dx, da = x1 - disc.x_ref[k_start], (a - a_flat).ravel()
+    r = disc.x_ref[nodes, :3] + Psi @ dx + S @ da
     x_lin = linear_states(disc, x1, a)
-    np.testing.assert_allclose(r, x_lin[nodes, :3], rtol=0, atol=1e-9)
-    # the terminal node's map is the condensed program's own
+    # rounding of the map's 3 n_u + 6 terms and of the recursion's 200 steps of 12, each of
+    # the size of the positions' terms (1.3 km: 2e-9 m; measured 1e-13); a map off by one
+    # node or a Γ⁺ term misses by metres
+    size = np.max(np.abs(disc.x_ref[nodes, :3]) + np.abs(Psi) @ np.abs(dx) + np.abs(S) @ np.abs(da))
+    np.testing.assert_allclose(
+        r, x_lin[nodes, :3], rtol=0, atol=sum_rounding(3 * n_u + 6 + 12 * 200, size)
+    )
+    # the terminal node's map is the condensed program's own: products Ψ_{k+1} Γ_k of 6 terms
+    # over 200 nodes in another order, rounding of the largest entry's size (measured 5e-15
+    # of it; small entries are differences, elementwise relative rounding would not bound them)
     tmap = condense(disc)
-    np.testing.assert_allclose(S[-1], tmap.G[:3], rtol=1e-12, atol=1e-15)
+    atol = sum_rounding(6 * 200, np.max(np.abs(tmap.G[:3])))
+    np.testing.assert_allclose(S[-1], tmap.G[:3], rtol=0, atol=atol)
 
 
 def test_keep_out_rows_hold_in_both_formulations(paper):
@@ -194,7 +205,12 @@ def test_keep_out_rows_of_a_re_plan_mid_maneuver_hold_in_both_formulations(paper
         planner = Planner(paper, options=PlanOptions(backend=backend))
         planner.keep_out = keep
         plan = planner.plan(x40, k_start=40)
-        assert plan.feasible and np.max(np.abs(plan.a[:40])) < 1e-9  # (flown: held at 0)
+        # flown: held at 0 (direct: no variables; CVXPY: |ã| ≤ σ̃ ≤ 0 to the cone's and the
+        # row's slack, in thrust units ≤ a_max; a flown node left free burns ~a_max)
+        assert plan.feasible
+        _, h = program_rows(plan.linearization, x40, keep)
+        held = cone_slack(plan, 4, h / 100.0) + row_slack(plan, h / 100.0)
+        assert np.max(np.abs(plan.a[:40])) <= held * paper.guidance.a_max_mps2
         assert np.min(keep.margin(plan.x[:, :3])) > -1e-4
         dv.append(plan.summary["delta_v_mps"])
     assert dv[0] == pytest.approx(dv[1], rel=1e-5)
@@ -233,6 +249,8 @@ def test_half_spaces_lie_outside_the_keep_out(points, d, dc):
     target = np.where((keep.others == CHIEF)[:, None], 0.0, other[keep.nodes])
     dist = np.linalg.norm(trial[keep.nodes] - target, axis=1)
     need = np.where(keep.others == CHIEF, dc, d)
+    # (points within 160 m of each other: a norm and a dot product round to ~1e-13 m; a
+    # half-space that does not exclude the ball lets points in by metres)
     assert np.all(dist[ok] >= need[ok] - 1e-9)
 
 
@@ -474,6 +492,8 @@ def test_describe_gives_every_deputys_slot(capsys, formation4):
     # each slot is its own target's desired state, and the slots keep the keep-out
     for i, d in enumerate(s["deputies"]):
         alone = Planner(formation4.for_deputy(i)).desired[-1]
+        # (the same computation, its JSON floats round-trip: equal to assert_allclose's rtol
+        # 1e-7; another target's slot is metres away)
         np.testing.assert_allclose(d["desired_state_tf"], alone, atol=1e-9)
     gaps = [np.linalg.norm(a - b) for i, a in enumerate(slots) for b in slots[i + 1 :]]
     assert min(gaps) > KEEP_OUT

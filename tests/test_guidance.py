@@ -8,34 +8,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from tolerances import cone_slack, row_slack
 
 from formfly import Formation
 from formfly.cli import main
 from formfly.core.dynamics import relative_jacobian, relative_rhs
 from formfly.core.thrust import include_angles
 from formfly.guidance import PlanOptions, plan
-from formfly.guidance.banded import TOL_FEAS, TOL_GAP_REL
-from formfly.guidance.discretize import Grid, condense, discretize, push
+from formfly.guidance.banded import TOL_GAP_REL
+from formfly.guidance.discretize import Grid, discretize, push
 from formfly.guidance.planner import REACH_TOLERANCE_RAD, Planner
 from formfly.guidance.program import MIN_CONE, OBJECTIVE_TOL_MPS, Scaling
 
 A_MAX = 0.002
-
-
-def _row_slack(p) -> float:
-    """How far a solver's "optimal" answer may sit outside one row of the plan's program,
-    program units: the feasibility tolerance (banded's TOL_FEAS, Clarabel's tol_feas, both
-    1e-7) times the program's size, max(1, ‖b‖∞) for the banded solver and ‖b‖∞ + ‖x‖∞ +
-    ‖s‖∞ for Clarabel, at most 3 max(1, ‖b‖∞) (thrusts ≤ 1, box-sized errors and slacks);
-    b's largest entry is the scaled terminal offset (5.2 for the paper: 1.5e-6 in all)."""
-    offset = condense(p.linearization).offset(p.x[0]) - p.desired[-1]
-    return 3 * TOL_FEAS * max(1.0, np.max(np.abs(Scaling().state_weights() * offset)))
-
-
-def _cone_slack(p, dim: int) -> float:
-    """The same for a second-order cone of ``dim`` rows: |s₁ − r₁| − (s₀ − r₀) ≤ (1 +
-    √(dim − 1)) ‖r‖∞ off the solver's slack s inside the cone."""
-    return (1.0 + math.sqrt(dim - 1)) * _row_slack(p)
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +65,8 @@ def test_constraint_residuals(paper, paper_plan):
     norms = np.linalg.norm(p.a, axis=1)
     # to the solver's feasibility tolerance in program units (thrust unit a_max here): a node
     # whose σ did not bound its thrust would be off by a fraction of a_max
-    assert np.all(norms <= p.sigma + _cone_slack(p, 4) * A_MAX)
-    assert np.all(p.sigma <= A_MAX * (1 + _row_slack(p)))
+    assert np.all(norms <= p.sigma + cone_slack(p, 4) * A_MAX)
+    assert np.all(p.sigma <= A_MAX * (1 + row_slack(p)))
     # the paper's relaxed direction-rate cone (Eq. 41), in units of a_max
     kappa = math.cos(paper.guidance.omega_max_rad_s * paper.guidance.Ts_s)
     a = p.a / A_MAX
@@ -91,7 +76,7 @@ def test_constraint_residuals(paper, paper_plan):
     )
     rhs = math.sqrt(1 - kappa / 2) * (sig[1:] + sig[:-1]) / math.sqrt(2)
     # (the program's pair cone row for row, SOC(7); a wrong κ moves rhs by percents)
-    assert np.all(lhs <= rhs + _cone_slack(p, 7))
+    assert np.all(lhs <= rhs + cone_slack(p, 7))
     assert np.all(np.abs(p.x[-1] - p.desired[-1]) <= _box(paper))
 
 
@@ -297,7 +282,7 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
         r ≥ MIN_CONE the cone's radius (4.7e-4 rad at full thrust), at most the planner's
         REACH_TOLERANCE_RAD (1 mrad, which "consistent" certifies); a cone one node too wide
         lets a burn θ = 0.07 rad further."""
-        angle = _cone_slack(p, 4) / (norms[k] / A_MAX * math.sin(MIN_CONE))
+        angle = cone_slack(p, 4) / (norms[k] / A_MAX * math.sin(MIN_CONE))
         return min(angle, REACH_TOLERANCE_RAD)
 
     # node k's direction is reached by the middle of its interval, where the pointing centres

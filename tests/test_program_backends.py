@@ -13,6 +13,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tolerances import EPS, clarabel_feasibility
 
 import formfly.guidance.planner as planner_module
 from formfly.guidance import PlanOptions, plan
@@ -69,21 +70,6 @@ def _family_programs(paper, monkeypatch):
         plan(short, options=PlanOptions(suggest_horizon=False, diagnose=False))  # infeasible
 
     return _captured(monkeypatch, plans)
-
-
-#: Machine epsilon (2u: twice the unit roundoff of a float64 operation).
-EPS = float(np.finfo(float).eps)
-
-
-def clarabel_feasibility(conic: ConicProgram) -> float:
-    """How far Clarabel's "Solved" answer may be outside a row of the program: its stopping
-    test is ‖A x + s − b‖∞ ≤ tol_feas · max(1, ‖b‖∞ + ‖x‖∞ + ‖s‖∞) (Clarabel 0.11's info.rs,
-    equilibration off as the program runs it), with s its slack inside the cone; s = b − A x
-    is that slack to within the residual itself, a relative 1e-7 of the bound."""
-    x = conic.x
-    s = conic.b - conic.matrix() @ x
-    size = np.max(np.abs(conic.b)) + np.max(np.abs(x)) + np.max(np.abs(s))
-    return SOLVER_OPTIONS["CLARABEL"]["tol_feas"] * max(1.0, size)
 
 
 def _values_into(program: SocpProgram, conic: ConicProgram) -> None:
