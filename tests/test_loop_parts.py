@@ -192,9 +192,12 @@ def test_reachable_cones_stay_inside_the_reachable_cap(d0, goal, rate):
     angle_axis = np.arccos(np.clip(axes @ d0, -1, 1))
     psi = np.maximum(half, math.radians(0.5))
     c = constrained
-    # (arccos near 1 is ill-conditioned: 1e-7 rad of slack)
-    assert np.all(angle_axis[c] + radius[c] <= psi[c] + 1e-7)
-    assert np.all(radius <= INITIAL_CONE_MAX + 1e-12)
+    # (arccos near 1 is ill-conditioned: the ≤ 3 eps rounding of a unit vectors' cosine becomes
+    # √(6 eps) = 3.6e-8 rad; the test's arccos and the cone's own, with 2× room; a cone wider
+    # than its cap by one node's growth is 1e-3 rad and more out)
+    near_one = 4 * math.sqrt(6 * np.finfo(float).eps)
+    assert np.all(angle_axis[c] + radius[c] <= psi[c] + near_one)
+    assert np.all(radius <= INITIAL_CONE_MAX + 1e-12)  # (89° is capped: a few eps at most)
     # nodes that can point anywhere are free; within the convex cap every node keeps a cone,
     # and past it every node whose goal lies beyond the cap
     psi_c = np.maximum(half, math.radians(0.5))
@@ -206,7 +209,7 @@ def test_reachable_cones_stay_inside_the_reachable_cap(d0, goal, rate):
     )
     # past the convex cap the axis heads to the goal, and gets no further than the goal
     to_goal = np.arccos(np.clip(goal @ d0, -1, 1))
-    assert np.all(angle_axis <= to_goal + 1e-7)
+    assert np.all(angle_axis <= to_goal + near_one)  # (two arccos near 1 again)
 
 
 @given(st.floats(0.0, 1.5), st.floats(0.0, 1.0))
@@ -223,6 +226,7 @@ def test_trapezoid_is_a_rest_to_rest_turn(ramp):
     tau = np.linspace(0.0, 1.0, 4001)
     s, ds, dds = np.array([_trapezoid(x, ramp) for x in tau]).T
     assert s[0] == pytest.approx(0.0) and s[-1] == pytest.approx(1.0)
+    # (the closed form's rate at τ = 1 cancels terms of order 1 / (1 − ramp) ≤ 2: a few eps)
     assert ds[0] == pytest.approx(0.0) and ds[-1] == pytest.approx(0.0, abs=1e-12)
     assert ds.max() == pytest.approx(1.0 / (1.0 - ramp))
     assert np.allclose(np.gradient(s, tau)[1:-1], ds[1:-1], atol=2e-3)
@@ -248,7 +252,7 @@ def test_a_burn_after_a_slew_from_rest_starts_its_turn_from_rest(slew_deg, turn_
     schedule = PointingSchedule(np.arange(n + 1) * Ts, a, "zoh", 5e-5, q0, 0.0, formation, slew)
     t = np.arange(0.0, 40.0, 0.01)
     rate = np.array([np.linalg.norm(schedule.at(ti).rate_rm) for ti in t])
-    assert rate.max() <= slew * (1.0 + 1e-9)
+    assert rate.max() <= slew * (1.0 + 1e-9)  # (the limit by construction: a few eps over it)
     # the slew from rest ends at rest, where the rate (past its first peak) starts to rise
     rise = int(np.argmax(rate > 0.5 * slew))
     fall = rise + int(np.argmax(np.diff(rate[rise:]) < 0.0))  # the ramp down
@@ -284,6 +288,8 @@ def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
             cs = f.chief_state(0.5 * j)
             rd, vd = f.rm_to_eci(0.5 * j, np.array(X[:3]), np.array(X[3:6]))
             a_eci = drag_acceleration(rd, vd, 0.02) - drag_acceleration(cs.r_eci, cs.v_eci, 0.01)
+            # (the same drag by the plant's scalar path and the batch one, a few eps apart,
+            # rotated: ~1e-15 relative; the chief's drag left out is half of it)
             assert np.allclose(a_drag, cs.rm_matrix @ a_eci, rtol=1e-9, atol=1e-15)
             assert 1e-9 < np.linalg.norm(a_drag) < 1e-5
 
@@ -418,7 +424,9 @@ def test_trim_replan_aims_inside_the_box_within_the_bodys_reach(paper):
     edge = mpc.ladder[2].replan(x, axis, k_start=k)  # fuel-optimal to the whole box
     assert miss(edge) > 0.99
     assert miss(new) < 0.9
-    assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] - 1e-9  # margin costs fuel
+    # the margin costs fuel (10 % here), up to the re-plans' own gap to their optima
+    gap = mpc.ladder[2].options.gap_tolerance
+    assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] * (1 - gap)
     a = new.a[k:]
     norms = np.linalg.norm(a, axis=1)
     live = norms > mpc.policy.pointing_threshold_fraction * paper.guidance.a_max_mps2
