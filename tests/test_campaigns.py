@@ -15,6 +15,7 @@ import pytest
 
 from formfly import Formation, load_scenario
 from formfly.cli import main
+from formfly.guidance.program import OBJECTIVE_TOL_MPS
 from formfly.studies import STUDIES, TIMING_KEYS, shooting_velocity
 
 
@@ -47,7 +48,9 @@ def test_study_with_default_grid(name, tmp_path, capsys, paper):
         if r["status"] == "infeasible":
             assert "binds" in r["message"] and r["delta_v_mps"] is None
         else:
-            assert r["delta_v_mps"] <= r["objective_mps"] * (1 + 1e-7)
+            # (the a-posteriori check's bound on Δv over the fuel objective; a σ that does
+            # not bound its node's thrust is off by up to a_max Δt, 0.01 m/s)
+            assert r["delta_v_mps"] <= r["objective_mps"] + OBJECTIVE_TOL_MPS
     if name == "amax":
         # a larger thrust bound only enlarges the feasible set: the optimum cannot get worse
         ok = [r for r in rows if r["status"] == "optimal"]
@@ -71,6 +74,8 @@ def test_shooting_angle_frame_keeps_the_error_speed(paper):
     _, v_d0 = f.desired_state(0.0)
     v_e = paper.deputy.v0_mps - v_d0
     speeds = [np.linalg.norm(shooting_velocity(paper, f, phi) - v_d0) for phi in range(0, 360, 30)]
+    # (a rotation in the shooting plane keeps the norm to a few eps; a wrong frame changes it
+    # by O(1))
     assert np.allclose(speeds, np.linalg.norm(v_e), rtol=1e-12)
     # the paper's own v0 is one of the shooting angles (v_e0 lies in the X_s-Y_s plane)
     matches = [
@@ -187,6 +192,9 @@ def test_montecarlo_without_dispersions_is_the_nominal_run(small_mc_scenario, tm
     capsys.readouterr()
     row = read_rows(tmp_path / "results.csv")[0]
     nominal = simulate(load_scenario(small_mc_scenario)).summary
+    # zero dispersions are exact no-ops (× 1, + 0, identity rotations) and the run is flown in
+    # this process (one worker), the CSV's repr round-trips: the same arithmetic, equal but
+    # for 1e-9 of room; one dispersion left on moves Δv by 1e-4 and up
     assert float(row["delta_v_mps"]) == pytest.approx(nominal["delta_v_mps"], rel=1e-9)
     assert float(row["terminal_position_error_m_0"]) == pytest.approx(
         nominal["terminal_position_error_m"][0], abs=1e-9
@@ -281,5 +289,5 @@ def test_a_new_study_is_one_entry(tmp_path, capsys, paper, monkeypatch):
     # the include-angle limit is omega_max Ts: the derived override is what was planned
     base = math.degrees(paper.guidance.omega_max_rad_s) * paper.guidance.Ts_s
     limits = [r["include_angle_limit_deg"] for r in rows]
-    assert limits == pytest.approx([0.5 * base, base], rel=1e-12)
+    assert limits == pytest.approx([0.5 * base, base], rel=1e-12)  # (a few roundings: ~4 eps)
     assert (tmp_path / "study_slew_rate.png").stat().st_size > 10_000
