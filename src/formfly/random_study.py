@@ -400,7 +400,9 @@ def random_scenario(
       principal moments those of a uniform-density box scaled from the paper's 200 kg,
       [37.25, 18.32, 38.95] kg m², volume ∝ mass (I ∝ m^(5/3)), each edge × a log-uniform
       factor in [1/1.5, 1.5] then the volume restored (any box meets the triangle inequality);
-      the attitude tracker's torque is J times its gains, so its gains need no retuning.
+      the attitude tracker's torque is J times its gains, so the gains need no retuning for
+      the mass (they are the base scenario's: ``wu2010`` leaves them absent, scaled with ω_max
+      and attitude.T_s by :func:`formfly.scenario.scaled_tracker_gains`).
       q̄₀ uniform on SO(3) (four normals normalized, q₄ ≥ 0); ω₀ uniform in direction, |ω₀|
       uniform in [0, 1]°/s (a detumbled body).
     - **guidance**: a_max log-uniform in [0.3, 30] mm/s² (cold gas or electric on a large
