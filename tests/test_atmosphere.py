@@ -60,6 +60,8 @@ def test_density_follows_each_layer_exponential():
     """Mid-layer: ρ0 exp(−(h − h0)/H) of that layer; above 1000 km the 1000-km row."""
     for (h0, rho0, H), h1 in zip(TABLE_8_4, [*BASE_M[1:] / 1e3, 1500.0], strict=True):
         h = 0.5 * (h0 + h1)
+        # (the same exponential, its argument |x| ≤ 1.9 formed in metres there, in km here: x ·
+        # 3u and an exp's ulp or two, ~1e-15; a wrong layer's row is off by percents)
         assert exponential_density(h * 1e3) == pytest.approx(rho0 * np.exp(-(h - h0) / H), 1e-14)
     assert exponential_density(1500e3) == pytest.approx(3.019e-15 * np.exp(-500 / 268.0), 1e-14)
 
@@ -134,7 +136,7 @@ def test_drag_opposes_the_velocity_relative_to_the_atmosphere(h, inc, u, b):
     a = drag_acceleration(r, v, b)
     v_rel = v - np.cross([0.0, 0.0, OMEGA_EARTH], r)
     cos = a @ v_rel / (np.linalg.norm(a) * np.linalg.norm(v_rel))
-    assert cos == pytest.approx(-1.0, abs=1e-12)
+    assert cos == pytest.approx(-1.0, abs=1e-12)  # (a is −c v_rel: a few eps off −1)
     # rel 2e-4: an altitude on a base altitude may round into the layer below (see the
     # continuity test); elsewhere the agreement is to round-off
     rho = exponential_density(np.linalg.norm(r) - R_EARTH)
@@ -148,6 +150,7 @@ def test_corotation_vanishes_over_the_pole():
     v = np.array([-7612.6, 30.0, 0.0])
     a = drag_acceleration(r, v, 0.01)
     np.testing.assert_array_equal(a, drag_acceleration(r, v, 0.01, omega_earth=0.0))
+    # (ω × r = 0 exactly there, the base altitude's ρ0 exactly: four roundings of one product)
     np.testing.assert_allclose(a, -0.5 * 6.967e-13 * 0.01 * np.linalg.norm(v) * v, rtol=1e-14)
 
 
@@ -158,6 +161,7 @@ def test_corotation_on_the_equator_reduces_prograde_and_increases_retrograde_dra
     still = np.linalg.norm(drag_acceleration(r, v, 0.01, omega_earth=0.0))
     w_r = OMEGA_EARTH * np.linalg.norm(r)
     v_n = np.linalg.norm(v)
+    # (a ratio of norms of the same formula: a few eps; co-rotation ignored is 13 % off)
     assert prograde / still == pytest.approx(((v_n - w_r) / v_n) ** 2, rel=1e-12)
     assert retrograde / still == pytest.approx(((v_n + w_r) / v_n) ** 2, rel=1e-12)
 
@@ -169,6 +173,10 @@ def test_drag_broadcasts_over_leading_dimensions():
     b = np.array([0.01, 0.02])  # broadcasts against (3, 2)
     a = drag_acceleration(r, v, b)
     assert a.shape == (3, 2, 3)
+    # one state takes the plant's scalar path (math.exp, math.sqrt) and the batch numpy's
+    # (np.exp is SIMD on AVX-512: 1 ulp off math.exp on 5 % of arguments here): each side's
+    # ulp or two in exp and sqrt and four products, 16 eps in all; a wrong B or state is O(1)
     for i in range(3):
         for j in range(2):
-            np.testing.assert_array_equal(a[i, j], drag_acceleration(r[i, j], v[i, j], b[j]))
+            one = drag_acceleration(r[i, j], v[i, j], b[j])
+            np.testing.assert_allclose(a[i, j], one, rtol=16 * np.finfo(float).eps, atol=0)
