@@ -26,6 +26,8 @@ def test_torque_free_tumbling_conserves_momentum_and_energy(paper, paper_formati
     X = propagate_coupled(paper_formation, paper.deputy.mass_kg, J, X0, t)
     H = _inertial_momentum(paper_formation, t, X, J)
     energy = 0.5 * np.einsum("ni,ij,nj->n", X[:, 10:], J, X[:, 10:])
+    # (the reference integrator at rtol = atol = 1e-12 over 1000 s: measured 2e-11 for H, 1e-12
+    # for E, 1e-11 for |q̄|; a missing gyroscopic term changes H by O(1) within seconds)
     assert np.max(np.linalg.norm(H - H[0], axis=1)) < 1e-9 * np.linalg.norm(H[0])
     assert np.max(np.abs(energy - energy[0])) < 1e-9 * energy[0]
     assert np.max(np.abs(np.linalg.norm(X[:, 6:10], axis=1) - 1.0)) < 1e-10
@@ -57,7 +59,7 @@ def test_fixed_pointing_thrust_equals_relative_dynamics(paper, paper_formation, 
     d = np.array(d) / np.linalg.norm(d)
     m, J = paper.deputy.mass_kg, paper.deputy.inertia_kgm2
     q0 = _attitude_with_minus_x_along(d)
-    assert np.allclose(body_minus_x_axis(q0), d, atol=1e-12)
+    assert np.allclose(body_minus_x_axis(q0), d, atol=1e-12)  # (unit vectors: a few eps)
     chief = paper_formation.chief
 
     def hold_torque(t, X):
@@ -75,9 +77,18 @@ def test_fixed_pointing_thrust_equals_relative_dynamics(paper, paper_formation, 
     t = np.linspace(0.0, 600.0, 61)
     X = propagate_coupled(paper_formation, m, J, X0, t, thrust=lambda t, X: u, torque=hold_torque)
     ref = propagate_relative(paper_formation, X0[:6], t, acceleration=lambda t, x: u * d / m)
-    assert np.max(np.abs(X[:, 6:10] - q0)) < 1e-7  # held to integrator accuracy
-    assert np.max(np.abs(X[:, :3] - ref[:, :3])) < 1e-6
-    assert np.max(np.abs(X[:, 3:6] - ref[:, 3:6])) < 1e-9
+    # held to integrator accuracy (the rate loop integrates the integrators' 1e-12 absolute
+    # tolerance on rates of 1e-3 rad/s: measured up to 3.3e-8 over random d and u); a hold
+    # torque without its feed-forward lets the body drift with the frame, ω_o t ≈ 0.7 rad
+    drift = np.max(np.abs(X[:, 6:10] - q0))
+    assert drift < 1e-6
+    # the thrust points off d by at most 4 × that (|δθ| ≈ 2 |δq̄| ≤ 4 max |δq̄_i|): the motions
+    # part by that angle's share of the thrust, over and above the integrators' 1e-6 m and
+    # 1e-9 m/s (measured: 2e-8 m and 1.7e-9 m/s at u = 0.4 N, δq̄ = 3.3e-8); a thrust model
+    # off in magnitude or direction parts them by (u/m) t = 1.2 m/s
+    off = 4 * drift * (u / m)
+    assert np.max(np.abs(X[:, :3] - ref[:, :3])) < 1e-6 + off * t[-1] ** 2 / 2
+    assert np.max(np.abs(X[:, 3:6] - ref[:, 3:6])) < 1e-9 + off * t[-1]
     # the thrust did move the deputy: ½ a t² at 600 s is metres
     free = propagate_relative(paper_formation, X0[:6], t)
     assert np.max(np.abs(X[:, :3] - free[:, :3])) > 0.1 * 0.5 * (u / m) * 600.0**2
@@ -111,4 +122,9 @@ def test_single_state_fast_path_equals_batched_equations(paper, X, u, T):
         J,
         3.986e14,
     )[0]
-    assert np.allclose(one, batch, rtol=1e-12, atol=1e-15)
+    # the same math in other orders: rounding of the largest term an entry sums, the two
+    # gravities μ/R² = 8.4 m/s² that cancel to the relative one or the largest entry (measured
+    # ≤ 1.9 eps of it over 20 000 draws; elementwise rtol 1e-12 failed on 15 cancelling entries);
+    # a wrong term is off by its own size
+    scale = max(3.986e14 / args[0] ** 2, np.max(np.abs(batch)))
+    assert np.allclose(one, batch, rtol=0, atol=16 * np.finfo(float).eps * scale)
