@@ -58,6 +58,9 @@ def test_j2_desired_state_is_natural_motion(j2_scenario, t):
     xd = f.desired_state6(t + h)
     fd = (f.desired_state6(t + 2 * h) - f.desired_state6(t)) / (2 * h)
     rhs = f.rhs(t + h, xd, np.zeros(3))
+    # (the central difference's truncation h² n³ |x| / 6 ≈ 6e-8 m/s and h² n⁴ |x| / 6 ≈ 6e-11
+    # m/s² at |x| ≈ 1 km, n = 1.1e-3 rad/s; measured 6.5e-8 and 9e-11: 15× room, and 1e-4 below
+    # the two-body model's 1e-5 m/s² miss)
     assert np.max(np.abs(fd[:3] - rhs[:3])) < 1e-6
     assert np.max(np.abs(fd[3:] - rhs[3:])) < 1e-9
     kepler = Formation.from_scenario(j2_scenario, j2=0.0).rhs(t + h, xd, np.zeros(3))
@@ -77,7 +80,11 @@ def test_frame_rates_are_the_derivatives_of_each_other(j2_scenario):
     dC = (cp.rm_matrix - cm.rm_matrix) / (2 * h)
     w = np.stack([cs.omega_x, 0 * t, cs.omega_o], axis=-1)
     W = formfly.core.attitude.cross_matrix(w)
-    assert np.max(np.abs(dC + W @ cs.rm_matrix)) < 1e-10
+    # (the central difference's truncation h² |C‴| / 6 ≈ h² |ω|³ / 6 = 5.5e-11, measured 5.7e-11
+    # with the rates' own change: twice it; rounding is eps / h ≈ 4e-16; a missing ω_x (4e-7
+    # rad/s) is 4e-7 off)
+    truncation = h**2 * np.max(np.linalg.norm(w, axis=-1)) ** 3 / 6
+    assert np.max(np.abs(dC + W @ cs.rm_matrix)) < 2 * truncation
 
 
 def test_two_body_is_the_special_case(paper):
@@ -95,7 +102,10 @@ def test_two_body_is_the_special_case(paper):
         -(mu * x[1] / rho3 - x[1] * w**2 + x[0] * wd) - 2 * w * x[3],
         -mu * x[2] / rho3,
     ]
-    assert np.allclose(general, paper_eq, rtol=1e-12, atol=1e-16)
+    # (the same terms arranged otherwise: rounding of the two gravities μ/R² = 8.4 m/s² that
+    # cancel to the relative one, 16 eps of them; elementwise rtol would not bound that
+    # difference of 1e-3 m/s²; a wrong term is ω² x ≈ 1e-3 m/s² off)
+    assert np.allclose(general, paper_eq, rtol=0, atol=16 * np.finfo(float).eps * mu / R**2)
 
 
 @given(

@@ -53,8 +53,14 @@ def test_desired_state_satisfies_unforced_dynamics(paper_formation):
     fd = (paper_formation.desired_state6(t + h) - paper_formation.desired_state6(t - h)) / (2 * h)
     cs = paper_formation.chief_state(t)
     rhs = relative_rhs(xd, np.zeros(3), cs.R, cs.omega_o, cs.omega_o_dot, paper_formation.mu)
-    assert np.max(np.abs(fd[:, :3] - rhs[:, :3])) < 3e-7  # m/s, on velocities of ~1 m/s
-    assert np.max(np.abs(fd[:, 3:] - rhs[:, 3:])) < 1e-10  # m/s², on ~6e-4 m/s²
+    # each desired state differences two Kepler ECI states of size R and V, ~5 eps of them
+    # rounded in each, and the difference divides by 2h: 20 eps / h of R (3e-7 m/s) and of V
+    # (3e-10 m/s²) with 2× room over the ~1e-7 and 3e-11 measured; truncation is h² n³ |x| / 6
+    # ≈ 2e-9 m/s and 2e-12 m/s²; a frame term missed is n |x| ≈ 1 m/s or n² |x| ≈ 1e-3 m/s²
+    rounding = 20 * np.finfo(float).eps / h
+    V = np.max(np.linalg.norm(cs.v_eci, axis=-1))
+    assert np.max(np.abs(fd[:, :3] - rhs[:, :3])) < rounding * np.max(cs.R)  # on ~1 m/s
+    assert np.max(np.abs(fd[:, 3:] - rhs[:, 3:])) < rounding * V  # m/s², on ~6e-4 m/s²
 
 
 @given(
@@ -83,6 +89,12 @@ def test_jacobian_matches_finite_differences(r, R, w, wd):
 def test_relative_rhs_is_zero_at_the_chief(paper_formation):
     """Q(0) = 0: the chief itself is an equilibrium of the relative dynamics."""
     R, w, wd = paper_formation.chief.radial(123.0)
+    # (there μ/R² − g R cancels two gravities of 8.4 m/s²: exactly 0 at this time, one ulp of
+    # them, 1.8e-15, at 31 % of the orbit's times; 4 eps of μ/R² bounds it, a chief that is not
+    # an equilibrium is off by metres per second squared)
+    gravity = paper_formation.mu / R**2
     assert np.allclose(
-        relative_rhs(np.zeros(6), np.zeros(3), R, w, wd, paper_formation.mu), 0.0, atol=1e-18
+        relative_rhs(np.zeros(6), np.zeros(3), R, w, wd, paper_formation.mu),
+        0.0,
+        atol=4 * np.finfo(float).eps * gravity,
     )
