@@ -29,6 +29,8 @@ def test_compiled_push_is_the_reference(grid, seed, hold, k_start):
     x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] + rng.normal(0.0, [10.0] * 3 + [0.01] * 3)
     fast, slow = push(g, x0, a, hold, k_start), push_reference(g, x0, a, hold, k_start)
     assert np.all(np.isnan(fast[:k_start])) and np.all(np.isnan(slow[:k_start]))
+    # (bit-identical on this machine; 1e-13 leaves a libm's ulp in sqrt or pow per stage over
+    # 80 RK4 steps, ~4e-14, BLAS plays no part; a different formula is off by 1e-6 and up)
     np.testing.assert_allclose(fast[k_start:], slow[k_start:], rtol=1e-13, atol=1e-12)
     # flown only to a node: the same states to there, nothing after
     k_end = int(rng.integers(k_start, g.N + 1))
@@ -57,6 +59,8 @@ def test_compiled_discretization_is_the_vectorized_one(grid, seed, hold, k_start
     )
     for name in ("Phi", "Gamma_minus", "Gamma_plus"):
         f, s = getattr(fast, name), getattr(slow, name)
+        # (the vectorized one sums its 6-term products in numpy's order: a few eps of the
+        # largest entry, measured 3e-18 of it; a wrong variational term is off by ≥ 1e-9)
         np.testing.assert_allclose(f, s, rtol=1e-12, atol=1e-12 * np.max(np.abs(s)))
     # the condensed map against its recursion written out: Ψ_N = I, Ψ_k = Ψ_{k+1} Φ_k
     G, psi = np.zeros((n, 6, 3)), np.eye(6)
@@ -78,9 +82,11 @@ def test_compiled_discretization_is_the_vectorized_one(grid, seed, hold, k_start
         x.append(x_ref[k + 1] + dx)
     ours = linear_states(fast, x_ref[k_start] + dx0, a + da)
     assert np.all(np.isnan(ours[:k_start]))
+    # (40 steps of 12-term sums on km-sized states: ≤ 40·12 u × 1e3 m ≈ 5e-11 m, under atol)
     np.testing.assert_allclose(ours[k_start:], np.array(x), rtol=1e-12, atol=1e-9)
     tmap = condense(fast)
     G = G.transpose(1, 0, 2).reshape(6, 3 * n)
+    # (the same products over ≤ 40 nodes in another order: ≤ 40·6 u ≈ 3e-14 of the largest)
     np.testing.assert_allclose(tmap.G, G, rtol=1e-11, atol=1e-12 * np.max(np.abs(G)))
     np.testing.assert_allclose(tmap.Psi0, psi, rtol=1e-11, atol=1e-12)
 
@@ -104,6 +110,8 @@ def test_compiled_plant_step_is_the_reference(grid, seed, misaligned, extra):
         list(rng.normal(0.0, 1e-6, 3)) if extra else None,
     )  # fmt: skip
     (x_fast, w_fast), (x_slow, w_slow) = rk4_coupled_compiled(*args), rk4_coupled(*args)
+    # (the same arithmetic in the same order: bit-identical here; 1e-13 is a libm's ulp per
+    # stage over 5 steps with room, atol a 1e-13 of the smallest entries, rates of 0.01)
     np.testing.assert_allclose(x_fast, x_slow, rtol=1e-13, atol=1e-15)
     assert w_fast == pytest.approx(w_slow, rel=1e-13)
 
@@ -113,6 +121,8 @@ def test_the_paper_run_on_either_plant_integrator_is_the_same(paper):
     terminal state as the compiled default."""
     fast = simulate(paper, mode="open-loop")
     slow = simulate(paper, mode="open-loop", integrator=rk4_coupled)
+    # (step for step the same arithmetic, as above; 1e-9 leaves a libm ulp at each of the
+    # run's plant steps, and the Δv sums the same plan's commands)
     np.testing.assert_allclose(fast.trajectory[-1], slow.trajectory[-1], rtol=1e-9, atol=1e-9)
     assert fast.summary["delta_v_mps"] == pytest.approx(slow.summary["delta_v_mps"], rel=1e-12)
 
@@ -140,5 +150,7 @@ def test_compiled_filter_prediction_is_the_generic_one(grid, seed, t, bias_time_
     fast = RelativeNavigationFilter(model, x, np.eye(6), bias_time_s=bias_time_s)
     slow = RelativeNavigationFilter(Generic(), x, np.eye(6), bias_time_s=bias_time_s)
     (x1, p1), (x2, p2) = fast._rk4(t, 0.5, xa, phi, a), slow._rk4(t, 0.5, xa, phi, a)
+    # (the J2 gradient is summed in another order: 3e-15 relative measured, 0 for Φ; a missing
+    # J2 Jacobian term, 1e-3 n² ≈ 1e-9 /s² over 0.5 s, moves Φ by 3e-10, above rtol)
     np.testing.assert_allclose(x1, x2, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(p1, p2, rtol=1e-10, atol=1e-13)

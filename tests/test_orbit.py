@@ -39,6 +39,7 @@ def test_rv_elements_round_trip_closes(el):
     assert np.max(np.abs(r2 - r)) < 1e-3
     assert np.max(np.abs(v2 - v)) < 1e-6
     assert abs(back[0] - el[0]) < 1e-6 * el[0]
+    # (e from v × h / μ − r̂, terms of order one: a few eps; a wrong element is O(e) off)
     assert abs(back[1] - el[1]) < 1e-9
 
 
@@ -48,15 +49,19 @@ def test_rv_to_elements_matches_basilisk(el):
     ref = orbitalMotion.rv2elem(MU_EARTH, r, v)
     a, e, i, *_ = orbit.rv_to_elements(MU_EARTH, r, v)
     assert abs(a - ref.a) < 1e-6 * a
-    assert abs(e - ref.e) < 1e-9
+    assert abs(e - ref.e) < 1e-9  # (two codes of one formula: a few eps of order-one terms)
     assert abs(i - ref.i) < 1e-9
 
 
 @given(st.floats(-50.0, 50.0), st.floats(0.0, 0.95))
 def test_kepler_equation_solved(m, e):
     E = orbit.mean_to_eccentric(m, e)
+    # (|E| ≤ 51: the residual itself rounds to ~4 eps × 51 ≈ 5e-14; an unconverged Newton
+    # step leaves 1e-6 and up)
     assert abs(E - e * np.sin(E) - m) < 1e-12
     nu = orbit.mean_to_true(m, e)
+    # (round trip through ν: dν/dM ≤ 125 at e = 0.95 amplifies ν's rounding, then dM/dν undoes
+    # it: ~1e-13 on |M| ≤ 50)
     assert abs(orbit.true_to_mean(nu, e) - m) < 1e-9
 
 
@@ -68,6 +73,8 @@ def test_kepler_propagation_is_vectorized_and_two_body(paper_formation):
     assert r.shape == v.shape == (10_000, 3)
     energy = 0.5 * np.sum(v * v, axis=1) - MU_EARTH / np.linalg.norm(r, axis=1)
     h = np.cross(r, v)
+    # (closed-form states: the integrals round to a few eps of |v|² and μ/|r|, 1e-15; a wrong
+    # anomaly or period drifts them by the orbit's eccentricity)
     assert np.ptp(energy) < 1e-10 * abs(energy[0])
     assert np.max(np.abs(h - h[0])) < 1e-10 * np.linalg.norm(h[0])
     assert np.allclose(r[0], chief.state(chief.period_s)[0], atol=1e-4)
@@ -82,13 +89,15 @@ def test_chief_geometry_is_consistent(paper_formation, eccentric_formation):
         for k, tk in enumerate(t):
             R, w, wd = formation.chief.radial(float(tk))
             assert abs(R - cs.R[k]) < 1e-6
+            # (ω_o ≈ 1.1e-3 rad/s by two formulas: 1e-15 is 1e-12 of it; ω̇_o = −2 ω_o Ṙ / R with
+            # Ṙ = r·v / R, whose rounding eps |r||v| gives ~5e-19 rad/s²; wrong terms are 1e-9)
             assert abs(w - cs.omega_o[k]) < 1e-15
             assert abs(wd - cs.omega_o_dot[k]) < 1e-17
             h = 0.5
             fd = (formation.chief.radial(tk + h)[1] - formation.chief.radial(tk - h)[1]) / (2 * h)
             assert abs(fd - wd) < 1e-6 * abs(cs.omega_o[k]) / formation.chief.period_s
         C = cs.rm_matrix
-        assert np.allclose(np.einsum("nij,nkj->nik", C, C), np.eye(3), atol=1e-14)
+        assert np.allclose(np.einsum("nij,nkj->nik", C, C), np.eye(3), atol=1e-14)  # (few eps)
         assert np.allclose(np.linalg.det(C), 1.0)
         assert np.allclose(C[:, 0], cs.r_eci / cs.R[:, None])
         assert np.allclose(
@@ -104,5 +113,7 @@ def test_rm_round_trip(rel, t):
     f = Formation.from_scenario(load_scenario())
     r, v = f.rm_to_eci(t, rel[:3], np.array(rel[3:]) * 1e-3)
     rho, rho_dot = f.eci_to_rm(t, r, v)
+    # (through ECI states of 7e6 m and 7.6e3 m/s: eps of them is 1.6e-9 m and 1.7e-12 m/s, a
+    # few of those round trip; a frame's missing rotation term is ω_o |ρ| ≈ 2 m/s off)
     assert np.allclose(rho, rel[:3], atol=1e-6)
     assert np.allclose(rho_dot, np.array(rel[3:]) * 1e-3, atol=1e-9)

@@ -23,6 +23,7 @@ def test_paper_scenario_in_si(paper):
     assert np.allclose(paper.attitude.G, 0.02 * np.eye(3))
     assert np.allclose(paper.attitude.epsilon, 0.008)
     # q̄₀ as printed in the paper has norm 0.99997: normalized on load
+    # (normalized on loading: |q̄| rounds to within ~3 u ≈ 3e-16 of 1)
     assert np.linalg.norm(paper.deputy.q0) == pytest.approx(1.0, abs=1e-15)
     assert np.allclose(
         paper.deputy.q0, np.array([0, -0.8165, -0.4082, 0.4082]) / 0.999965, atol=1e-5
