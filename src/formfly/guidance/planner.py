@@ -44,7 +44,6 @@ from formfly.guidance.discretize import (
 from formfly.guidance.keep_out import KeepOut, program_rows
 from formfly.guidance.program import (
     BACKENDS,
-    MIN_CONE,
     SOLVERS,
     TURN_LIMITS,
     ProgramData,
@@ -52,11 +51,10 @@ from formfly.guidance.program import (
     Scaling,
     TurnLimit,
     available_memory_bytes,
+    count_unreachable,
     largest_fitting_n,
     program_memory_bytes,
-    reach_angles,
     solve,
-    turn_origins,
 )
 from formfly.scenario import Scenario, ScenarioError
 
@@ -499,34 +497,30 @@ class Planner:
         return o.trim_cone_rad if in_trim else None
 
     def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
-        """Burning nodes further than the body can turn by then: from d₀
-        (:func:`reach_angles`), or, after a coast, from the burn before it (:func:`turn_origins`).
+        """Burning nodes further than the body can turn by then: from d₀, or, after a coast,
+        from the burn before it (:func:`~formfly.guidance.program.count_unreachable`, the
+        cones of :func:`~formfly.guidance.program.reach_angles` and
+        :func:`~formfly.guidance.program.turn_origins`).
 
         Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
         without such nodes, and the successive linearization iterates until there are none.
         """
         if not self.respect:
             return 0
-        norms = np.linalg.norm(a, axis=1)
-        on = (norms > self.threshold) & (np.arange(len(a)) >= k_start)
-        cap = self._cone_cap(k_start)
-        half = reach_angles(len(a), k_start, self.theta_cone, cap)
-        burns = self._burns(a) if cap is None else None
-        origins, half = turn_origins(half, d0, k_start, self.theta_cone, burns, self._chain_from)
-        # the program's cones are never narrower than MIN_CONE (a ray has no interior), so
-        # neither is the reach granted here: at a node period under 2 MIN_CONE / ω_p (1.6 s at
-        # the paper's rates) the first node's half step of turn is less than MIN_CONE, and a
-        # check without the floor found every plan's first burn out of reach, so that the
-        # successive linearization never became consistent and ran all its iterations (30
-        # solves a plan; measured at N = 1000, Ts = 1 s: 186 solves a run, 7 with the floor).
-        # (Cones narrowed to the half step in the program instead made the paper loop at
-        # Ts = 0.5 s re-plan at nearly every node and miss: the floor absorbs the tracker's lag.)
-        reach = np.clip(half, MIN_CONE, math.pi)
-        cos = np.einsum("ij,ij->i", a, origins) / np.maximum(norms, 1e-300)
-        angle = np.arccos(np.clip(cos, -1.0, 1.0))
-        # 1 mrad of slack: the solver's tolerance on a cone face (1e-7 of a_max) is an angle of
-        # 1e-7 / (|a_k| / a_max) on small nodes
-        return int(np.sum(on & (angle > reach + REACH_TOLERANCE_RAD)))
+        above = self.options.pointed_above_mps2
+        # (the reach is never narrower than the program's MIN_CONE floor, a ray having no
+        # interior: at a node period under 2 MIN_CONE / ω_p, 1.6 s at the paper's rates, a
+        # check without it found every plan's first burn out of reach, so that the successive
+        # linearization never became consistent and ran all its iterations, 30 solves a plan.
+        # Cones narrowed to the half step in the program instead made the paper loop at
+        # Ts = 0.5 s re-plan at nearly every node and miss: the floor absorbs the tracker's
+        # lag. 1 mrad of slack: the solver's tolerance on a cone face, 1e-7 of a_max, is an
+        # angle of 1e-7 / (|a_k| / a_max) on small nodes.)
+        return count_unreachable(
+            a, d0, k_start, self.theta_cone, self._cone_cap(k_start), self.threshold,
+            self.threshold if above is None else max(above, self.threshold), self._chain_from,
+            REACH_TOLERANCE_RAD,
+        )  # fmt: skip
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
         o = self.options

@@ -1182,6 +1182,90 @@ def turn_origins(
     return origins, half
 
 
+def count_unreachable(
+    a: Array,
+    d0: Array,
+    k_start: int,
+    growth: float,
+    cap: float | None,
+    on_above: float,
+    pointed_above: float,
+    chain_from: int | None,
+    tolerance: float,
+) -> int:
+    """How many burning nodes of thrusts ``a`` lie beyond the body's reach: the cones of
+    :func:`reach_angles` and :func:`turn_origins`, never narrower than :data:`MIN_CONE` (as
+    the program's, :func:`reachable_cones`), checked in one compiled pass.
+
+    The planner's a-posteriori check of every plan, and the closed loop's at every node
+    (:meth:`formfly.guidance.planner.Planner.unreachable_nodes`): as numpy array arithmetic
+    it cost 0.45 ms a call at N = 2000, a second of a run that checks at each of its 2000
+    nodes; this pass only reads ``a``. Tested equal to the arrays' composition.
+
+    Parameters
+    ----------
+    a : (n, 3) array
+        Node thrusts, m/s².
+    d0 : (3,) array
+        Unit axis at node ``k_start``.
+    k_start : int
+        First live node; nodes before it are not checked.
+    growth : float
+        Turn per node, rad.
+    cap : float, optional
+        The trim phase's cap on ψ (rad); with it every node is reached from d₀ (no coasts).
+    on_above : float
+        Nodes above this thrust are checked (m/s²) ...
+    pointed_above : float
+        ... and those above this one are pointed at: a node after a coast is reached from the
+        last of them (:func:`turn_origins` ``burns``).
+    chain_from : int, optional
+        First node of the chained phase (:func:`turn_origins`).
+    tolerance : float
+        Slack on every reach, rad.
+
+    Returns
+    -------
+    int
+    """
+    count = _count_unreachable(
+        np.ascontiguousarray(a, dtype=float), np.asarray(d0, dtype=float), int(k_start),
+        float(growth), -1.0 if cap is None else float(cap), float(on_above),
+        float(pointed_above), -1 if chain_from is None else int(chain_from), MIN_CONE,
+        float(tolerance),
+    )  # fmt: skip
+    return int(count)
+
+
+@njit(cache=True, error_model="numpy")
+def _count_unreachable(a, d0, k_start, growth, cap, on_above, pointed_above, chain_from, floor,
+                       tolerance):  # fmt: skip
+    """:func:`count_unreachable`'s pass (``cap`` < 0: none; ``chain_from`` < 0: none)."""
+    count = 0
+    before = -1  # the last pointed node (≥ k_start) strictly before j
+    for j in range(k_start, a.shape[0]):
+        ax, ay, az = a[j, 0], a[j, 1], a[j, 2]
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        half = (j - k_start + 0.5) * growth
+        ox, oy, oz = d0[0], d0[1], d0[2]
+        if cap >= 0.0:
+            half = min(half, cap)
+        elif before >= k_start and (before < j - 1 or 0 <= chain_from <= j):
+            # after a coast (or in the chained phase): from the pointed node before it
+            bx, by, bz = a[before, 0], a[before, 1], a[before, 2]
+            nb = max(math.sqrt(bx * bx + by * by + bz * bz), 1e-300)
+            ox, oy, oz = bx / nb, by / nb, bz / nb
+            half = (j - before) * growth
+        reach = min(max(half, floor), math.pi)
+        if norm > on_above:
+            cos = (ax * ox + ay * oy + az * oz) / max(norm, 1e-300)
+            if math.acos(min(max(cos, -1.0), 1.0)) > reach + tolerance:
+                count += 1
+        if cap < 0.0 and norm > pointed_above:
+            before = j
+    return count
+
+
 def reachable_cones(half: Array, d0: Array, d_goal: Array | None = None) -> tuple[Array, Array]:
     """Convex cones inside the directions the body can reach from d₀, one per node.
 
