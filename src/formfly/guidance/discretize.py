@@ -31,7 +31,8 @@ transition from t_k to t_N (:func:`condense`).
 
 Step size: RK4 with ``substeps`` steps per node interval. At Δt = 5 s and the chief's orbit rate
 n ≈ 1.1e-3 rad/s the local error is of order (n h)⁵ ≈ 1e-12 of the state: a single step per
-interval is already at the millimetre's millionth; two are used by default.
+interval is already at the millimetre's millionth; two are used by default, and one at node
+periods of 2.5 s or less (:func:`formfly.guidance.planner.default_substeps`).
 """
 
 from __future__ import annotations

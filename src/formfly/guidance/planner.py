@@ -249,7 +249,9 @@ class PlanOptions:
     """Numerical settings of :func:`plan` (the physics comes from the scenario)."""
 
     max_iterations: int = 30
-    substeps: int = 2
+    #: RK4 steps per node interval of the discretization and of every push through the
+    #: nonlinear dynamics (None: :func:`default_substeps` of the node period).
+    substeps: int | None = None
     #: The program aims at this fraction of the terminal box, so that solver tolerance (~1e-6 m
     #: at the box's corner, where fuel-optimal plans end) cannot carry the flown state past it.
     box_fraction: float = 0.999
@@ -294,6 +296,20 @@ class PlanOptions:
     #: dropped, where the solver takes one (formfly's banded interior point:
     #: :class:`~formfly.guidance.banded.WarmStart`); False: every solve starts cold.
     warm_start: bool = True
+
+
+#: The longest RK4 step the plans take in one step a node interval, s: the paper's 5 s node
+#: period takes two of 2.5 s, at a local error of order (n h)⁵ ≈ 1e-12 of the state
+#: (:mod:`formfly.guidance.discretize`).
+SINGLE_STEP_MAX_S = 2.5
+
+
+def default_substeps(Ts: float) -> int:
+    """RK4 steps per node interval: two, as at the paper's Ts = 5 s, or one where a single
+    step is no longer than :data:`SINGLE_STEP_MAX_S`. (The closed loop pushes the active
+    plan to the horizon's end at every node, O(N) a node: at Ts = 0.5 s two steps of 0.25 s
+    spent twice the time for no digit the solver sees.)"""
+    return 1 if Ts <= SINGLE_STEP_MAX_S else 2
 
 
 def keep_out_program_rows(rows: int) -> int:
@@ -385,7 +401,8 @@ class Planner:
             else respect_initial_attitude
         )
         self.formation = formation or Formation.from_scenario(scenario)
-        self.grid = Grid.build(self.formation, g.Ts_s, g.N, t0, self.options.substeps)
+        substeps = self.options.substeps or default_substeps(g.Ts_s)
+        self.grid = Grid.build(self.formation, g.Ts_s, g.N, t0, substeps)
         self.desired = self.formation.desired_state6(self.grid.t)
         self.box = _box(scenario)
         self.theta_max = g.omega_max_rad_s * g.Ts_s
