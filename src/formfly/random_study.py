@@ -239,6 +239,19 @@ def feasible(scn: Scenario, n: int, formation: Any = None) -> bool:
 
     One linearization about the natural motion (``Planner.feasible_once``), the first thrust
     within reach of q̄₀ (``respect_initial_attitude``), zero-order hold (the MPC's).
+
+    Parameters
+    ----------
+    scn : Scenario
+        The scenario; its ``guidance.N`` is replaced by ``n``.
+    n : int
+        Number of steps of the probe (≥ 2).
+    formation : Formation, optional
+        The dynamics model (default: the scenario's), shared by the probes of one search.
+
+    Returns
+    -------
+    bool
     """
     from formfly.guidance.planner import Planner, PlanOptions
 
@@ -260,8 +273,22 @@ def shortest_horizon(
 
     From ``n_start`` (default: half the double-integrator estimate): halving while feasible,
     else doubling until feasible, then bisection, so that N_min is feasible and N_min − 1 was
-    probed infeasible (N = 1 counts as infeasible: guidance.N ≥ 2). None if ``n_cap`` is not
-    feasible. ``counter[0]`` counts the probes.
+    probed infeasible (N = 1 counts as infeasible: guidance.N ≥ 2).
+
+    Parameters
+    ----------
+    scn : Scenario
+    n_cap : int
+        The longest horizon probed.
+    n_start : int, optional
+        The first probe.
+    counter : list of one int, optional
+        Incremented once per probe.
+
+    Returns
+    -------
+    int or None
+        N_min, or None if ``n_cap`` is not feasible.
     """
     from formfly.geometry import Formation
 
@@ -309,7 +336,24 @@ def draw_random_scenario(
     n_max: int = N_MAX,
     name: str = "random",
 ) -> RandomDraw:
-    """One scenario drawn by :func:`random_scenario`, with what was found on the way."""
+    """One scenario drawn by :func:`random_scenario`, with what was found on the way.
+
+    Parameters
+    ----------
+    rng, base, overrides, n_max
+        As :func:`random_scenario`.
+    name : str
+        The drawn ``name`` key (the study's: ``random-<seed>-<run>``).
+
+    Returns
+    -------
+    RandomDraw
+
+    Raises
+    ------
+    RuntimeError
+        No scenario of :data:`SCENARIO_DRAWS` had a horizon in range.
+    """
     start = time.perf_counter()
     raw = _base_raw(base)
     user = dict(overrides or {})
