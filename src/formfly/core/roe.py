@@ -1,7 +1,8 @@
 """Quasi-nonsingular relative orbital elements (ROE) ↔ the deputy's classical elements.
 
 D'Amico, *Autonomous Formation Flying in Low Earth Orbit*, PhD thesis, TU Delft (2010),
-Eq. 2.2 (also D'Amico & Montenbruck, J. Guid. Control Dyn. 29(3), 2006, 554–563). For a chief
+Ch. 2, the quasi-nonsingular ROE (also D'Amico & Montenbruck, J. Guid. Control Dyn. 29(3),
+2006, 554–563). For a chief
 with elements (a, e, i, Ω, ω, M) and a deputy with (a_d, e_d, i_d, Ω_d, ω_d, M_d), u = ω + M the
 mean argument of latitude:
 
@@ -43,7 +44,7 @@ def _wrap_pi(angle: Array) -> Array:
 
 
 def elements_to_roe(chief_oe: ArrayLike, target_oe: ArrayLike) -> Array:
-    """Dimensional quasi-nonsingular ROE of a deputy relative to a chief (D'Amico 2010, Eq. 2.2).
+    """Dimensional quasi-nonsingular ROE of a deputy relative to a chief (D'Amico 2010, Ch. 2).
 
     Parameters
     ----------
