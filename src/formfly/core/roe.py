@@ -2,9 +2,8 @@
 
 D'Amico, *Autonomous Formation Flying in Low Earth Orbit*, PhD thesis, TU Delft (2010),
 Ch. 2, the quasi-nonsingular ROE (also D'Amico & Montenbruck, J. Guid. Control Dyn. 29(3),
-2006, 554–563). For a chief
-with elements (a, e, i, Ω, ω, M) and a deputy with (a_d, e_d, i_d, Ω_d, ω_d, M_d), u = ω + M the
-mean argument of latitude:
+2006, 554–563). For a chief with elements (a, e, i, Ω, ω, M) and a deputy with (a_d, e_d,
+i_d, Ω_d, ω_d, M_d), u = ω + M the mean argument of latitude:
 
     δa   = (a_d − a) / a
     δλ   = (u_d − u) + (Ω_d − Ω) cos i
