@@ -465,3 +465,35 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     tried = [(r, fn) for r, fn in mpc._rungs(k) if r in (2, 3)]
     assert [r for r, _ in tried] == [2, 3, 3]
     assert all(isinstance(fn, partial) for _, fn in tried[:2])
+
+
+def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the_plan(paper):
+    """MpcGuidance.predicted_sigma against an independent carry of the estimate's covariance:
+    the transition from a mid-maneuver node to t_f under the plan's thrust by central
+    differences of formfly.propagate_relative (DOP853), σ = √diag(Φ P Φᵀ). The guidance's
+    one-sided differences of the compiled RK4 push differ by its step error and the motion's
+    curvature over 1σ, both far below 1e-3 of σ (RK4 at Ts/2 on a 5677 s orbit; σ ~ mm
+    against the orbit's 6900 km)."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = 120
+    x = plan.x_flown[k]
+    P = np.diag([3e-3**2] * 3 + [5e-5**2] * 3)
+    P[0, 3] = P[3, 0] = 0.5 * 3e-3 * 5e-5  # (a position-velocity correlation)
+    got = mpc.predicted_sigma(k, x, P)
+    t = np.array([plan.t[k], plan.t[-1]])
+
+    def thrust(tt, _x):
+        return plan.thrust_at(tt)
+
+    phi = np.empty((6, 6))
+    for i, h in enumerate([1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3]):
+        dx = np.zeros(6)
+        dx[i] = h
+        hi = formfly.propagate_relative(f, x + dx, t, acceleration=thrust)[-1]
+        lo = formfly.propagate_relative(f, x - dx, t, acceleration=thrust)[-1]
+        phi[:, i] = (hi - lo) / (2.0 * h)
+    want = np.sqrt(np.diag(phi @ P @ phi.T))
+    assert np.allclose(got, want, rtol=1e-3, atol=0.0)

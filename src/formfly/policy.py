@@ -35,6 +35,8 @@ k          the tracker's sliding-surface gain           ``attitude.k``
 σ_θ        thruster axis error, 1σ                      the larger of ``montecarlo.thrust_``
                                                         ``misalignment_sigma_deg`` and
                                                         ``navigation.thrust_sigma_deg``
+σ_c        thrust-magnitude error left after the       ``navigation.thrust_sigma_fraction``
+           loop's in-flight calibration, 1σ
 σ_q        attitude-knowledge error, 1σ                 ``montecarlo.nav_attitude_sigma_deg``
 =========  ===========================================  ======================================
 """
@@ -172,11 +174,14 @@ class MpcPolicy:
 
         * **uncorrectable window** t_u = (final_nodes + 1) Ts: the last re-plan acts over the
           two intervals after it, and nothing corrects their execution error;
-        * **execution error per unit thrust** ε = 3σ_f + sin θ_t, with θ_t the trim gate;
-        * **trim gate** θ_t = max(asin 3σ_f, 3(σ_θ + σ_q) + ω_p T / 2): the direction error is
-          let add no more than the 3σ magnitude error, or else the expected pointing error
-          (3σ of the axis and knowledge errors, plus the lag of a torque held for T on a turn
-          at the plan's rate ω_p) passes;
+        * **execution error per unit thrust** ε = 3σ_c + sin θ_t, with θ_t the trim gate and
+          σ_c the thrust-magnitude error left once the loop has calibrated the scale in flight
+          (``navigation.thrust_sigma_fraction``, the filter's model of it);
+        * **trim gate** θ_t = max(asin 3σ_c, 3(σ_θ + σ_q) + ω_p (T + Ts) / 2): the direction
+          error is let add no more than the 3σ magnitude error, or else the expected pointing
+          error passes: 3σ of the axis and knowledge errors, the lag of a torque held for T on
+          a turn at the plan's rate ω_p, and a re-plan's first node, which may lie half a
+          node's turn from the axis (the reachable cone's half step);
         * **trim thrust** a_t = W ξ / (ε t_u), capped by W δ / (ε t_u² / 2) and by a: the
           window's worst execution error, the trim at full cap throughout, stays within W of
           the velocity and position boxes;
@@ -204,13 +209,19 @@ class MpcPolicy:
         a, w, Ts, T = g.a_max_mps2, g.omega_max_rad_s, g.Ts_s, att.T_s
         delta, xi = g.box_position_m, g.box_velocity_mps
         sigma_f = max(mc["thrust_magnitude_sigma"], nav.thrust_sigma_fraction)
+        # in the trim the thrust scale is calibrated (ThrustCalibration over the burns before
+        # it): what remains of its error is the filter's model of it
+        sigma_cal = nav.thrust_sigma_fraction
         sigma_axis = math.radians(max(mc["thrust_misalignment_sigma_deg"], nav.thrust_sigma_deg))
         sigma_q = math.radians(mc["nav_attitude_sigma_deg"])
         plan_rate, pointing_rate = 0.8, 0.95
         t_u = (FINAL_NODES + 1) * Ts
-        lag = plan_rate * w * T / 2.0
-        trim_gate = max(math.asin(min(3.0 * sigma_f, 1.0)), 3.0 * (sigma_axis + sigma_q) + lag)
-        eps = 3.0 * sigma_f + math.sin(trim_gate)
+        # the pointing error to expect in the trim: the lag of a torque held for T on a turn at
+        # the plan's rate, and a re-plan's first node half a node's turn from the axis (the
+        # reachable cone's half step), besides 3σ of the axis and knowledge errors
+        lag = plan_rate * w * (T + Ts) / 2.0
+        trim_gate = max(math.asin(min(3.0 * sigma_cal, 1.0)), 3.0 * (sigma_axis + sigma_q) + lag)
+        eps = 3.0 * sigma_cal + math.sin(trim_gate)
         a_trim = min(W * xi / (eps * t_u), W * delta / (eps * t_u**2 / 2.0), a)
         tau_att = tracker_time_constant_s(att.k)
         tau_nav = filter_time_constant_s(scenario, formation)
@@ -221,10 +232,10 @@ class MpcPolicy:
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
-            "trim_gate_deg": f"max(asin 3σ_f, 3(σ_θ + σ_q) + ω_p T/2) = "
-            f"max({math.degrees(math.asin(min(3 * sigma_f, 1))):.3g}, "
+            "trim_gate_deg": f"max(asin 3σ_c, 3(σ_θ + σ_q) + ω_p (T + Ts)/2) = "
+            f"max({math.degrees(math.asin(min(3 * sigma_cal, 1))):.3g}, "
             f"{math.degrees(3 * (sigma_axis + sigma_q) + lag):.3g}) deg",
-            "trim_fraction": f"min(W ξ / (ε t_u), 2 W δ / (ε t_u²), a) / a with ε = 3σ_f + "
+            "trim_fraction": f"min(W ξ / (ε t_u), 2 W δ / (ε t_u²), a) / a with ε = 3σ_c + "
             f"sin θ_t = {eps:.3g}",
             "trim_time_s": f"2/k + τ_nav = {tau_att:.3g} + {tau_nav:.3g} s (at least t_u)",
             "thrust_fraction": f"1 − (3σ_f + 1 − cos θ_g) = 1 − ({3 * sigma_f:.3g} + "
@@ -241,7 +252,8 @@ class MpcPolicy:
         inputs = {
             "a_max_mps2": a, "omega_max_rad_s": w, "Ts_s": Ts, "T_s": T,
             "box_position_m": delta, "box_velocity_mps": xi, "k": att.k,
-            "sigma_f": sigma_f, "sigma_axis_rad": sigma_axis, "sigma_q_rad": sigma_q,
+            "sigma_f": sigma_f, "sigma_calibrated": sigma_cal, "sigma_axis_rad": sigma_axis,
+            "sigma_q_rad": sigma_q,
             "tracker_time_constant_s": tau_att, "filter_time_constant_s": tau_nav,
         }  # fmt: skip
         return cls(

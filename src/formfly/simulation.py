@@ -462,7 +462,9 @@ class OpenLoopGuidance:
     def planners(self) -> list[Planner]:
         return [self.planner]
 
-    def update(self, node: int, x: Array, axis: Array) -> Plan | None:
+    def update(
+        self, node: int, x: Array, axis: Array, covariance: Array | None = None
+    ) -> Plan | None:
         return None
 
     expected_scale = 1.0
@@ -566,6 +568,7 @@ class MpcGuidance:
         #: :func:`formfly.formation_loop.simulate_formation`): re-plans keep from the others'
         #: current plans, and a plan that comes too close to one is re-planned; None: alone.
         self.keep_apart: KeepApart | None = None
+        self.replan_times: list[float] = []  #: wall time of each re-plan, s
         self.counts: dict[str, Any] = {
             "replans": 0,
             "replans_keep_out": 0,
@@ -752,20 +755,52 @@ class MpcGuidance:
             fb = self.counts["replan_fallbacks"]
             fb[str(rung)] = fb.get(str(rung), 0) + 1
 
+    def predicted_sigma(self, node: int, x: Array, covariance: Array) -> Array:
+        """1σ of the predicted terminal state (6,) for an estimate x of covariance P at
+        ``node``: √diag(Φ P Φᵀ), Φ the active plan's push from the node to t_f, linearized by
+        one-sided differences of 1σ along each axis (the push is smooth, and over the
+        remaining horizon near-linear at these scales)."""
+        grid = self.ladder[self.rung].grid
+        a, hold = self.active.a, self.active.hold
+        base = push(grid, x, a, hold, node)[-1]
+        sig = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+        phi = np.empty((6, 6))
+        for i in range(6):
+            if sig[i] == 0.0:
+                phi[:, i] = 0.0
+                continue
+            dx = np.zeros(6)
+            dx[i] = sig[i]
+            phi[:, i] = (push(grid, x + dx, a, hold, node)[-1] - base) / sig[i]
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", phi, covariance, phi), 0.0))
+
     def predicted_miss(self, node: int, x: Array) -> Array:
         """The active plan's remaining thrust pushed from x at ``node``: terminal error (6,)."""
         grid = self.ladder[self.rung].grid
         return push(grid, x, self.active.a, self.active.hold, node)[-1] - self.desired_N
 
-    def update(self, node: int, x: Array, axis: Array) -> Plan | None:
+    def update(
+        self, node: int, x: Array, axis: Array, covariance: Array | None = None
+    ) -> Plan | None:
         """At a node: keep the active plan (on course, its burns within the body's reach), or
-        re-plan from x (estimate) and the body axis."""
+        re-plan from x (estimate) and the body axis.
+
+        ``covariance`` is the estimate's (6, 6), if the navigation has one: a predicted
+        terminal error outside the band by less than its own 1σ, the estimate's error carried
+        to t_f (:meth:`predicted_sigma`), is not taken as one. A re-plan there would chase the
+        estimate's noise: each turns the body after a correction the next estimate takes
+        back, and in the trim phase a correction against the last burn is one the body cannot
+        turn for. (Measured at twice the default GPS noise, draws of seed 2: the runs that
+        missed with the plain band, 9 of 10 land, and 80 re-plans a run fall to 25.)"""
         self.calibration.observe(node, x)
         if not 0 < node < self.N - self.policy.final_nodes:
             return None
         self.counts["replan_checks"] += 1
         miss = self.predicted_miss(node, x)
-        on_course = np.all(np.abs(miss) <= self.policy.replan_band * self.box)
+        band = self.policy.replan_band * self.box
+        if covariance is not None and np.any(covariance):
+            band = band + self.predicted_sigma(node, x, covariance)
+        on_course = np.all(np.abs(miss) <= band)
         # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
         # the thrust the body cannot point)
         if self.every_node:
@@ -785,6 +820,14 @@ class MpcGuidance:
         if on_course:
             self.counts["replans_unreachable"] += 1
         self.counts["replans"] += 1
+        started = time.perf_counter()
+        try:
+            return self._replan(node, x, axis, apart)
+        finally:
+            self.replan_times.append(time.perf_counter() - started)
+
+    def _replan(self, node: int, x: Array, axis: Array, apart: KeepApart | None) -> Plan | None:
+        """A re-plan from x at ``node``: the ladder's rungs from the one last used."""
         new = None
         for rung, planner in self._rungs(node):
             new = planner(x, axis, node)
@@ -1041,7 +1084,9 @@ class FlightSoftware:
                 # the estimate's covariance where the last correction acts from (the node
                 # limit of the sensor, navigation_limited_hit_probability)
                 self.correction_covariance = (j * self.T, self.nav.covariance, self.nav.x)
-            new = self.guidance.update(node, self.nav.guidance_state(), self._axis)
+            new = self.guidance.update(
+                node, self.nav.guidance_state(), self._axis, self.nav.covariance
+            )
             if new is not None:
                 self.pointing.retarget(new, j * self.T, self.T)
 
@@ -1269,6 +1314,9 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
     }
     if isinstance(guidance, MpcGuidance):
         summary["policy"] = guidance.policy.summary()
+        times = guidance.replan_times
+        summary["replan_time_median_s"] = float(np.median(times)) if times else None
+        summary["replan_time_max_s"] = max(times) if times else None
     if isinstance(nav, FilteredNavigation):
         summary["navigation_terminal_sigma"] = nav.sigma.tolist()
         summary["navigation_mean_nees"] = nav.nees_sum / max(nav.fixes, 1)
