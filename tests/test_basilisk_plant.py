@@ -60,6 +60,8 @@ def test_both_plants_fly_the_same_commands_to_the_same_state(paper, overrides, d
     assert np.max(np.abs(X1[3:6] - X2[3:6])) <= 1e-5
     angle = 2.0 * np.degrees(np.arccos(min(1.0, abs(float(X1[6:10] @ X2[6:10])))))
     assert angle <= 1e-4
+    # (both step the rotational dynamics by RK4 at the same 0.1 s: measured 1e-19 rad/s on
+    # rates of 2e-4; a different inertia or torque frame is 1e-5 rad/s and more off)
     assert np.max(np.abs(X1[10:] - X2[10:])) <= 1e-9
 
 
@@ -126,6 +128,8 @@ def test_the_basilisk_hosted_example_flies_formflys_modules(paper):
     reference = simulate(paper.with_overrides({"simulation.plant": "basilisk"}))
     assert hosted["landed"] and reference.landed
     assert hosted["rows"].shape == reference.trajectory.shape
+    # (the same modules on the same plant and schedule: the same arithmetic, so no rounding of
+    # its own; a module skipped or a step late moves the deputy by metres)
     assert np.max(np.abs(hosted["rows"][:, 1:14] - reference.trajectory[:, 1:14])) <= 1e-6
     assert hosted["delta_v_mps"] == pytest.approx(reference.summary["delta_v_mps"], rel=1e-9)
 

@@ -353,6 +353,8 @@ def test_push_agrees_with_reference_integrator(paper):
                 f, ref[-1], [grid.t[k], grid.t[k + 1]], acceleration=lambda t, x, k=k: a[k]
             )[-1]
         )
+    # (RK4 at h = 2.5 s: local error (n h)⁵ ≈ 2e-13 of ~1 km, 1.3e-8 m over 80 steps at most;
+    # DOP853 at rtol 1e-12 adds 1e-9 m; a wrong term of the dynamics is metres off)
     assert np.max(np.abs(ours - np.array(ref))[:, :3]) < 1e-7
     lin = discretize(grid, ours, a, "zoh")
     assert lin.Phi.shape == (40, 6, 6)

@@ -155,6 +155,8 @@ def test_prediction_follows_the_reference_integration(formation, model, x0):
         for k in range(600):
             nav.predict(k * DT, DT, a_cmd)
         assert nav.t == pytest.approx(600.0)
+        # (DOP853 at rtol 1e-12 on ~1 km, RK4's (n h)⁵ ≈ 2e-15 a step: measured 1.3e-9 m and
+        # 4e-12 m/s; a missing orbital term is n² |x| t ≈ 1 mm/s off after 600 s)
         assert np.max(np.abs(nav.x[:3] - truth[-1, :3])) < 1e-6  # m, after ~1 km of motion
         assert np.max(np.abs(nav.x[3:] - truth[-1, 3:])) < 1e-9  # m/s
     # STM over one long interval (20 substeps) against finite differences of the truth
@@ -168,6 +170,8 @@ def test_prediction_follows_the_reference_integration(formation, model, x0):
         plus = truth_with_constant_acceleration(formation, x0 + d, 10, a)[-1]
         minus = truth_with_constant_acceleration(formation, x0 - d, 10, a)[-1]
         fd[:, j] = (plus - minus) / (2.0 * eps[j])
+    # (the ± runs take the same DOP853 steps, so its error cancels in their difference: measured
+    # 3.6e-10 on the velocity columns, truncation (δ/R)² far below; the orbital terms are 1e-4)
     assert np.max(np.abs(nav.Phi - fd)) < 1e-8
     # and Φ is not trivially the identity-plus-Δt: the orbital terms are resolved
     cv = np.block([[np.eye(3), 10.0 * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
@@ -190,6 +194,8 @@ def test_process_noise_discretization(model, x0):
         return phi @ M[:6, 6:]
 
     A_cv = np.block([[np.zeros((3, 3)), np.eye(3)], [np.zeros((3, 6))]])
+    # (A_cv is nilpotent: expm's terms close exactly, identical here; 1e-12 is room for a BLAS's
+    # rounding of the squarings, each block relative to its own q-sized entries)
     np.testing.assert_allclose(Q, van_loan(A_cv), rtol=1e-12, atol=1e-30)
     Q_orbit = van_loan(model.jacobian(0.0, x0))
     assert np.max(np.abs(Q - Q_orbit)) < 2e-3 * np.max(np.abs(Q))
@@ -202,9 +208,11 @@ def test_process_noise_discretization(model, x0):
     )  # fmt: skip
     Qt = nav.process_noise(dt, a)
     along, across = (0.01 * 2e-3) ** 2, (math.radians(0.1) * 2e-3) ** 2
+    # (closed forms, a few roundings: a few eps; a wrong power of dt is O(1) off)
     np.testing.assert_allclose(np.diag(Qt)[3:], [along, across, across], rtol=1e-12)
     np.testing.assert_allclose(Qt[0, 0], (0.01 * 2e-3 * dt**2 / 2) ** 2, rtol=1e-12)
     np.testing.assert_allclose(Qt[0, 3], (0.01 * 2e-3) ** 2 * dt**3 / 2, rtol=1e-12)
+    # (LAPACK's eigenvalues are within ~6 eps ‖Q‖ ≈ 1e-15 of it: a PSD Q shows no lower)
     assert np.all(np.linalg.eigvalsh(Qt) > -1e-12 * np.max(Qt))
     # zero command: no thrust noise
     assert np.count_nonzero(nav.process_noise(dt, np.zeros(3))) == 0
@@ -374,11 +382,14 @@ def test_update_mechanics_and_guards(model, x0):
     nis = nav.update(z, gps.R)
     S = P_prior + gps.R
     nu = z - x_prior
+    # (κ(S) ≈ 2e3 times eps: 4e-13 relative at most; bit-equal here)
     assert nis == pytest.approx(nu @ np.linalg.solve(S, nu), rel=1e-10)
     assert nav.nis == nis
     K = P_prior @ np.linalg.inv(S)
+    # (|x| ≤ 655 m, whose ulp is 1.1e-13: 9 ulp; the gain's κ(S) eps |K ν| ≈ 1e-14 is below one)
     np.testing.assert_allclose(nav.x, x_prior + K @ nu, rtol=0, atol=1e-12)
-    # Joseph form equals the simple form (I − K)P⁻ for the optimal gain
+    # Joseph form equals the simple form (I − K)P⁻ for the optimal gain (other products of
+    # κ(S) ≈ 2e3 conditioned factors: measured 1e-11 relative; a wrong gain is O(1) off)
     np.testing.assert_allclose(nav.P, (np.eye(6) - K) @ P_prior, rtol=1e-9, atol=1e-20)
     np.testing.assert_array_equal(nav.P, nav.P.T)
     assert np.all(np.linalg.eigvalsh(nav.P) > 0)

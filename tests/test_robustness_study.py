@@ -91,7 +91,7 @@ def test_default_family_varies_one_thing_at_a_time(paper, tmp_path):
     seeds = [p["values"]["attitude_seed"] for p in by["deputy.q0"]]
     assert seeds == list(range(10))
     q0 = np.array([p["overrides"]["deputy.q0"] for p in by["deputy.q0"]])
-    assert np.allclose(np.linalg.norm(q0, axis=1), 1.0, atol=1e-14)
+    assert np.allclose(np.linalg.norm(q0, axis=1), 1.0, atol=1e-14)  # (normalized: a few eps)
     assert np.array_equal(q0, [random_attitude(s) for s in seeds])
     assert np.array_equal(q0, np.array([p["values"]["deputy.q0"] for p in by["deputy.q0"]]))
     assert np.all(q0[:, 3] >= 0.0) and len({tuple(q) for q in q0}) == 10
@@ -102,7 +102,10 @@ def test_default_family_varies_one_thing_at_a_time(paper, tmp_path):
     assert phis == [float(a) for a in range(0, 360, 30)]
     for p, phi in zip(by["shooting_angle_deg"], phis, strict=True):
         v0 = np.array(p["overrides"]["deputy.v0_mps"])
+        # (the study's own call of the same function: the same arithmetic, ~1 ulp of 1 m/s
+        # allowed; another angle's velocity is centimetres per second away)
         assert np.allclose(v0, shooting_velocity(paper, f, phi), rtol=0, atol=1e-15)
+        # (a rotation in the shooting plane keeps the norm to a few eps)
         assert np.linalg.norm(v0 - v_d0) == pytest.approx(
             np.linalg.norm(paper.deputy.v0_mps - v_d0), rel=1e-12
         )
