@@ -32,9 +32,35 @@ GPS2 = "--set navigation.position_sigma_m=0.04 --set navigation.velocity_sigma_m
 RANDOM = "formfly study random"
 J2GPS = "--set dynamics.j2=true --set 'navigation.sensor=\"relative-gps\"'"
 
+ROB = "formfly study robustness --workers 2"
+ALONE = "--grid guidance.N=[] --grid guidance.a_max_mps2=[] --grid shooting_angle_deg=[]"
+
+
+def _family(n: int, seeds: str, extra: str = "") -> str:
+    """The robustness study's initial attitudes alone, at one horizon."""
+    return f"{ROB} --set guidance.N={n} {extra}{ALONE} --grid attitude_seed={seeds}".replace(
+        "  ", " "
+    )
+
+
 #: name: (command without --out, kind)
 MEASUREMENTS: dict[str, tuple[str, str]] = {
-    "robustness": ("formfly study robustness --workers 2", "study"),
+    "robustness": (ROB, "study"),
+    "robustness-N150": (f"{ROB} --set guidance.N=150", "study"),
+    **{f"family-N{n}-seeds0": (_family(n, "0:19:20"), "study") for n in (155, 160, 170, 180)},
+    **{f"family-N{n}-seeds20": (_family(n, "20:39:20"), "study") for n in (155, 165, 175, 200)},
+    **{
+        f"family-amax2.5-N{n}": (
+            _family(n, "0:19:20", "--set guidance.a_max_mps2=0.0025 "),
+            "study",
+        )
+        for n in (150, 170, 190)
+    },
+    "family-N150-seeds10-angles": (
+        f"{ROB} --set guidance.N=150 --grid guidance.N=[] --grid guidance.a_max_mps2=[] "
+        "--grid attitude_seed=10:29:20 --grid shooting_angle_deg=15:345:12",
+        "study",
+    ),
     "mc-seed1": (f"formfly montecarlo --runs 1000 --seed 1 {MPC} --workers 2", "montecarlo"),
     "mc-seed2": (f"formfly montecarlo --runs 1000 --seed 2 {MPC} --workers 2", "montecarlo"),
     "mc-gps2": (f"formfly montecarlo --runs 500 --seed 3 {MPC} {GPS2} --workers 2", "montecarlo"),
@@ -189,9 +215,15 @@ def main(argv: list[str] | None = None) -> int:
     if "paper-run" in only:
         _replace("paper-run", paper_run_block())
     if "robustness" in only:
-        head = "| command | points | feasible | landed | missed | no plan at the limits |\n"
+        head = "| command | points | flown | landed | missed | no plan at the limits |\n"
         head += "| --- | --- | --- | --- | --- | --- |\n"
-        _replace("robustness", head + study_row("robustness"))
+        names = [n for n in MEASUREMENTS if MEASUREMENTS[n][1] == "study"]
+        rows = [study_row(n) for n in names]
+        totals = [json.loads((OUT / n / "summary.json").read_text()) for n in names]
+        flown = sum(t["feasible"] for t in totals)
+        landed = sum(t["landed"] for t in totals)
+        total = f"\n\nIn all, **{landed} of {flown} flown points land**."
+        _replace("robustness", head + "\n".join(rows) + total)
     if "montecarlo" in only:
         head = (
             "| command | runs | hit rate | navigation limit | misses nav / control | "

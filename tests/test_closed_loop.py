@@ -373,7 +373,7 @@ def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inert
     paper, paper_formation, omega_max_deg_s, mass_kg
 ):
     """The paper's gains carried to another ω_max (formfly.scenario.scaled_tracker_gains) and a
-    deputy of another size (inertia ∝ m^(5/3), a uniform body): a 5° error decays to e⁻¹ in
+    deputy of another size (inertia ∝ m^(5/3), a uniform body): an error of up to 5° decays to e⁻¹ in
     the tracker's time constant 2/k, flown through the coupled dynamics, and the corrective
     rate stays under ω_max. The bound: the reaching phase (ε/G) and the torque held for T lag
     the surface's exp(−k t/2) by at most ε/G + T; the small-angle δq ≈ θ/2 at 5° is 0.1 %."""
@@ -384,7 +384,9 @@ def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inert
     chief = paper_formation.chief
     J = paper.deputy.inertia_kgm2 * (mass_kg / 200.0) ** (5.0 / 3.0)
     ctrl = SlidingModeController(k, G * np.eye(3), np.full(3, eps), J)
-    theta0 = math.radians(5.0)
+    # (an error whose corrective rate k θ/2 is at most half of ω_max: 5°, or less for a body
+    # slower than the paper's, which keeps the paper's k)
+    theta0 = min(math.radians(5.0), math.radians(omega_max_deg_s) / k)
     q0 = np.array([0.0, 0.0, 0.0, 1.0])
     axis = np.array([1.0, 2.0, 2.0]) / 3.0
     qe = np.r_[axis * math.sin(theta0 / 2), math.cos(theta0 / 2)]
@@ -409,5 +411,5 @@ def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inert
     assert t_e is not None
     assert tau - T <= t_e <= tau + eps / G + T
     assert out.error_angle <= theta0 * math.exp(-5.0) * 1.1  # (five time constants later)
-    # the corrective rate k δq of a 5° error, plus the frame's own: under ω_max
+    # the corrective rate k δq of that error, plus the frame's own: under ω_max
     assert w_peak <= math.radians(omega_max_deg_s)

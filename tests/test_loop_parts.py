@@ -497,3 +497,19 @@ def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the
         phi[:, i] = (hi - lo) / (2.0 * h)
     want = np.sqrt(np.diag(phi @ P @ phi.T))
     assert np.allclose(got, want, rtol=1e-3, atol=0.0)
+
+
+def test_the_ladder_asks_for_the_box_again_after_a_closest_approach(paper):
+    """The ladder is sticky for margins, not for the box: after a re-plan on the closest
+    approach (rung 4) the next one starts at the physical limits (rung 3) again, and before it
+    gives the box up it plans rung 3 afresh, about the natural motion."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    last = len(mpc.ladder) - 1
+    mpc.rung = last
+    order = [r for r, _ in mpc._rungs(100)]
+    assert order[0] == last - 1 and order[-1] == last
+    fresh = [p for r, p in mpc._rungs(100) if getattr(p, "__name__", "") == "_fresh_plan"]
+    assert len(fresh) == 1
+    mpc.rung = 1
+    assert next(r for r, _ in mpc._rungs(100)) == 1  # (a margin given up stays given up)

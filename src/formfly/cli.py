@@ -434,6 +434,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps(summary))
     else:
+
         def limit(v: dict) -> str:
             rate = v.get("navigation_limited_hit_rate")
             return "" if rate is None else f" (the navigation allows {rate:.1%})"

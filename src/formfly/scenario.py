@@ -220,12 +220,17 @@ def scaled_tracker_gains(omega_max_deg_s: float, T_s: float) -> dict[str, float]
     The tracker's error dynamics (Eq. 47–50) are normalized by the inertia already: the torque
     is J times an angular acceleration, so k (1/s), G (rad/s²) and ε (rad/s) mean the same
     for any J. What changes with the scenario is the slew demand ω_max and the period T the
-    torque is held. Kept from the paper (dynamic similarity):
+    torque is held. With r = max(1, ω_max / 0.8°/s):
 
-    * k/ω_max (rad⁻¹): the corrective rate k δq for a given attitude error is the same share
-      of ω_max (the paper's 5° error asks 0.15°/s of 0.8°/s), so the error decays in
-      2/k = 2/(k/ω_max)/ω_max, faster for a faster body;
-    * ε/ω_max: the boundary layer is the same share of the slew rate;
+    * k = 0.06 r: a body faster than the paper's keeps the paper's corrective rate k δq for a
+      given attitude error as a share of its ω_max (the paper's 5° error asks 0.15°/s of
+      0.8°/s), so its error decays in 2/k, faster. A slower body keeps the paper's k: its
+      error still decays in 33 s, the feedforward leaves it errors of a fraction of a degree,
+      whose corrective rate (0.06 × 1° = 0.06°/s) stays inside even a 0.2°/s body's ω_max.
+      (Slowing k with ω_max as well left such bodies lagging their plans by more than the
+      re-plans' reach, re-planning at every node: ``formfly study random`` scenarios with
+      ω_max Ts of about a degree);
+    * ε = 0.008 r: the boundary layer the same share of the slew rate;
     * G T / ε: inside the layer ṡ = −(G/ε) s, and held for T this is stable and equally
       damped when G T/ε is the paper's (1.25).
 
@@ -243,7 +248,7 @@ def scaled_tracker_gains(omega_max_deg_s: float, T_s: float) -> dict[str, float]
         0.8°/s and 0.5 s.
     """
     p = PAPER_TRACKER
-    r = omega_max_deg_s / p["omega_max_deg_s"]
+    r = max(1.0, omega_max_deg_s / p["omega_max_deg_s"])
     eps = p["epsilon"] * r
     return {"k": p["k"] * r, "G": p["G"] * r * p["T_s"] / T_s, "epsilon": eps}
 
@@ -252,15 +257,15 @@ class _Attitude(BaseModel):
     model_config = _STRICT
     k: Positive | None = None
     """Sliding-mode gain k of the sliding surface s = ω̃ + k q̃ (Eq. 47–50), 1/s (absent: the
-    paper's 0.06 scaled with ω_max, formfly.scenario.scaled_tracker_gains).
+    paper's 0.06, raised with an ω_max above the paper's, formfly.scenario.scaled_tracker_gains).
     """
     G: Any = None
     """Sliding-mode gain matrix G: a scalar (G I), 3 diagonal entries, or a 3 × 3 positive-
-    definite matrix, rad/s² (absent: the paper's 0.02 scaled with ω_max and T).
+    definite matrix, rad/s² (absent: the paper's 0.02, raised with ω_max and scaled with T).
     """
     epsilon: Any = None
     """Boundary-layer width ε of the saturation (scalar or one per axis), rad/s (absent: the
-    paper's 0.008 scaled with ω_max).
+    paper's 0.008, raised with an ω_max above the paper's).
     """
     T_s: Positive = 0.5
     """Attitude control period T, s (the torque is held for T); divides guidance.Ts_s."""

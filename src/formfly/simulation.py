@@ -583,10 +583,14 @@ class MpcGuidance:
         self._build(self.nominal)
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
 
-    def _planner(self, policy: MpcPolicy, scn: Scenario, **opts: Any) -> Planner:
-        """A planner of the ladder: the scenario's limits ``scn``, the policy's cones and
-        pointed nodes, the MPC's solver settings."""
+    def _planner(
+        self, policy: MpcPolicy, scn: Scenario, cone_fraction: float | None = None, **opts: Any
+    ) -> Planner:
+        """A planner of the ladder: the scenario's limits ``scn``, the policy's cones (growing
+        at ``cone_fraction`` of ω_max, default the plan's turn rate) and pointed nodes, the
+        MPC's solver settings."""
         g = self.scenario.guidance
+        cone = policy.plan_rate_fraction if cone_fraction is None else cone_fraction
         quiet = {
             "suggest_horizon": False,
             "diagnose": False,
@@ -598,7 +602,7 @@ class MpcGuidance:
             scn,
             options=PlanOptions(
                 **{**quiet, **opts},
-                cone_rate_radps=g.omega_max_rad_s * policy.plan_rate_fraction,
+                cone_rate_radps=g.omega_max_rad_s * cone,
                 pointed_above_mps2=policy.pointing_threshold_fraction * g.a_max_mps2,
             ),
             respect_initial_attitude=True,
@@ -633,12 +637,18 @@ class MpcGuidance:
                              0.25 * w_max)  # fmt: skip
         margins, full_thrust, trim = self._limits(policy)
         aim = {"box_fraction": policy.box_fraction, **trim}
+        # rungs 3 and 4, the physical limits, grow their reachable cones at the pointing's
+        # rate: the target attitude turns that fast, and a plan reachable only there is still
+        # one the body can fly (at the plan's slower rate, small per-node turns, ω_max Ts of a
+        # degree or so, left re-plans with no answer that a fresh plan at the physical limits
+        # had)
+        physical = policy.pointing_rate_fraction
         self.ladder = [
             self._planner(policy, margins, **aim),
             self._planner(policy, full_thrust, **aim),
             self._planner(policy, full_thrust, **trim),
-            self._planner(policy, self.scenario, diagnose=True, suggest_horizon=True),
-            self._planner(policy, self.scenario, objective="miss"),
+            self._planner(policy, self.scenario, physical, diagnose=True, suggest_horizon=True),
+            self._planner(policy, self.scenario, physical, objective="miss"),
         ]
         #: In place of rung 2 (the whole box): the tightest aim still reachable under rung 1's
         #: limits, found by the closest approach, then the cheapest plan to the aim halfway
@@ -650,10 +660,10 @@ class MpcGuidance:
         #: turn limit with them.)
         self.halfway_planners = {
             rung: (
-                self._planner(policy, scn, objective="miss", **trim),
-                self._planner(policy, scn, **trim),
+                self._planner(policy, scn, cone, objective="miss", **trim),
+                self._planner(policy, scn, cone, **trim),
             )
-            for rung, scn in ((2, full_thrust), (3, self.scenario))
+            for rung, scn, cone in ((2, full_thrust, None), (3, self.scenario, physical))
         }
         self.rung = 0
         self.box = self.ladder[0].box
@@ -882,15 +892,26 @@ class MpcGuidance:
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
         rungs = []
+        # the closest approach is no margin: after it, the box is asked for again
+        first = min(self.rung, len(self.ladder) - 2)
         for r, p in enumerate(self.ladder):
-            if r < self.rung:
+            if r < first:
                 continue
             if r in self.halfway_planners:
                 rungs.append((r, partial(self._halfway_plan, r)))
             # rung 2 is the halfway plan alone; rung 3 aims at its edge only after its halfway
             if r != 2:
                 rungs.append((r, p.replan))
+            if r == len(self.ladder) - 2:
+                # before the box is given up, the physical limits planned afresh, linearized
+                # about the natural motion rather than the last plan (a re-plan can lose a plan
+                # that exists: its linearization carries the last plan's burns)
+                rungs.append((r, self._fresh_plan))
         return rungs
+
+    def _fresh_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
+        """Rung 3 planned anew from x at ``node``, about the natural motion."""
+        return self.ladder[len(self.ladder) - 2].plan(x, axis, node)
 
     def _halfway_plan(self, rung: int, x: Array, axis: Array, node: int) -> Plan | None:
         """The margins' aim out of reach: aim halfway between the tightest reachable terminal
