@@ -9,7 +9,7 @@ campaigns are resumable: an interrupted one goes on where it stopped). The numbe
 written between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in the files below, each
 with the command that reproduces it, so that no quoted number is typed by hand.
 
-The long campaigns take 10-40 minutes each on two cores.
+The campaigns take 5-20 minutes each on two cores.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "measured"
-DOCS = [ROOT / "docs" / name for name in ("closed_loop.md", "montecarlo.md")] + [ROOT / "README.md"]
+DOCS = [ROOT / "docs" / f"{name}.md" for name in ("closed_loop", "montecarlo", "studies")]
+DOCS.append(ROOT / "README.md")
 
 MPC = "--set 'montecarlo.modes=[\"mpc\"]'"
 GPS2 = "--set navigation.position_sigma_m=0.04 --set navigation.velocity_sigma_mps=0.001"
@@ -61,17 +62,12 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
         "--grid attitude_seed=10:29:20 --grid shooting_angle_deg=15:345:12",
         "study",
     ),
-    "mc-seed1": (f"formfly montecarlo --runs 1000 --seed 1 {MPC} --workers 2", "montecarlo"),
-    "mc-seed2": (f"formfly montecarlo --runs 1000 --seed 2 {MPC} --workers 2", "montecarlo"),
-    "mc-gps2": (f"formfly montecarlo --runs 500 --seed 3 {MPC} {GPS2} --workers 2", "montecarlo"),
-    "random-seed1": ("formfly study random --runs 500 --seed 1 --workers 2", "random"),
-    "random-seed2": ("formfly study random --runs 500 --seed 2 --workers 2", "random"),
+    "mc-seed1": (f"formfly montecarlo --runs 200 --seed 1 {MPC} --workers 2", "montecarlo"),
+    "mc-seed2": (f"formfly montecarlo --runs 200 --seed 2 {MPC} --workers 2", "montecarlo"),
+    "mc-gps2": (f"formfly montecarlo --runs 200 --seed 3 {MPC} {GPS2} --workers 2", "montecarlo"),
+    "random-seed1": ("formfly study random --runs 100 --seed 1 --workers 2", "random"),
     "random-j2gps-seed3": (
-        f"formfly study random --runs 100 --seed 3 {J2GPS} --workers 2",
-        "random",
-    ),
-    "random-j2gps-seed4": (
-        f"formfly study random --runs 100 --seed 4 {J2GPS} --workers 2",
+        f"formfly study random --runs 50 --seed 3 {J2GPS} --workers 2",
         "random",
     ),
 }

@@ -65,7 +65,7 @@ def test_margin_scale_zero_is_the_physical_limits_and_one_the_nominal(paper):
 
 
 def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
-    """The last two intervals at the trim's full cap, the thrust 3σ_c weak and pointed the
+    """The last two intervals at the trim's full cap, the thrust 3σ_f weak and pointed the
     whole trim gate off, against the same intervals flown exactly: the terminal difference,
     integrated by formfly.propagate_relative (DOP853), is within the window budget of the
     velocity and position boxes (the derivation neglects the orbit's motion over t_u: 10 s
@@ -77,7 +77,7 @@ def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
         g = scn.guidance
         t_u = (FINAL_NODES + 1) * g.Ts_s
         a = p.trim_fraction * g.a_max_mps2
-        sigma_f = scn.navigation.thrust_sigma_fraction  # (calibrated in flight)
+        sigma_f = scn.navigation.thrust_sigma_fraction
         gate = math.radians(p.trim_gate_deg)
         u = np.array([0.0, 1.0, 0.0])
         off = (1.0 - 3.0 * sigma_f) * np.array([0.0, math.cos(gate), math.sin(gate)])

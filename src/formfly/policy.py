@@ -29,16 +29,14 @@ a          largest thrust acceleration                  ``guidance.a_max_mps2``
 Ts, T      node period, attitude period                 ``guidance.Ts_s``, ``attitude.T_s``
 δ, ξ       terminal box half-widths                     ``guidance.box_position_m``, ``…_mps``
 k          the tracker's sliding-surface gain           ``attitude.k``
-σ_f        thrust-magnitude error, 1σ                   the larger of
-                                                        ``montecarlo.thrust_magnitude_sigma``
-                                                        and ``navigation.thrust_sigma_fraction``
-σ_θ        thruster axis error, 1σ                      the larger of ``montecarlo.thrust_``
-                                                        ``misalignment_sigma_deg`` and
-                                                        ``navigation.thrust_sigma_deg``
-σ_c        thrust-magnitude error left after the       ``navigation.thrust_sigma_fraction``
-           loop's in-flight calibration, 1σ
-σ_q        attitude-knowledge error, 1σ                 ``montecarlo.nav_attitude_sigma_deg``
+σ_f        thrust-magnitude error, 1σ                   ``navigation.thrust_sigma_fraction``
+σ_θ        thruster axis error, 1σ                      ``navigation.thrust_sigma_deg``
 =========  ===========================================  ======================================
+
+The thruster's errors are the loop's own model of them, the navigation filter's (the same
+numbers its thrust-error state is built on), not a campaign's dispersions: the policy is a
+property of the spacecraft and its software, and a Monte Carlo tests it against dispersions
+drawn apart (``[montecarlo]``).
 """
 
 from __future__ import annotations
@@ -174,14 +172,12 @@ class MpcPolicy:
 
         * **uncorrectable window** t_u = (final_nodes + 1) Ts: the last re-plan acts over the
           two intervals after it, and nothing corrects their execution error;
-        * **execution error per unit thrust** ε = 3σ_c + sin θ_t, with θ_t the trim gate and
-          σ_c the thrust-magnitude error left once the loop has calibrated the scale in flight
-          (``navigation.thrust_sigma_fraction``, the filter's model of it);
-        * **trim gate** θ_t = max(asin 3σ_c, 3(σ_θ + σ_q) + ω_p (T + Ts) / 2): the direction
-          error is let add no more than the 3σ magnitude error, or else the expected pointing
-          error passes: 3σ of the axis and knowledge errors, the lag of a torque held for T on
-          a turn at the plan's rate ω_p, and a re-plan's first node, which may lie half a
-          node's turn from the axis (the reachable cone's half step);
+        * **execution error per unit thrust** ε = 3σ_f + sin θ_t, with θ_t the trim gate;
+        * **trim gate** θ_t = max(asin 3σ_f, 3σ_θ + ω_p (T + Ts) / 2): the direction error is
+          let add no more than the 3σ magnitude error, or else the expected pointing error
+          passes: 3σ of the thruster's axis error, the lag of a torque held for T on a turn at
+          the plan's rate ω_p, and a re-plan's first node, which may lie half a node's turn
+          from the axis (the reachable cone's half step);
         * **trim thrust** a_t = W ξ / (ε t_u), capped by W δ / (ε t_u² / 2) and by a: the
           window's worst execution error, the trim at full cap throughout, stays within W of
           the velocity and position boxes;
@@ -203,25 +199,21 @@ class MpcPolicy:
         from formfly.geometry import Formation
 
         g, att, nav = scenario.guidance, scenario.attitude, scenario.navigation
-        mc = scenario.montecarlo
         formation = formation or Formation.from_scenario(scenario)
         W = WINDOW_BUDGET
         a, w, Ts, T = g.a_max_mps2, g.omega_max_rad_s, g.Ts_s, att.T_s
         delta, xi = g.box_position_m, g.box_velocity_mps
-        sigma_f = max(mc["thrust_magnitude_sigma"], nav.thrust_sigma_fraction)
-        # in the trim the thrust scale is calibrated (ThrustCalibration over the burns before
-        # it): what remains of its error is the filter's model of it
-        sigma_cal = nav.thrust_sigma_fraction
-        sigma_axis = math.radians(max(mc["thrust_misalignment_sigma_deg"], nav.thrust_sigma_deg))
-        sigma_q = math.radians(mc["nav_attitude_sigma_deg"])
+        # the loop's own model of its thruster, the filter's
+        sigma_f = nav.thrust_sigma_fraction
+        sigma_axis = math.radians(nav.thrust_sigma_deg)
         plan_rate, pointing_rate = 0.8, 0.95
         t_u = (FINAL_NODES + 1) * Ts
         # the pointing error to expect in the trim: the lag of a torque held for T on a turn at
         # the plan's rate, and a re-plan's first node half a node's turn from the axis (the
-        # reachable cone's half step), besides 3σ of the axis and knowledge errors
+        # reachable cone's half step), besides 3σ of the thruster's axis error
         lag = plan_rate * w * (T + Ts) / 2.0
-        trim_gate = max(math.asin(min(3.0 * sigma_cal, 1.0)), 3.0 * (sigma_axis + sigma_q) + lag)
-        eps = 3.0 * sigma_cal + math.sin(trim_gate)
+        trim_gate = max(math.asin(min(3.0 * sigma_f, 1.0)), 3.0 * sigma_axis + lag)
+        eps = 3.0 * sigma_f + math.sin(trim_gate)
         a_trim = min(W * xi / (eps * t_u), W * delta / (eps * t_u**2 / 2.0), a)
         tau_att = tracker_time_constant_s(att.k)
         tau_nav = filter_time_constant_s(scenario, formation)
@@ -232,10 +224,10 @@ class MpcPolicy:
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
-            "trim_gate_deg": f"max(asin 3σ_c, 3(σ_θ + σ_q) + ω_p (T + Ts)/2) = "
-            f"max({math.degrees(math.asin(min(3 * sigma_cal, 1))):.3g}, "
-            f"{math.degrees(3 * (sigma_axis + sigma_q) + lag):.3g}) deg",
-            "trim_fraction": f"min(W ξ / (ε t_u), 2 W δ / (ε t_u²), a) / a with ε = 3σ_c + "
+            "trim_gate_deg": f"max(asin 3σ_f, 3σ_θ + ω_p (T + Ts)/2) = "
+            f"max({math.degrees(math.asin(min(3 * sigma_f, 1))):.3g}, "
+            f"{math.degrees(3 * sigma_axis + lag):.3g}) deg",
+            "trim_fraction": f"min(W ξ / (ε t_u), 2 W δ / (ε t_u²), a) / a with ε = 3σ_f + "
             f"sin θ_t = {eps:.3g}",
             "trim_time_s": f"2/k + τ_nav = {tau_att:.3g} + {tau_nav:.3g} s (at least t_u)",
             "thrust_fraction": f"1 − (3σ_f + 1 − cos θ_g) = 1 − ({3 * sigma_f:.3g} + "
@@ -252,8 +244,7 @@ class MpcPolicy:
         inputs = {
             "a_max_mps2": a, "omega_max_rad_s": w, "Ts_s": Ts, "T_s": T,
             "box_position_m": delta, "box_velocity_mps": xi, "k": att.k,
-            "sigma_f": sigma_f, "sigma_calibrated": sigma_cal, "sigma_axis_rad": sigma_axis,
-            "sigma_q_rad": sigma_q,
+            "sigma_f": sigma_f, "sigma_axis_rad": sigma_axis,
             "tracker_time_constant_s": tau_att, "filter_time_constant_s": tau_nav,
         }  # fmt: skip
         return cls(

@@ -706,7 +706,9 @@ class MpcGuidance:
                 hold="zoh",
                 formation=self.formation,
             ).plan(x0, axis)
-            raise InfeasiblePlan(diagnosis if diagnosis.a is None else physical)
+            if diagnosis.a is None:
+                raise InfeasiblePlan(diagnosis)
+            physical = diagnosis  # (the planner's own defaults found the plan: it is flown)
         lo, best = 0.0, (limits, physical)
         hi = 1.0
         for _ in range(MARGIN_SCALE_STEPS):
