@@ -373,10 +373,11 @@ def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inert
     paper, paper_formation, omega_max_deg_s, mass_kg
 ):
     """The paper's gains carried to another ω_max (formfly.scenario.scaled_tracker_gains) and a
-    deputy of another size (inertia ∝ m^(5/3), a uniform body): an error of up to 5° decays to e⁻¹ in
-    the tracker's time constant 2/k, flown through the coupled dynamics, and the corrective
-    rate stays under ω_max. The bound: the reaching phase (ε/G) and the torque held for T lag
-    the surface's exp(−k t/2) by at most ε/G + T; the small-angle δq ≈ θ/2 at 5° is 0.1 %."""
+    deputy of another size (inertia ∝ m^(5/3), a uniform body): an error of up to 5° decays to
+    e⁻¹ in the tracker's time constant 2/k, flown through the coupled dynamics, and the
+    corrective rate stays under ω_max. The bound: the reaching phase (ε/G) and the torque held
+    for T lag the surface's exp(−k t/2) by at most ε/G + T; the small-angle δq ≈ θ/2 at 5° is
+    0.1 %."""
     from formfly.scenario import scaled_tracker_gains
 
     gains = scaled_tracker_gains(omega_max_deg_s, 0.5)

@@ -888,8 +888,13 @@ class MpcGuidance:
         a = self.active.a
         above = self.policy.pointing_threshold_fraction * self.u_max_mps2
         pointed = np.linalg.norm(a, axis=1) > above
-        # the planner's own a-posteriori reach check, on the burns the body points at
-        return self.ladder[0].unreachable_nodes(np.where(pointed[:, None], a, 0.0), axis, node) == 0
+        # the planner's own a-posteriori reach check, on the burns the body points at, with the
+        # body's tracking lag granted: a torque held for T behind a target turning at the
+        # pointing's rate trails it by about ω_s T / 2, whatever the node period (without it,
+        # at Ts = 0.5 s the trigger fired every second node of a slew for 0.1° of lag)
+        lag = self.slew_rate * self.scenario.attitude.T_s / 2.0
+        burns = np.where(pointed[:, None], a, 0.0)
+        return self.ladder[0].unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
 
     def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
         """The rungs a re-plan at ``node`` tries, in order, from the one last used."""

@@ -513,7 +513,9 @@ class Planner:
         in_trim = o.trim_nodes > 0 and k_start >= self.n - o.trim_nodes
         return o.trim_cone_rad if in_trim else None
 
-    def unreachable_nodes(self, a: Array, d0: Array, k_start: int = 0) -> int:
+    def unreachable_nodes(
+        self, a: Array, d0: Array, k_start: int = 0, slack_rad: float = 0.0
+    ) -> int:
         """Burning nodes further than the body can turn by then: from d₀, or, after a coast,
         from the burn before it (:func:`~formfly.guidance.program.count_unreachable`, the
         cones of :func:`~formfly.guidance.program.reach_angles` and
@@ -521,6 +523,8 @@ class Planner:
 
         Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
         without such nodes, and the successive linearization iterates until there are none.
+        ``slack_rad`` widens every cone beyond the solver's tolerance (the closed loop's
+        trigger grants the body its tracking lag).
         """
         if not self.respect:
             return 0
@@ -536,7 +540,7 @@ class Planner:
         return count_unreachable(
             a, d0, k_start, self.theta_cone, self._cone_cap(k_start), self.threshold,
             self.threshold if above is None else max(above, self.threshold), self._chain_from,
-            REACH_TOLERANCE_RAD,
+            REACH_TOLERANCE_RAD + slack_rad,
         )  # fmt: skip
 
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
