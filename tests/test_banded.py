@@ -295,7 +295,7 @@ def test_the_ordering_is_a_permutation_as_narrow_as_scipys(seed):
 
 def test_warm_started_replans_reach_the_optimum_in_fewer_iterations(paper, monkeypatch):
     """The closed loop's re-plans start from the last solve's kept iterate
-    (:class:`banded.WarmStart`). Over the loops of the paper run and of a run with relative
+    (:class:`banded.WarmStart`). Over the loops of the paper run and of runs with relative
     GPS navigation and J2 (dozens of re-plans), each program a warm start answered is solved
     again cold, and by Clarabel at 1e-7: the warm and the cold answers both lie between the
     optimum (1e-6 below allowed) and the optimum plus the loop's gap, and the warm starts
@@ -324,7 +324,10 @@ def test_warm_started_replans_reach_the_optimum_in_fewer_iterations(paper, monke
     monkeypatch.setattr(banded, "_ipm", counting_ipm)
     monkeypatch.setitem(program_module.CONIC_SOLVERS, "BANDED", recording)
     gps = {"navigation.sensor": "relative-gps", "dynamics.j2": True}
-    for over in ({}, gps):
+    # (and with twice the sensor's noise, a loop that re-plans more: the sample of warm starts
+    # the mean below is taken over)
+    noisy = {**gps, "navigation.position_sigma_m": 0.04, "navigation.velocity_sigma_mps": 0.001}
+    for over in ({}, gps, noisy):
         assert simulation.simulate(paper.with_overrides(over)).landed
     gap = simulation.MPC_GAP_TOLERANCE
     warm, cold = [], []

@@ -95,8 +95,8 @@ def _fly_draws(paper, monkeypatch, runs):
     replans = []
     real = MpcGuidance.update
 
-    def recording(self, node, x, axis):
-        new = real(self, node, x, axis)
+    def recording(self, node, x, axis, covariance=None):
+        new = real(self, node, x, axis, covariance)
         if new is not None:
             replans.append((self, self.rung, node, axis, new))
         return new

@@ -210,7 +210,13 @@ ROW_KEYS = [
     "plan_time_s", "message",
 ]  # fmt: skip
 #: Columns that measure time, not physics (excluded when comparing campaigns).
-TIMING_KEYS = ("solve_time_s", "plan_time_s", "wall_time_s")
+TIMING_KEYS = (
+    "solve_time_s",
+    "plan_time_s",
+    "wall_time_s",
+    "replan_time_median_s",
+    "replan_time_max_s",
+)
 
 #: Run-summary keys written per point of a closed-loop study, after the varying columns,
 #: ``point`` and ``varies`` (the scenario key of the point's axis).
