@@ -16,6 +16,7 @@ import pytest
 from formfly import Formation, load_scenario
 from formfly.cli import main
 from formfly.guidance.program import OBJECTIVE_TOL_MPS
+from formfly.scenario import parse_override
 from formfly.studies import STUDIES, TIMING_KEYS, shooting_velocity
 
 
@@ -191,7 +192,9 @@ def test_montecarlo_without_dispersions_is_the_nominal_run(small_mc_scenario, tm
     )
     capsys.readouterr()
     row = read_rows(tmp_path / "results.csv")[0]
-    nominal = simulate(load_scenario(small_mc_scenario)).summary
+    # (the nominal run of the same scenario: its declared dispersions size the loop's margins)
+    keys = dict(parse_override(v) for v in quiet[1::2])
+    nominal = simulate(load_scenario(small_mc_scenario, keys)).summary
     # zero dispersions are exact no-ops (× 1, + 0, identity rotations) and the run is flown in
     # this process (one worker), the CSV's repr round-trips: the same arithmetic, equal but
     # for 1e-9 of room; one dispersion left on moves Δv by 1e-4 and up
