@@ -302,21 +302,27 @@ def test_a_failed_run_leaves_no_file_of_an_earlier_one(capsys, tmp_path, monkeyp
 
 
 def _interrupt(argv, when, timeout=120):
-    """Start ``formfly ARGV``, send Ctrl-C (SIGINT) once ``when()`` holds; (status, stderr)."""
+    """Start ``formfly ARGV``, send Ctrl-C (SIGINT) once ``when(lines)`` holds (``lines``: its
+    stderr so far, read as it comes); (status, stderr)."""
     import signal
+    import threading
     import time
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "formfly", *argv],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
     start = time.monotonic()
-    while not when() and time.monotonic() - start < timeout and proc.poll() is None:
+    while not when(lines) and time.monotonic() - start < timeout and proc.poll() is None:
         time.sleep(0.1)
     assert proc.poll() is None, "finished before it could be interrupted"
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    return proc.returncode, err
+    proc.wait(timeout=60)
+    reader.join(timeout=60)
+    return proc.returncode, "".join(lines)
 
 
 def test_ctrl_c_in_a_campaign_keeps_the_finished_points_and_resumes(tmp_path):
@@ -327,7 +333,7 @@ def test_ctrl_c_in_a_campaign_keeps_the_finished_points_and_resumes(tmp_path):
             "--set", 'navigation.sensor="truth"', "--out", str(out)]  # fmt: skip
     results = out / "results.csv"
 
-    def one_row():
+    def one_row(_lines):
         return results.exists() and len(results.read_text().splitlines()) >= 2
 
     status, err = _interrupt(argv, one_row)
@@ -347,14 +353,12 @@ def test_ctrl_c_in_a_campaign_keeps_the_finished_points_and_resumes(tmp_path):
 
 
 def test_ctrl_c_in_a_run_says_nothing_was_written(tmp_path):
-    import time
-
     out = tmp_path / "run"
-    start = time.monotonic()
     # (a run long enough, 3000 s of relative GPS with J2, to be still flying when interrupted)
     argv = ["run", "--set", 'navigation.sensor="relative-gps"', "--set", "dynamics.j2=true",
             "--set", "guidance.N=600", "--out", str(out)]  # fmt: skip
-    status, err = _interrupt(argv, lambda: time.monotonic() - start > 3.0)
+    # (interrupted in flight: after its first progress line, whatever the machine's load)
+    status, err = _interrupt(argv, lambda lines: any("formfly run" in x for x in lines))
     assert status == 130 and "Traceback" not in err
     assert err.strip().splitlines()[-1] == (
         f"formfly: interrupted; nothing of this run was written in {out}"
