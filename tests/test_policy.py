@@ -11,13 +11,7 @@ from hypothesis import strategies as st
 
 import formfly
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.policy import (
-    FINAL_NODES,
-    TRIM_SHARE,
-    WINDOW_BUDGET,
-    MpcPolicy,
-    filter_time_constant_s,
-)
+from formfly.policy import FINAL_NODES, WINDOW_BUDGET, MpcPolicy, filter_time_constant_s
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +43,7 @@ def test_the_policy_is_in_the_scenarios_units(paper, a_max, w_deg, per_node, del
     if p.trim_nodes < scn.guidance.N - 1:  # (else the whole horizon but its first node)
         assert (p.trim_nodes - 1) * Ts < p.trim_time_s <= p.trim_nodes * Ts + 1e-9 * Ts
     weaker = MpcPolicy.from_scenario(scn.with_overrides({"guidance.a_max_mps2": 2.0 * a_max}))
-    if max(p.trim_fraction, 2 * weaker.trim_fraction) < TRIM_SHARE:  # (not at the share cap)
+    if p.trim_fraction < 0.5:  # (not capped at a_max in either)
         assert weaker.trim_fraction * 2 * a_max == pytest.approx(p.trim_fraction * a_max)
     assert 0.0 < p.thrust_fraction < 1.0 and 0.0 < p.box_fraction < p.replan_band < 1.0
     # (the expected pointing error: the half-step of a re-plan's first node, the held torque's lag)
@@ -71,10 +65,10 @@ def test_margin_scale_zero_is_the_physical_limits_and_one_the_nominal(paper):
 
 
 def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
-    """The last two intervals at the trim's full cap with the calibrated thrust 3σ_c weak,
-    against the same intervals flown exactly: the terminal difference, integrated by
-    formfly.propagate_relative (DOP853), is within the window budget of the velocity and
-    position boxes, at the paper's node period, a long one and a short one (the derivation
+    """The last two intervals at the trim's full cap, the calibrated thrust 3σ_c weak and
+    pointed the whole trim gate off, against the same intervals flown exactly: the terminal
+    difference, integrated by formfly.propagate_relative (DOP853), is within the window budget
+    of the velocity and position boxes, at the paper's node period, a long one and a short one (the derivation
     neglects the orbit's motion over t_u: 40 s of a 5677 s orbit at most, a 1e-2 correction,
     under the 1 % allowed)."""
     for overrides in ({}, {"guidance.Ts_s": 20.0, "guidance.N": 50}, {"guidance.Ts_s": 1.0}):
@@ -85,8 +79,9 @@ def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
         t_u = (FINAL_NODES + 1) * g.Ts_s
         a = p.trim_fraction * g.a_max_mps2
         sigma_c = scn.navigation.thrust_sigma_fraction  # (calibrated in flight)
+        gate = math.radians(p.trim_gate_deg)
         u = np.array([0.0, 1.0, 0.0])
-        off = (1.0 - 3.0 * sigma_c) * u
+        off = (1.0 - 3.0 * sigma_c) * np.array([0.0, math.cos(gate), math.sin(gate)])
         x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
         t = np.array([0.0, t_u])
         exact = formfly.propagate_relative(f, x0, t, acceleration=lambda t, x, a=a, u=u: a * u)[-1]

@@ -10,14 +10,13 @@ scenario's own physics (thrust, slew rate, node period, the tracker's gains, the
 sensor and the thrust errors it declares), with the derivation next to it and in
 :attr:`MpcPolicy.derivation`.
 
-Chosen rather than derived, each with the family it was chosen over: the **window budget**
-W = ¼ of the box, and the trim phase's thrust share and gate floor (:data:`TRIM_SHARE`,
-:data:`TRIM_GATE_DEG`), the plan's and the pointing's turn rates and the main gate. After the
-last re-plan the loop has no correction left (the last node is never re-planned, and the
-re-plan before it acts over the two intervals that follow), so the execution error of those
-intervals goes straight into the terminal state. The trim phase's thrust is capped so that
-this error stays within W of the box; the plans aim at W of the box; and a plan whose
-predicted terminal error stays within 1 − W of the box (plus its own 1σ) is kept.
+Chosen rather than derived: the **window budget** W = ¼ of the box, the plan's and the
+pointing's turn rates and the main gate. After the last re-plan the loop has no correction
+left (the last node is never re-planned, and the re-plan before it acts over the two intervals
+that follow), so the execution error of those intervals goes straight into the terminal state.
+The trim phase's thrust is capped so that this error stays within W of the box; the plans aim
+at W of the box; and a plan whose predicted terminal error stays within 1 − W of the box (plus
+its own 1σ) is kept.
 
 Inputs, with the scenario's keys:
 
@@ -57,16 +56,6 @@ POINTING_GATE_DEG = 20.0
 FINAL_NODES = 1
 #: The tracker's attitude error has settled after this many of its time constants 2/k.
 SETTLING_TIME_CONSTANTS = 1.0
-#: Chosen: the trim phase's thrust cap is at most this share of a_max (less where the window
-#: budget asks for less). The window's worst case alone asked 11 % of the paper's a_max and
-#: lost half of the points of the robustness families near their shortest horizons (random
-#: attitudes at N = 155–180 flown with reduced margins), which this share lands.
-TRIM_SHARE = 0.3
-#: Chosen: the trim phase's pointing gate is at least this wide, deg (wider where the expected
-#: pointing error is larger, at most the main gate), measured with the share above.
-TRIM_GATE_DEG = 5.0
-#: A node under the trim cap divided by this is a trickle, which does not steer the body.
-TRICKLE_SHARE = 6.0
 
 
 def tracker_time_constant_s(k: float) -> float:
@@ -180,14 +169,17 @@ class MpcPolicy:
 
         * **uncorrectable window** t_u = (final_nodes + 1) Ts: the last re-plan acts over the
           two intervals after it, and nothing corrects their execution error;
-        * **trim gate** θ_t = max(5°, 3σ_θ + ω_p (T + Ts) / 2), at most the main gate: the
+        * **execution error per unit thrust** ε = 3σ_c + sin θ_t, with θ_t the trim gate and
+          σ_c the thrust-magnitude error left once the loop has calibrated the scale in
+          flight;
+        * **trim gate** θ_t = max(asin 3σ_c, 3σ_θ + ω_p (T + Ts) / 2), at most the main gate:
+          the direction error is let add no more than the 3σ magnitude error, or else the
           expected pointing error passes (3σ of the thruster's axis error, the lag of a torque
           held for T on a turn at the plan's rate ω_p, and a re-plan's first node, which may
-          lie half a node's turn from the axis), the 5° floor chosen (:data:`TRIM_GATE_DEG`);
-        * **trim thrust** a_t = min(0.3 a, W ξ / (3σ_c t_u), W δ / (3σ_c t_u² / 2)): the
-          window's error, the cap flown throughout with the calibrated thrust's 3σ error σ_c,
-          stays within W of the velocity and position boxes; the 0.3 chosen
-          (:data:`TRIM_SHARE`);
+          lie half a node's turn from the axis: the reachable cone's half step);
+        * **trim thrust** a_t = min(W ξ / (ε t_u), W δ / (ε t_u² / 2), a): the window's worst
+          execution error, the trim at full cap throughout, stays within W of the velocity
+          and position boxes;
         * **trim time** t_trim = SETTLING_TIME_CONSTANTS · 2/k + τ_nav, at least t_u: the
           body settles on the trim's direction (the tracker's time constant), and the filter
           sees the outcome of the last large burn (its velocity time constant,
@@ -195,8 +187,8 @@ class MpcPolicy:
         * **thrust reserve** 1 − thrust_fraction = 3σ_f + (1 − cos θ_g): what a thruster 3σ
           weak, flown at the edge of the main gate θ_g, falls short by;
         * **aim** W of the box; **band** 1 − W: the window adds at most W;
-        * **pointed nodes**: above a_t / 6 (:data:`TRICKLE_SHARE`): a trickle must not turn
-          the body from the real burn;
+        * **pointed nodes**: above W a_t (a quarter of the trim's cap), so that every trim
+          node that corrects steers the body;
         * **turn-rate reserves**: the plan turns at 0.8 ω and the target attitude at 0.95 ω:
           the body catches up on a plan it lags with the 15 % between them, and on the
           pointing with the last 5 % (chosen values, as the main gate θ_g =
@@ -221,10 +213,10 @@ class MpcPolicy:
         # the plan's rate, and a re-plan's first node half a node's turn from the axis (the
         # reachable cone's half step), besides 3σ of the thruster's axis error
         lag = plan_rate * w * (T + Ts) / 2.0
-        trim_gate = min(max(math.radians(TRIM_GATE_DEG), 3.0 * sigma_axis + lag),
+        trim_gate = min(max(math.asin(min(3.0 * sigma_c, 1.0)), 3.0 * sigma_axis + lag),
                         math.radians(POINTING_GATE_DEG))  # fmt: skip
-        eps = 3.0 * sigma_c
-        a_trim = min(TRIM_SHARE * a, W * xi / (eps * t_u), W * delta / (eps * t_u**2 / 2.0))
+        eps = 3.0 * sigma_c + math.sin(trim_gate)
+        a_trim = min(W * xi / (eps * t_u), W * delta / (eps * t_u**2 / 2.0), a)
         tau_att = tracker_time_constant_s(att.k)
         tau_nav = filter_time_constant_s(scenario, formation)
         t_trim = max(SETTLING_TIME_CONSTANTS * tau_att + tau_nav, t_u)
@@ -234,16 +226,17 @@ class MpcPolicy:
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
-            "trim_gate_deg": f"max({TRIM_GATE_DEG:g} deg chosen, 3σ_θ + ω_p (T + Ts)/2 = "
-            f"{math.degrees(3 * sigma_axis + lag):.3g} deg), at most the main gate",
-            "trim_fraction": f"min({TRIM_SHARE:g} chosen, W ξ / (3σ_c t_u), 2 W δ / (3σ_c t_u²)"
-            f" / a) with 3σ_c = {eps:.3g}",
+            "trim_gate_deg": f"max(asin 3σ_c, 3σ_θ + ω_p (T + Ts)/2) = "
+            f"max({math.degrees(math.asin(min(3 * sigma_c, 1))):.3g}, "
+            f"{math.degrees(3 * sigma_axis + lag):.3g}) deg, at most the main gate",
+            "trim_fraction": f"min(W ξ / (ε t_u), 2 W δ / (ε t_u²), a) / a with ε = 3σ_c + "
+            f"sin θ_t = {eps:.3g}",
             "trim_time_s": f"2/k + τ_nav = {tau_att:.3g} + {tau_nav:.3g} s (at least t_u)",
             "thrust_fraction": f"1 − (3σ_f + 1 − cos θ_g) = 1 − ({3 * sigma_f:.3g} + "
             f"{1 - math.cos(gate):.3g})",
             "box_fraction": "W",
             "replan_band": "1 − W",
-            "pointing_threshold_fraction": "trim_fraction / 6",
+            "pointing_threshold_fraction": "W × trim_fraction",
             "plan_rate_fraction": "chosen: 0.8 (the body catches up with the 15 % below the "
             "pointing's 0.95)",
             "pointing_rate_fraction": "chosen: 0.95 (5 % for the tracker's overshoot)",
@@ -267,7 +260,7 @@ class MpcPolicy:
             trim_fraction=a_trim / a,
             pointing_gate_deg=POINTING_GATE_DEG,
             trim_gate_deg=math.degrees(trim_gate),
-            pointing_threshold_fraction=a_trim / a / TRICKLE_SHARE,
+            pointing_threshold_fraction=W * a_trim / a,
             derivation=derivation,
             inputs=inputs,
         )
