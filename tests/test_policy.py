@@ -68,9 +68,9 @@ def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
     """The last two intervals at the trim's full cap, the calibrated thrust 3σ_c weak and
     pointed the whole trim gate off, against the same intervals flown exactly: the terminal
     difference, integrated by formfly.propagate_relative (DOP853), is within the window budget
-    of the velocity and position boxes, at the paper's node period, a long one and a short one (the derivation
-    neglects the orbit's motion over t_u: 40 s of a 5677 s orbit at most, a 1e-2 correction,
-    under the 1 % allowed)."""
+    of the velocity and position boxes, at the paper's node period, a long one and a short one
+    (the derivation neglects the orbit's motion over t_u: 40 s of a 5677 s orbit at most, a
+    1e-2 correction, under the 1 % allowed)."""
     for overrides in ({}, {"guidance.Ts_s": 20.0, "guidance.N": 50}, {"guidance.Ts_s": 1.0}):
         scn = paper.with_overrides(overrides)
         p = MpcPolicy.from_scenario(scn)
