@@ -134,24 +134,35 @@ def test_the_trim_phase_turns_no_faster_than_the_body(paper, monkeypatch):
     assert len(worst) > 20 and max(worst) <= 1e-3  # the planner's reach tolerance, rad
 
 
-def test_a_trim_re_plan_may_point_off_the_body_axis_as_far_as_it_can_turn(paper, monkeypatch):
+def test_a_trim_re_plan_may_point_off_the_body_axis_as_far_as_it_can_turn(paper):
     """Re-plans inside the trim phase are held by the chain (each pointed node within one
-    node's turn of the one before, from the body's axis), not by a fixed cone about the axis.
-    Two draws of the 1000-draw Monte Carlo (seed 1: runs 219 and 384) ended 1.03 and 1.14
-    boxes out in velocity when a 2.5° cone held those re-plans: the error to correct lay
-    sideways. Now both land, and some trim re-plan they flew points a node beyond 2.5° from
-    the axis the body had then — within the chain's reach."""
-    offsets = []
-    for mpc, _, node, axis, new in _fly_draws(paper, monkeypatch, (219, 384)):
-        if node < mpc.trim_node:
-            continue
-        a = new.a[node:]
-        norms = np.linalg.norm(a, axis=1)
-        pointed = norms > mpc.policy.pointing_threshold_fraction * paper.guidance.a_max_mps2
-        if np.any(pointed):
-            cos = (a[pointed] @ axis) / norms[pointed]
-            offsets.append(float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
-    assert offsets and max(offsets) > 2.5
+    node's turn of the one before, from the body's axis), not by a fixed cone about the axis:
+    an error to correct that lies sideways (a velocity kick across the last burn's axis, a
+    third of what the trim's cap delivers over the nodes left) is answered by a trim re-plan
+    that points beyond 2.5° (the fixed cone once used) from the axis the body has, and every
+    node it points at lies within the body's reach from that axis ((j − k + ½) turns of the
+    planner's rate)."""
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = mpc.trim_node + 1
+    norms = np.linalg.norm(plan.a, axis=1)
+    last = np.flatnonzero(norms[:k] > 0)[-1]
+    axis = plan.a[last] / norms[last]
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    g = paper.guidance
+    dv = 0.3 * mpc.policy.trim_fraction * g.a_max_mps2 * (g.N - k) * g.Ts_s
+    new = mpc.update(k, plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, *(side * dv)], axis)
+    assert new is not None and mpc.rung < len(mpc.ladder) - 1  # (the box kept)
+    a = new.a[k:]
+    n = np.linalg.norm(a, axis=1)
+    pointed = np.flatnonzero(n > mpc.policy.pointing_threshold_fraction * g.a_max_mps2)
+    angle = np.arccos(np.clip(a[pointed] @ axis / n[pointed], -1.0, 1.0))
+    assert np.degrees(angle.max()) > 2.5
+    reach = (pointed + 0.5) * mpc.ladder[mpc.rung].theta_cone
+    assert np.all(angle <= reach + 1e-3)  # the planner's reach tolerance, rad
 
 
 def test_a_plan_turns_the_body_between_burns_no_faster_than_it_can(paper):
