@@ -66,10 +66,7 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
     "mc-seed2": (f"formfly montecarlo --runs 200 --seed 2 {MPC} --workers 2", "montecarlo"),
     "mc-gps2": (f"formfly montecarlo --runs 200 --seed 3 {MPC} {GPS2} --workers 2", "montecarlo"),
     "random-seed1": ("formfly study random --runs 100 --seed 1 --workers 2", "random"),
-    "random-j2gps-seed3": (
-        f"formfly study random --runs 50 --seed 3 {J2GPS} --workers 2",
-        "random",
-    ),
+    "random-j2gps-seed3": (f"{RANDOM} --runs 50 --seed 3 {J2GPS} --workers 2", "random"),
 }
 
 
@@ -142,6 +139,16 @@ def paper_run_block() -> str:
     return "Measured with " + cmds + ":\n\n" + "\n".join(lines)
 
 
+def horizon_block() -> str:
+    """The closed loop's wall time against N (benchmarks/bench_horizon_scaling.py)."""
+    cmd = [sys.executable, "benchmarks/bench_horizon_scaling.py"]
+    text = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    return (
+        "`python benchmarks/bench_horizon_scaling.py` (this 2-core machine, shared):\n\n"
+        f"```text\n{text.rstrip()}\n```"
+    )
+
+
 def _rows(out: Path) -> list[dict[str, str]]:
     with open(out / "results.csv", newline="", encoding="utf-8") as f:
         return list(csv.DictReader(f))
@@ -199,17 +206,16 @@ def study_row(name: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--only", help="comma-separated blocks: policy, robustness, montecarlo, random"
-    )
+    blocks = ("policy", "paper-run", "horizon", "robustness", "montecarlo", "random")
+    parser.add_argument("--only", help="comma-separated blocks: " + ", ".join(blocks))
     args = parser.parse_args(argv)
-    only = (
-        set(args.only.split(",")) if args.only else {"policy", "robustness", "montecarlo", "random"}
-    )
+    only = set(args.only.split(",")) if args.only else set(blocks)
     if "policy" in only:
         _replace("policy", policy_block())
     if "paper-run" in only:
         _replace("paper-run", paper_run_block())
+    if "horizon" in only:
+        _replace("horizon", horizon_block())
     if "robustness" in only:
         head = "| command | points | flown | landed | missed | no plan at the limits |\n"
         head += "| --- | --- | --- | --- | --- | --- |\n"
