@@ -205,8 +205,9 @@ class _Guidance(BaseModel):
     (summary margin_scale), refusing only where no plan exists at the physical limits.
     """
     replan: Literal["event", "every-node"] = "event"
-    """mpc: "event" re-plans when the active plan's predicted terminal error leaves 70 % of the
-    box or a burn leaves the body's reach; "every-node" re-plans at every node (Ts).
+    """mpc: "event" re-plans when the active plan's predicted terminal error leaves the policy's
+    band (three quarters of the box, plus the error's own 1σ from the estimate's covariance) or
+    a burn leaves the body's reach; "every-node" re-plans at every node (Ts).
     """
 
 
