@@ -767,14 +767,17 @@ class MpcGuidance:
             fb = self.counts["replan_fallbacks"]
             fb[str(rung)] = fb.get(str(rung), 0) + 1
 
-    def predicted_sigma(self, node: int, x: Array, covariance: Array) -> Array:
+    def predicted_sigma(
+        self, node: int, x: Array, covariance: Array, end: Array | None = None
+    ) -> Array:
         """1σ of the predicted terminal state (6,) for an estimate x of covariance P at
         ``node``: √diag(Φ P Φᵀ), Φ the active plan's push from the node to t_f, linearized by
         one-sided differences of 1σ along each axis (the push is smooth, and over the
-        remaining horizon near-linear at these scales)."""
+        remaining horizon near-linear at these scales). ``end``: x's own push to t_f, if the
+        caller has it (:meth:`update` does)."""
         grid = self.ladder[self.rung].grid
         a, hold = self.active.a, self.active.hold
-        base = push(grid, x, a, hold, node)[-1]
+        base = self._pushed_end(node, x) if end is None else end
         sig = np.sqrt(np.maximum(np.diag(covariance), 0.0))
         phi = np.empty((6, 6))
         for i in range(6):
@@ -786,10 +789,14 @@ class MpcGuidance:
             phi[:, i] = (push(grid, x + dx, a, hold, node)[-1] - base) / sig[i]
         return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", phi, covariance, phi), 0.0))
 
+    def _pushed_end(self, node: int, x: Array) -> Array:
+        """The active plan's remaining thrust pushed from x at ``node``: the state at t_f."""
+        grid = self.ladder[self.rung].grid
+        return push(grid, x, self.active.a, self.active.hold, node)[-1]
+
     def predicted_miss(self, node: int, x: Array) -> Array:
         """The active plan's remaining thrust pushed from x at ``node``: terminal error (6,)."""
-        grid = self.ladder[self.rung].grid
-        return push(grid, x, self.active.a, self.active.hold, node)[-1] - self.desired_N
+        return self._pushed_end(node, x) - self.desired_N
 
     def update(
         self, node: int, x: Array, axis: Array, covariance: Array | None = None
@@ -808,10 +815,11 @@ class MpcGuidance:
         if not 0 < node < self.N - self.policy.final_nodes:
             return None
         self.counts["replan_checks"] += 1
-        miss = self.predicted_miss(node, x)
+        end = self._pushed_end(node, x)  # (one push serves the miss and its 1σ)
+        miss = end - self.desired_N
         band = self.policy.replan_band * self.box
         if covariance is not None and np.any(covariance):
-            band = band + self.predicted_sigma(node, x, covariance)
+            band = band + self.predicted_sigma(node, x, covariance, end)
         on_course = np.all(np.abs(miss) <= band)
         # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
         # the thrust the body cannot point)
