@@ -83,6 +83,7 @@ from formfly.geometry import Formation, frame_tuples
 from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
+from formfly.guidance.program import MIN_CONE, count_unflyable
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.policy import FINAL_NODES, MpcPolicy
 from formfly.scenario import Scenario
@@ -878,6 +879,23 @@ class MpcGuidance:
         self.active = new
         return new
 
+    def unflyable_turns(self, plan: Plan, node: int, axis: Array) -> int:
+        """How many burns of ``plan`` the pointing cannot turn the body to in time.
+
+        The chain of :func:`~formfly.guidance.program.count_unflyable`: from ``axis`` at
+        ``node`` to the first burn the policy points at, then from each to the next, at the
+        pointing's peak rate relative to RM (:attr:`slew_rate`), within the program's
+        narrowest cone (:data:`~formfly.guidance.program.MIN_CONE`) and the body's tracking
+        lag (:meth:`reachable`). The paper's turn limit (Eq. 41) bounds the turn through σ,
+        so a plan of the ``wu2010`` relaxation that pays σ above |a| may turn by any angle
+        between two smaller burns, and the planner's cones about the axis (:meth:`reachable`)
+        do not see it. Reported for the first plan (``first_plan_unflyable_turns``).
+        """
+        above = self.policy.pointing_threshold_fraction * self.u_max_mps2
+        lag = self.slew_rate * self.scenario.attitude.T_s / 2.0
+        growth = self.slew_rate * self.scenario.guidance.Ts_s
+        return count_unflyable(plan.a, axis, node, growth, above, MIN_CONE + lag)
+
     def reachable(self, node: int, axis: Array) -> bool:
         """Whether every remaining burn of the active plan lies within reach of the body now.
 
@@ -1353,6 +1371,8 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
         times = guidance.replan_times
         summary["replan_time_median_s"] = float(np.median(times)) if times else None
         summary["replan_time_max_s"] = max(times) if times else None
+        axis0 = body_minus_x_axis(scenario.deputy.q0)
+        summary["first_plan_unflyable_turns"] = guidance.unflyable_turns(first, 0, axis0)
     if isinstance(nav, FilteredNavigation):
         summary["navigation_terminal_sigma"] = nav.sigma.tolist()
         summary["navigation_mean_nees"] = nav.nees_sum / max(nav.fixes, 1)
@@ -1360,6 +1380,11 @@ def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, pl
     if summary.get("replan_box_given_up"):
         notes.append(
             f"{summary['replan_box_given_up']} re-plans gave the box up (closest approach)"
+        )
+    if not landed and summary.get("first_plan_unflyable_turns"):
+        notes.append(
+            f"the first plan turns faster than the pointing can follow at "
+            f"{summary['first_plan_unflyable_turns']} burns (first_plan_unflyable_turns)"
         )
     if summary["body_rate_exceeds_omega_max"]:
         notes.append(

@@ -1237,6 +1237,66 @@ def count_unreachable(
     return int(count)
 
 
+def count_unflyable(
+    a: Array, d0: Array, k_start: int, growth: float, pointed_above: float, tolerance: float
+) -> int:
+    """How many pointed nodes of thrusts ``a`` the pointing cannot turn to in time.
+
+    The pointing (:class:`~formfly.attitude.pointing.PointingSchedule`) points the body at
+    each node above ``pointed_above`` at the middle of its interval and turns from one such
+    node to the next at its peak rate; so the first one, j₁, must lie within
+    (j₁ − k_start + ½) ``growth`` of the axis now d₀ and every next one j within
+    (j − i) ``growth`` of the one before it, i. This is the chain the body flies, stricter
+    than the planner's cones about d₀ (:func:`count_unreachable`). The paper's pair limit
+    (Eq. 41) bounds the turn through σ, not |a|: a plan that pays σ above |a| (fuel it does
+    not burn) may turn by any angle between two burns smaller than σ (tested: 108° in one
+    node between burns of 0.13 and 0.32 a_max, with σ = 0.4, against a 4° limit).
+
+    Parameters
+    ----------
+    a : (n, 3) array
+        Node thrusts, m/s².
+    d0 : (3,) array
+        Unit axis at node ``k_start``.
+    k_start : int
+        First live node.
+    growth : float
+        The pointing's turn per node, rad.
+    pointed_above : float
+        The nodes above this thrust are pointed at, m/s².
+    tolerance : float
+        Slack on every turn, rad.
+
+    Returns
+    -------
+    int
+    """
+    a = np.ascontiguousarray(a, dtype=float)
+    d0 = np.asarray(d0, dtype=float)
+    args = (int(k_start), float(growth), float(pointed_above), float(tolerance))
+    return int(_count_unflyable(a, d0, *args))
+
+
+@njit(cache=True, error_model="numpy")
+def _count_unflyable(a, d0, k_start, growth, pointed_above, tolerance):
+    """:func:`count_unflyable`'s pass."""
+    count = 0
+    ox, oy, oz = d0[0], d0[1], d0[2]
+    steps = 0.5  # nodes from the last pointed direction (from d₀: half a step to the middle)
+    for j in range(k_start, a.shape[0]):
+        ax, ay, az = a[j, 0], a[j, 1], a[j, 2]
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        if norm > pointed_above:
+            cos = (ax * ox + ay * oy + az * oz) / norm
+            if math.acos(min(max(cos, -1.0), 1.0)) > min(steps * growth, math.pi) + tolerance:
+                count += 1
+            ox, oy, oz = ax / norm, ay / norm, az / norm
+            steps = 1.0
+        else:
+            steps += 1.0
+    return count
+
+
 @njit(cache=True, error_model="numpy")
 def _count_unreachable(a, d0, k_start, growth, cap, on_above, pointed_above, chain_from, floor,
                        tolerance):  # fmt: skip

@@ -1,0 +1,68 @@
+"""The pointing's chain of turns (formfly.guidance.program.count_unflyable): the burns a body
+turning at a bounded rate cannot reach in time, which the paper's pair limit (Eq. 41) lets a
+plan contain next to a smaller burn."""
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from formfly.guidance.program import count_unflyable
+
+
+def _unflyable_reference(a, d0, k, growth, above, tol):
+    """The same chain from its definition, as array arithmetic: the pointed nodes j ≥ k in
+    order, the first reached from d0 by (j − k + ½) growth, each next from the one before by
+    (j − i) growth."""
+    norms = np.linalg.norm(a, axis=1)
+    nodes = np.flatnonzero((norms > above) & (np.arange(len(a)) >= k))
+    if nodes.size == 0:
+        return 0
+    units = a[nodes] / norms[nodes, None]
+    origins = np.vstack([d0, units[:-1]])
+    steps = np.diff(np.r_[k - 0.5, nodes])
+    angles = np.arccos(np.clip(np.einsum("ij,ij->i", units, origins), -1.0, 1.0))
+    return int(np.sum(angles > np.minimum(steps * growth, math.pi) + tol))
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 40),
+    growth=st.floats(1e-3, 1.0),
+    above=st.sampled_from([1e-3, 0.05, 0.5]),
+)
+def test_compiled_chain_counts_as_its_definition(seed, n, growth, above):
+    """The compiled pass counts what the chain's definition counts, over plans of full burns,
+    trickles below the pointing threshold and coasts, from any start node."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, 3)) * rng.choice([0.0, 1e-4, 1.0], size=(n, 1))
+    d0 = rng.normal(size=3)
+    d0 /= np.linalg.norm(d0)
+    k = int(rng.integers(0, n))
+    tol = 1e-3
+    assert count_unflyable(a, d0, k, growth, above, tol) == _unflyable_reference(
+        a, d0, k, growth, above, tol
+    )
+
+
+def test_the_paper_pair_limit_admits_a_turn_the_chain_refuses():
+    """Eq. 41 bounds the turn through σ, not |a|: two consecutive burns of 0.126 and 0.321
+    a_max, 108° apart (a pair of a random study's first plan), meet it with σ = 0.4 on both
+    (|a_k| ≤ σ_k holds: the relaxation pays fuel it does not burn) where the limit
+    θ = ω_max Ts is 4°. The chain counts the second burn as out of reach, and a turn of θ
+    between burns as in reach."""
+    theta = math.radians(4.0)
+    kappa = math.cos(theta)
+    a1 = np.array([0.126, 0.0, 0.0])
+    turn = math.radians(108.0)
+    a2 = 0.321 * np.array([math.cos(turn), math.sin(turn), 0.0])
+    sigma = 0.4
+    lhs = np.linalg.norm(np.r_[(math.sqrt(3) / 2) * (a2 - a1), 0.5 * (a2 + a1)])
+    rhs = math.sqrt(1.0 - kappa / 2.0) * (sigma + sigma) / math.sqrt(2.0)
+    assert max(np.linalg.norm(a1), np.linalg.norm(a2)) <= sigma and lhs <= rhs
+    d0 = a1 / np.linalg.norm(a1)
+    a = np.vstack([a1, a2])
+    assert count_unflyable(a, d0, 0, theta, 1e-3, 1e-6) == 1
+    a_turn = np.vstack([a1, 0.321 * np.array([math.cos(theta), math.sin(theta), 0.0])])
+    assert count_unflyable(a_turn, d0, 0, theta * (1 + 1e-9), 1e-3, 1e-6) == 0
