@@ -308,9 +308,13 @@ def _interrupt(argv, when, timeout=120):
     import threading
     import time
 
+    # (Ctrl-C as at a terminal: a suite started as a background job has SIGINT ignored, and a
+    # child inherits that, so that Python never raises KeyboardInterrupt in it and the command
+    # runs to its end)
     proc = subprocess.Popen(
         [sys.executable, "-m", "formfly", *argv],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
