@@ -891,10 +891,16 @@ class MpcGuidance:
         between two smaller burns, and the planner's cones about the axis (:meth:`reachable`)
         do not see it. Reported for the first plan (``first_plan_unflyable_turns``).
         """
-        above = self.policy.pointing_threshold_fraction * self.u_max_mps2
-        lag = self.slew_rate * self.scenario.attitude.T_s / 2.0
+        above, lag = self._pointed_above_and_lag()
         growth = self.slew_rate * self.scenario.guidance.Ts_s
         return count_unflyable(plan.a, axis, node, growth, above, MIN_CONE + lag)
+
+    def _pointed_above_and_lag(self) -> tuple[float, float]:
+        """The thrust above which a node is pointed at (m/s²), and the body's tracking lag
+        (rad): a torque held for T behind a target turning at the pointing's rate trails it
+        by about ω_s T / 2, whatever the node period."""
+        above = self.policy.pointing_threshold_fraction * self.u_max_mps2
+        return above, self.slew_rate * self.scenario.attitude.T_s / 2.0
 
     def reachable(self, node: int, axis: Array) -> bool:
         """Whether every remaining burn of the active plan lies within reach of the body now.
@@ -912,13 +918,11 @@ class MpcGuidance:
             Unit body −x axis now, RM.
         """
         a = self.active.a
-        above = self.policy.pointing_threshold_fraction * self.u_max_mps2
+        above, lag = self._pointed_above_and_lag()
         pointed = np.linalg.norm(a, axis=1) > above
         # the planner's own a-posteriori reach check, on the burns the body points at, with the
-        # body's tracking lag granted: a torque held for T behind a target turning at the
-        # pointing's rate trails it by about ω_s T / 2, whatever the node period (without it,
-        # at Ts = 0.5 s the trigger fired every second node of a slew for 0.1° of lag)
-        lag = self.slew_rate * self.scenario.attitude.T_s / 2.0
+        # body's tracking lag granted (without it, at Ts = 0.5 s the trigger fired every second
+        # node of a slew for 0.1° of lag)
         burns = np.where(pointed[:, None], a, 0.0)
         return self.ladder[0].unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
 
