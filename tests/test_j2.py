@@ -152,17 +152,25 @@ def test_j2_plan_is_consistent_with_the_j2_dynamics(j2_scenario):
     """A plan made with dynamics.j2 lands in the box when its thrust is flown through the J2
     relative dynamics by an independent integrator (DOP853 on the model's rhs)."""
     p = formfly.plan(j2_scenario)
-    assert p.status == "optimal"
+    assert p.status == "optimal" and p.hold == "zoh"
     f = Formation.from_scenario(j2_scenario)
     x0 = np.r_[j2_scenario.deputy.r0_m, j2_scenario.deputy.v0_mps]
     t_f = j2_scenario.guidance.t_f_s
-    flown = formfly.propagate_relative(f, x0, [0.0, t_f], acceleration=lambda t, x: p.thrust_at(t))
-    err = flown[-1] - f.desired_state6(t_f)
+
+    def flown(model: Formation) -> np.ndarray:
+        # node by node: the held thrust is constant on each interval, so DOP853 integrates a
+        # smooth field there instead of shrinking its steps at every jump (9 s, not 47 s)
+        x = x0
+        for t0, t1 in zip(p.t[:-1], p.t[1:], strict=True):
+            a = p.thrust_at(0.5 * (t0 + t1))
+            x = formfly.propagate_relative(model, x, [t0, t1], lambda t, x, a=a: a)[-1]
+        return x
+
+    err = flown(f) - f.desired_state6(t_f)
     assert np.all(np.abs(err[:3]) <= 0.05) and np.all(np.abs(err[3:]) <= 4e-4)
     # and the same thrust flown without J2 misses: the model matters
     kepler = Formation.from_scenario(j2_scenario, j2=0.0)
-    flown_k = formfly.propagate_relative(kepler, x0, [0.0, t_f], lambda t, x: p.thrust_at(t))
-    assert np.max(np.abs(flown_k[-1] - kepler.desired_state6(t_f))[:3]) > 0.5
+    assert np.max(np.abs(flown(kepler) - kepler.desired_state6(t_f))[:3]) > 0.5
     assert math.isfinite(p.summary["objective_mps"])
 
 
