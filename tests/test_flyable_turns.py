@@ -66,3 +66,30 @@ def test_the_paper_pair_limit_admits_a_turn_the_chain_refuses():
     assert count_unflyable(a, d0, 0, theta, 1e-3, 1e-6) == 1
     a_turn = np.vstack([a1, 0.321 * np.array([math.cos(theta), math.sin(theta), 0.0])])
     assert count_unflyable(a_turn, d0, 0, theta * (1 + 1e-9), 1e-3, 1e-6) == 0
+
+
+def test_an_unflyable_relaxed_first_plan_is_flown_in_the_exact_formulation(paper):
+    """The paper's scenario at N = 150 from a random attitude (seed 11): rung 0's plan in the
+    paper's relaxation has a burn the pointing cannot turn the body to in time. The loop's
+    first plan is then the exact formulation's from the same start, with its include angles
+    within the limit, every burn in the chain's reach, and its end state, flown through the
+    nonlinear model, in the terminal box."""
+    from formfly.core.attitude import body_minus_x_axis
+    from formfly.geometry import Formation
+    from formfly.simulation import MpcGuidance
+    from formfly.studies import random_attitude
+
+    scn = paper.with_overrides({"guidance.N": 150, "deputy.q0": random_attitude(11).tolist()})
+    mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    axis = body_minus_x_axis(scn.deputy.q0)
+    relaxed = mpc.ladder[0].plan(x0, axis)
+    assert relaxed.summary["formulation"] == "wu2010"
+    assert mpc.unflyable_turns(relaxed, 0, axis) > 0
+    plan = mpc.first_plan(x0, axis)
+    assert plan.status == "optimal" and plan.summary["formulation"] == "exact"
+    assert plan.summary["include_angle_violations"] == 0
+    assert mpc.unflyable_turns(plan, 0, axis) == 0
+    assert mpc.counts["replans_exact"] == 1
+    assert plan.summary["consistent"]
+    assert np.all(np.abs(plan.x_flown[-1] - mpc.desired_N) <= mpc.box)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import formfly
@@ -274,6 +274,35 @@ def test_a_burn_after_a_slew_from_rest_starts_its_turn_from_rest(slew_deg, turn_
     assert 0.0 < rate[end + 1] < 0.02 * slew
 
 
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(0.4, 1.0), min_size=4, max_size=10))
+def test_turns_of_different_sizes_do_not_step_the_target_rate(shares):
+    """A burn whose per-node turns differ (share × ω Ts each, in one plane): the target's rate
+    relative to RM is continuous at every node's key, where one constant-rate turn hands over
+    to the next (each reached from the last's end rate: a step there is one the tracker
+    overshoots), and the target still points along each node's thrust at its key."""
+    from formfly.attitude import PointingSchedule, align_minus_x
+
+    formation = formfly.Formation.from_scenario(formfly.load_scenario("wu2010"))
+    Ts, omega = 5.0, math.radians(0.8)
+    angles = np.r_[0.0, np.cumsum(np.asarray(shares) * omega * Ts)]
+    n = len(angles)
+    a = 1e-3 * np.c_[np.cos(angles), np.sin(angles), np.zeros(n)]
+    q0 = align_minus_x(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    schedule = PointingSchedule(np.arange(n + 1) * Ts, a, "zoh", 5e-5, q0, 0.0, formation)
+    # across 2h the rate moves by at most 2h |ω̇|; a cubic Hermite of slopes m0 ≤ 3, m1 = 1
+    # over a turn of at most ω Ts in Ts has |s''| ≤ 8, so |ω̇| ≤ 8 ω / Ts (a step from one
+    # turn's mean rate to the next would be |Δshare| ω, a million times more for shares
+    # 1e-5 apart)
+    h = 1e-6
+    for k in range(1, n - 1):
+        t_key = (k + 0.5) * Ts
+        before, after = schedule.at(t_key - h).rate_rm, schedule.at(t_key + h).rate_rm
+        assert np.linalg.norm(after - before) <= 2.0 * h * 8.0 * omega / Ts + 1e-12
+        d = schedule.at(t_key).direction
+        assert math.acos(min(1.0, float(d @ a[k]) / np.linalg.norm(a[k]))) <= 1e-6
+
+
 def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
     """One attitude step of the plant: a 2 % weak thruster delivers 98 % of the commanded Δv;
     differential drag is C (a_D,deputy − a_D,chief), and zero for equal B at the chief."""
@@ -473,7 +502,7 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     assert miss(halfway) <= 0.5 * (1.0 + miss(closest)) + 1e-3 and miss(halfway) < 0.8
     # rung 2 is the halfway plan alone; rung 3 tries it before its own edge, then afresh
     mpc.rung = 2
-    tried = [(r, fn) for r, fn in mpc._rungs(k) if r in (2, 3)]
+    tried = [(r, fn) for r, fn, _ in mpc._rungs(k) if r in (2, 3)]
     assert [r for r, _ in tried] == [2, 3, 3, 3]
     assert all(isinstance(fn, partial) for _, fn in tried[:2])
 
@@ -518,9 +547,9 @@ def test_the_ladder_asks_for_the_box_again_after_a_closest_approach(paper):
     mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
     last = len(mpc.ladder) - 1
     mpc.rung = last
-    order = [r for r, _ in mpc._rungs(100)]
+    order = [r for r, _, _ in mpc._rungs(100)]
     assert order[0] == last - 1 and order[-1] == last
-    fresh = [p for r, p in mpc._rungs(100) if getattr(p, "__name__", "") == "_fresh_plan"]
+    fresh = [p for _, p, _ in mpc._rungs(100) if getattr(p, "__name__", "") == "_fresh_plan"]
     assert len(fresh) == 1
     mpc.rung = 1
-    assert next(r for r, _ in mpc._rungs(100)) == 1  # (a margin given up stays given up)
+    assert next(r for r, _, _ in mpc._rungs(100)) == 1  # (a margin given up stays given up)

@@ -545,6 +545,16 @@ class MpcGuidance:
     (:meth:`first_plan`: every margin scaled by one factor, ``margin_scale``), or, with
     ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`). Later re-plans start from
     the rung last used (a margin given up is not retried).
+
+    Every plan of rungs 0–3 is checked against the chain of turns the pointing flies
+    (:meth:`unflyable_turns`). The paper's relaxation bounds a turn through σ, not |a|, so a
+    plan may turn between two burns faster than the body can; such a plan is re-planned from
+    the same start in the exact formulation (:meth:`_flyable`, the rung's *twin*: the include
+    angle itself bounded, at the pointing's rate relative to RM) and the twin's plan is flown
+    if it has fewer such turns (``replans_exact`` counts them). A rung that needed its twin
+    re-plans with the twin first from then on. The physical rungs' cones grow at the
+    pointing's rate relative to RM, ``pointing_rate_fraction`` ω_max less the frame's peak
+    rate (:attr:`slew_rate`): that is how fast the target attitude turns in RM.
     """
 
     mode = "mpc"
@@ -580,9 +590,56 @@ class MpcGuidance:
             "replan_box_given_up": 0,
             "replan_fallbacks": {},
             "replan_failed_nodes": [],
+            "replans_exact": 0,
         }
+        self._twins: dict[int, Planner] = {}
+        self._sticky: set[int] = set()
         self._build(self.nominal)
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
+
+    def _twin(self, planner: Planner) -> Planner | None:
+        """The exact formulation's planner with ``planner``'s scenario and options (built on
+        first use, then kept): where a plan of the paper's relaxation turns faster than the
+        body can follow, the same rung re-planned with the include angle itself bounded."""
+        if planner.formulation == "exact":
+            return None
+        twin = self._twins.get(id(planner))
+        if twin is None:
+            scn, g = planner.scenario, planner.scenario.guidance
+            if g.omega_max_rad_s > self.slew_rate:
+                # its include-angle limit at the pointing's rate relative to RM: the turns it
+                # admits are the ones the body flies
+                scn = scn.with_overrides({"guidance.omega_max_deg_s": math.degrees(self.slew_rate)})
+            twin = Planner(
+                scn,
+                options=planner.options,
+                formulation="exact",
+                respect_initial_attitude=True,
+                hold="zoh",
+                formation=planner.formation,
+            )
+            self._twins[id(planner)] = twin
+        return twin
+
+    def _flyable(self, planner: Planner, plan: Plan, x: Array, axis: Array, node: int) -> Plan:
+        """``plan``, or its exact-formulation twin's from the same start if ``plan`` has turns
+        the body cannot fly and the twin's has fewer (counted: ``replans_exact``)."""
+        if plan.a is None:
+            return plan
+        bad = self.unflyable_turns(plan, node, axis)
+        if bad == 0:
+            return plan
+        twin = self._twin(planner)
+        if twin is None:
+            return plan
+        twin.keep_out = planner.keep_out  # (a formation's half-spaces, as its sibling's)
+        twin.aim_at(planner.options.box_fraction)  # (a halfway planner's aim moves)
+        other = twin.plan(x, axis, node, reference=plan.a)
+        if other.a is None or self.unflyable_turns(other, node, axis) >= bad:
+            return plan
+        self.counts["replans_exact"] += 1
+        self._sticky.add(id(twin))
+        return other
 
     def _planner(
         self, policy: MpcPolicy, scn: Scenario, cone_fraction: float | None = None, **opts: Any
@@ -643,7 +700,8 @@ class MpcGuidance:
         # one the body can fly (at the plan's slower rate, small per-node turns, ω_max Ts of a
         # degree or so, left re-plans with no answer that a fresh plan at the physical limits
         # had)
-        physical = policy.pointing_rate_fraction
+        # (relative to RM, as the pointing turns them: the frame's own rate taken off)
+        physical = min(policy.pointing_rate_fraction, self.slew_rate / w_max)
         self.ladder = [
             self._planner(policy, margins, **aim),
             self._planner(policy, full_thrust, **aim),
@@ -659,6 +717,7 @@ class MpcGuidance:
         #: limits) tries the same with its limits before aiming at the edge. (The closest
         #: approach is not flown itself: with fuel nearly free its σ are slack, and the wu2010
         #: turn limit with them.)
+        self._twins = {}  # (keyed by the planners' ids: these planners are new)
         self.halfway_planners = {
             rung: (
                 self._planner(policy, scn, cone, objective="miss", **trim),
@@ -690,8 +749,8 @@ class MpcGuidance:
         """
         plan = self.ladder[0].plan(x0, axis)
         if plan.a is not None:
-            self.active = plan
-            return plan
+            self.active = self._flyable(self.ladder[0], plan, x0, axis, 0)
+            return self.active
         if self.require_margins:
             for rung in range(1, len(self.ladder) - 1):
                 if self.ladder[rung].plan(x0, axis).a is not None:
@@ -723,8 +782,8 @@ class MpcGuidance:
         policy, plan = best
         self._build(policy)
         self.ladder[0].remember(plan)  # (its re-plans linearize about the plan flown)
-        self.active = plan
-        return plan
+        self.active = self._flyable(self.ladder[0], plan, x0, axis, 0)
+        return self.active
 
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere from rung 0's planner (a formation's joint plan)."""
@@ -850,8 +909,8 @@ class MpcGuidance:
     def _replan(self, node: int, x: Array, axis: Array, apart: KeepApart | None) -> Plan | None:
         """A re-plan from x at ``node``: the ladder's rungs from the one last used."""
         new = None
-        for rung, planner in self._rungs(node):
-            new = planner(x, axis, node)
+        for rung, planner, source in self._rungs(node):
+            new = self._rung_plan(rung, planner, source, x, axis, node)
             for _ in range(MAX_RESOLVES - 1):
                 # (a node the answer entered without a half-space gets one, and it is re-solved)
                 if apart is None or new is None or new.a is None:
@@ -926,8 +985,40 @@ class MpcGuidance:
         burns = np.where(pointed[:, None], a, 0.0)
         return self.ladder[0].unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
 
-    def _rungs(self, node: int) -> list[tuple[int, Callable[[Array, Array, int], Plan | None]]]:
-        """The rungs a re-plan at ``node`` tries, in order, from the one last used."""
+    def _rung_plan(
+        self,
+        rung: int,
+        planner: Callable[[Array, Array, int], Plan | None],
+        source: Planner,
+        x: Array,
+        axis: Array,
+        node: int,
+    ) -> Plan | None:
+        """One rung's answer, one the body can fly where one exists (:meth:`_flyable`).
+
+        A rung whose relaxed plan had to be replaced by its exact twin's re-plans with the
+        twin first, from the active plan: a relaxed re-plan, linearized about its own last
+        plan, would turn the same way again, and plans that alternate between the two
+        formulations turn the target attitude back and forth at every node (measured on the
+        paper's scenario at N = 150: the body's rate overshot ω_max)."""
+        closest = rung == len(self.ladder) - 1  # (the closest approach: the box given up)
+        twin = self._twins.get(id(source))
+        if not closest and twin is not None and id(twin) in self._sticky:
+            if planner == source.replan:
+                twin.keep_out = source.keep_out
+                new = twin.plan(x, axis, node, reference=self.active.a)
+                if new.a is not None:
+                    return new
+        new = planner(x, axis, node)
+        if new is None or closest:
+            return new
+        return self._flyable(source, new, x, axis, node)
+
+    def _rungs(
+        self, node: int
+    ) -> list[tuple[int, Callable[[Array, Array, int], Plan | None], Planner]]:
+        """The rungs a re-plan at ``node`` tries, in order, from the one last used: (rung, how
+        it plans, the planner whose plan it is)."""
         rungs = []
         # the closest approach is no margin: after it, the box is asked for again
         first = min(self.rung, len(self.ladder) - 2)
@@ -935,15 +1026,15 @@ class MpcGuidance:
             if r < first:
                 continue
             if r in self.halfway_planners:
-                rungs.append((r, partial(self._halfway_plan, r)))
+                rungs.append((r, partial(self._halfway_plan, r), self.halfway_planners[r][1]))
             # rung 2 is the halfway plan alone; rung 3 aims at its edge only after its halfway
             if r != 2:
-                rungs.append((r, p.replan))
+                rungs.append((r, p.replan, p))
             if r == len(self.ladder) - 2:
                 # before the box is given up, the physical limits planned afresh, linearized
                 # about the natural motion rather than the last plan (a re-plan can lose a plan
                 # that exists: its linearization carries the last plan's burns)
-                rungs.append((r, self._fresh_plan))
+                rungs.append((r, self._fresh_plan, p))
         return rungs
 
     def _fresh_plan(self, x: Array, axis: Array, node: int) -> Plan | None:

@@ -15,8 +15,10 @@ Time profile (what the closed loop measured, docs/closed_loop.md):
 * during a coast the body turns towards the *next* burn at once, at the slew-rate bound (just
   under ω_max; never in less than ``MIN_SLEW_S``), and waits there: a re-plan that moves the
   burn finds the body ready, not in mid-slew;
-* between the keys of two burning nodes the target turns at constant rate (at most ω_max Ts per
-  Ts, so never faster than the plan allows); a turn from rest — the first, or across a coast —
+* between the keys of two burning nodes the target turns at the turn's mean rate (at most ω_max
+  Ts per Ts, so never faster than the plan allows), reached from the rate the turn before ended
+  with along a cubic Hermite, so that turns of different sizes do not step the rate at their
+  key (a step the tracker overshoots); a turn from rest — the first, or across a coast —
   follows a cubic smoothstep, so ω_e starts and ends at the frame's rate; ω_e and ω̇_e are the
   exact derivatives of q̄_e(t) within each turn (the RM frame's own rotation at ω_o
   included, ω_f = [ω_x, 0, ω_o]): ω_e = M(q̄_e)(n φ ṡ + ω_f), ω̇_e = −[ω̃×] ω_e + M(q̄_e)(n φ s̈ + ω̇_f),
@@ -224,6 +226,8 @@ class PointingSchedule:
         self._q = np.asarray(q_start, dtype=float) / np.linalg.norm(q_start)
         self._t = float(t_start)
         self._at_rest = self._rate_start is None  #: the target's rate at self._t is zero
+        #: the target's rate relative to RM at self._t (RM components)
+        self._rate_end = np.zeros(3) if self._rate_start is None else self._rate_start
 
     def _build_until(self, t: float) -> None:
         """Turn keys into segments until the segments cover time t (or the keys run out)."""
@@ -243,6 +247,14 @@ class PointingSchedule:
             # to the burn's first direction just ended): then it starts from rest (m0 = 0)
             # instead of stepping to the turn's rate, a step the tracker overshoots
             linear = continues and not first and not self._at_rest
+            # the initial slope's cap: 1.5 from a re-plan's motion, 3 (the Fritsch–Carlson
+            # bound, under which the cubic stays monotone) when carried from the turn before
+            m0_cap = 1.5
+            if linear and angle > 1e-12:
+                # from the rate the last turn ended with (a cubic Hermite to this turn's mean
+                # rate): consecutive turns of different sizes would step the rate at the key
+                first, linear, m0_cap = True, False, 3.0
+                rate0 = max(float(self._rate_end @ axis), 0.0)
             # a slew from rest to rest (no rate under way, none handed over) is a trapezoid:
             # RAMP_S up to the peak rate, constant, RAMP_S down; it reaches the angle φ at peak
             # rate ω in φ/ω + RAMP_S (a smoothstep would take 1.5 φ/ω)
@@ -253,7 +265,7 @@ class PointingSchedule:
                     fastest = t0 + angle / self._slew_rate_max + RAMP_S
                 else:
                     # the profile peaks at hermite_peak × its mean rate (linear 1)
-                    m0 = float(np.clip(rate0 * dur / angle, 0.0, 1.5)) if first else 0.0
+                    m0 = float(np.clip(rate0 * dur / angle, 0.0, m0_cap)) if first else 0.0
                     peak = 1.0 if linear else hermite_peak(m0, m1)
                     fastest = t0 + peak * angle / self._slew_rate_max
                 # a slew from rest or across a coast is flown early (but never in less than
@@ -263,11 +275,17 @@ class PointingSchedule:
                 m0 = 0.0
                 if first:
                     # initial slope of the Hermite profile, in units of angle / duration
-                    m0 = float(np.clip(rate0 * (t_key - t0) / angle, 0.0, 1.5))
+                    m0 = float(np.clip(rate0 * (t_key - t0) / angle, 0.0, m0_cap))
                 ramp = min(RAMP_S / (t_key - t0), 0.5) if trapezoid else 0.0
+                if first and not linear and continues and abs(m0 - 1.0) < 1e-3:
+                    linear = True  # (the rate carried is the turn's own)
                 self._segments.append(_Segment(t0, t_key, q, axis, angle, linear, m0, m1, ramp))
                 self._starts.append(t0)
                 self._at_rest = m1 == 0.0
+                end_slope = 1.0 if linear else (0.0 if ramp > 0.0 else m1)
+                self._rate_end = axis * (angle * end_slope / (t_key - t0))
+            else:
+                self._rate_end = np.zeros(3)
             # else: no time to turn, a step in the target that the controller will see
             self._q, self._t = rotated(q, axis, angle), t_key
 
