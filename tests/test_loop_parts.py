@@ -523,18 +523,20 @@ def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the
     P = np.diag([3e-3**2] * 3 + [5e-5**2] * 3)
     P[0, 3] = P[3, 0] = 0.5 * 3e-3 * 5e-5  # (a position-velocity correlation)
     got = mpc.predicted_sigma(k, x, P)
-    t = np.array([plan.t[k], plan.t[-1]])
 
-    def thrust(tt, _x):
-        return plan.thrust_at(tt)
+    def carried(x_k):
+        # node by node: the held thrust is constant on each interval, so DOP853 integrates a
+        # smooth field there instead of shrinking its steps at every jump
+        for t0, t1 in zip(plan.t[k:-1], plan.t[k + 1 :], strict=True):
+            a = plan.thrust_at(0.5 * (t0 + t1))
+            x_k = formfly.propagate_relative(f, x_k, [t0, t1], lambda t, y, a=a: a)[-1]
+        return x_k
 
     phi = np.empty((6, 6))
     for i, h in enumerate([1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3]):
         dx = np.zeros(6)
         dx[i] = h
-        hi = formfly.propagate_relative(f, x + dx, t, acceleration=thrust)[-1]
-        lo = formfly.propagate_relative(f, x - dx, t, acceleration=thrust)[-1]
-        phi[:, i] = (hi - lo) / (2.0 * h)
+        phi[:, i] = (carried(x + dx) - carried(x - dx)) / (2.0 * h)
     want = np.sqrt(np.diag(phi @ P @ phi.T))
     assert np.allclose(got, want, rtol=1e-3, atol=0.0)
 
