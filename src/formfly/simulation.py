@@ -113,6 +113,11 @@ MPC_GAP_TOLERANCE = 1e-4
 #: the paper run with J2 and relative GPS, 5–16 iterations a solve, 8.3 on average, against
 #: 12–18 and 13.8 from the cold start (docs/solver.md).
 MPC_WARM_START = True
+#: The exact-formulation twin's passes at most (:meth:`MpcGuidance._flyable`), a chosen bound on
+#: a re-plan's cost: from its relaxed plan the iteration has its directions already, and a
+#: twin still short of a fixed point after this many is flown only if it has fewer unflyable
+#: turns than the relaxed plan.
+TWIN_PASSES = 10
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
     "wx_radps", "wy_radps", "wz_radps", "ax_mps2", "ay_mps2", "az_mps2",
@@ -594,6 +599,7 @@ class MpcGuidance:
         }
         self._twins: dict[int, Planner] = {}
         self._sticky: set[int] = set()
+        self._unhelpful: set[int] = set()
         self._build(self.nominal)
         self.calibration = ThrustCalibration(self.ladder[0].grid, g.a_max_mps2 * g.Ts_s)
 
@@ -612,7 +618,8 @@ class MpcGuidance:
                 scn = scn.with_overrides({"guidance.omega_max_deg_s": math.degrees(self.slew_rate)})
             twin = Planner(
                 scn,
-                options=planner.options,
+                # (a bounded number of passes: a twin is asked at a re-plan, inside the loop)
+                options=replace(planner.options, max_iterations=TWIN_PASSES),
                 formulation="exact",
                 respect_initial_attitude=True,
                 hold="zoh",
@@ -630,12 +637,16 @@ class MpcGuidance:
         if bad == 0:
             return plan
         twin = self._twin(planner)
-        if twin is None:
+        if twin is None or id(twin) in self._unhelpful:
             return plan
         twin.keep_out = planner.keep_out  # (a formation's half-spaces, as its sibling's)
         twin.aim_at(planner.options.box_fraction)  # (a halfway planner's aim moves)
         other = twin.plan(x, axis, node, reference=plan.a)
         if other.a is None or self.unflyable_turns(other, node, axis) >= bad:
+            # (not asked again for this rung: on long horizons each pass is a Clarabel solve
+            # of the whole program, and a twin that did not help at one node seldom does at
+            # the next)
+            self._unhelpful.add(id(twin))
             return plan
         self.counts["replans_exact"] += 1
         self._sticky.add(id(twin))
@@ -717,7 +728,8 @@ class MpcGuidance:
         #: limits) tries the same with its limits before aiming at the edge. (The closest
         #: approach is not flown itself: with fuel nearly free its σ are slack, and the wu2010
         #: turn limit with them.)
-        self._twins = {}  # (keyed by the planners' ids: these planners are new)
+        # (keyed by the planners' ids: these planners are new)
+        self._twins, self._sticky, self._unhelpful = {}, set(), set()
         self.halfway_planners = {
             rung: (
                 self._planner(policy, scn, cone, objective="miss", **trim),
