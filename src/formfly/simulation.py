@@ -619,7 +619,7 @@ class MpcGuidance:
             twin = Planner(
                 scn,
                 # (a bounded number of passes: a twin is asked at a re-plan, inside the loop)
-                options=replace(planner.options, max_iterations=TWIN_PASSES),
+                options=replace(planner.options, max_iterations=TWIN_PASSES, exact_any_solver=True),
                 formulation="exact",
                 respect_initial_attitude=True,
                 hold="zoh",

@@ -296,6 +296,12 @@ class PlanOptions:
     #: dropped, where the solver takes one (formfly's banded interior point:
     #: :class:`~formfly.guidance.banded.WarmStart`); False: every solve starts cold.
     warm_start: bool = True
+    #: Solve the exact formulation with every solver of ``solvers``, those it avoids included
+    #: (:attr:`~formfly.guidance.program.TurnLimit.avoid_solvers`): for a bounded number of
+    #: passes (the closed loop's twins) a pair left 0.1 % over the limit does not matter, and
+    #: formfly's banded solver answers a long horizon in milliseconds where Clarabel takes
+    #: a large part of a second.
+    exact_any_solver: bool = False
 
 
 #: The longest RK4 step the plans take in one step a node interval, s: the paper's 5 s node
@@ -546,7 +552,7 @@ class Planner:
     def _solve(self, data: ProgramData, form: str) -> ProgramSolution:
         o = self.options
         k = data.k_start
-        avoid = TURN_LIMITS[form].avoid_solvers
+        avoid = () if o.exact_any_solver else TURN_LIMITS[form].avoid_solvers
         solvers = tuple(name for name in o.solvers if name not in avoid) or o.solvers
         if k > 0 and self.hold == "zoh" and o.backend == "direct":
             # shrinking horizon: the nodes already flown are no variables of the program (a
