@@ -642,7 +642,13 @@ class MpcGuidance:
         twin.keep_out = planner.keep_out  # (a formation's half-spaces, as its sibling's)
         twin.aim_at(planner.options.box_fraction)  # (a halfway planner's aim moves)
         other = twin.plan(x, axis, node, reference=plan.a)
-        if other.a is None or self.unflyable_turns(other, node, axis) >= bad:
+        # (a twin stopped at TWIN_PASSES may still leave burns out of the body's reach: the
+        # reach trigger would re-plan it at the next node, so only a plan it keeps is flown)
+        if (
+            other.a is None
+            or not self._within_reach(other.a, node, axis)
+            or self.unflyable_turns(other, node, axis) >= bad
+        ):
             # (not asked again for this rung: on long horizons each pass is a Clarabel solve
             # of the whole program, and a twin that did not help at one node seldom does at
             # the next)
@@ -988,7 +994,11 @@ class MpcGuidance:
         axis : (3,) array
             Unit body −x axis now, RM.
         """
-        a = self.active.a
+        return self._within_reach(self.active.a, node, axis)
+
+    def _within_reach(self, a: Array, node: int, axis: Array) -> bool:
+        """Whether the burns of the node thrusts ``a`` lie within reach of ``axis`` at
+        ``node`` (:meth:`reachable`, for any plan)."""
         above, lag = self._pointed_above_and_lag()
         pointed = np.linalg.norm(a, axis=1) > above
         # the planner's own a-posteriori reach check, on the burns the body points at, with the
@@ -1019,7 +1029,7 @@ class MpcGuidance:
             if planner == source.replan:
                 twin.keep_out = source.keep_out
                 new = twin.plan(x, axis, node, reference=self.active.a)
-                if new.a is not None:
+                if new.a is not None and self._within_reach(new.a, node, axis):
                     return new
         new = planner(x, axis, node)
         if new is None or closest:
