@@ -414,3 +414,23 @@ def test_scaled_tracker_gains_settle_in_two_over_k_for_any_slew_demand_and_inert
     assert out.error_angle <= theta0 * math.exp(-5.0) * 1.1  # (five time constants later)
     # the corrective rate k δq of that error, plus the frame's own: under ω_max
     assert w_peak <= math.radians(omega_max_deg_s)
+
+
+def test_the_first_run_of_a_process_says_what_it_spent_compiling():
+    """``compile_time_s``: in a fresh interpreter the first run compiles formfly's kernels (or
+    loads them from numba's disk cache) and says how long that took, a part of its wall time;
+    a second run of the same process finds them in memory and spends nothing on it. (Run in
+    a subprocess: this suite's worker has compiled everything long before.)"""
+    import subprocess
+    import sys
+
+    script = (
+        "import json; from formfly import load_scenario; from formfly.simulation import simulate\n"
+        "s = load_scenario('wu2010')\n"
+        "print(json.dumps([(r.summary['compile_time_s'], r.summary['wall_time_s'])"
+        " for r in (simulate(s), simulate(s))]))"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    (first, first_wall), (second, _) = json.loads(out.stdout.splitlines()[-1])
+    assert 0.0 < first < first_wall
+    assert second == 0.0

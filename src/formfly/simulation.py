@@ -66,11 +66,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
 import numpy as np
+from numba.core import event as numba_event
 from numpy.typing import NDArray
 
 from formfly.attitude import PointingSchedule, SlidingModeController
@@ -1343,13 +1345,42 @@ def simulate(
     Returns
     -------
     RunResult
-        ``summary["landed"]`` says whether all six axes ended inside the box.
+        ``summary["landed"]`` says whether all six axes ended inside the box;
+        ``summary["compile_time_s"]`` is the part of the run spent compiling formfly's
+        kernels or loading them from numba's disk cache (:func:`compile_timer`): the first
+        run of a process pays it, later ones find them in memory (0).
 
     Raises
     ------
     InfeasiblePlan
         No plan from the initial state, within the physical limits, reaches the box.
     """
+    with compile_timer() as compiled:
+        result = _fly(scenario, mode, step_s, kick, disturbances, progress, formation, integrator)
+    result.summary["compile_time_s"] = compiled.duration if compiled.done else 0.0
+    return result
+
+
+def compile_timer() -> AbstractContextManager[Any]:
+    """A context that times numba's compiler lock while it is open: ``.done`` (it was
+    taken), ``.duration`` (s). numba takes the lock to compile a kernel for new argument
+    types or to load it from the disk cache, never to call compiled code, so the time is
+    what a run spent on compilation (numba's event API, ``numba:compiler_lock``; nested
+    acquisitions are counted once)."""
+    return numba_event.install_listener("numba:compiler_lock", numba_event.TimingListener())
+
+
+def _fly(
+    scenario: Scenario,
+    mode: str | None,
+    step_s: float | None,
+    kick: tuple[float, Array] | None,
+    disturbances: Disturbances | None,
+    progress: Callable[[int, int], None] | None,
+    formation: Formation | None,
+    integrator: Integrator | None,
+) -> RunResult:
+    """:func:`simulate`'s flight."""
     wall0 = time.perf_counter()
     scenario.require_single_deputy(
         "simulate flies one deputy (Scenario.for_deputy), all of them: simulate_formation"

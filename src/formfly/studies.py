@@ -216,6 +216,7 @@ TIMING_KEYS = (
     "wall_time_s",
     "replan_time_median_s",
     "replan_time_max_s",
+    "compile_time_s",
 )
 
 #: Run-summary keys written per point of a closed-loop study, after the varying columns,
