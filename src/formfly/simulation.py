@@ -558,10 +558,11 @@ class MpcGuidance:
     plan may turn between two burns faster than the body can; such a plan is re-planned from
     the same start in the exact formulation (:meth:`_flyable`, the rung's *twin*: the include
     angle itself bounded, at the pointing's rate relative to RM) and the twin's plan is flown
-    if it has fewer such turns (``replans_exact`` counts them). A rung that needed its twin
-    re-plans with the twin first from then on. The physical rungs' cones grow at the
-    pointing's rate relative to RM, ``pointing_rate_fraction`` ω_max less the frame's peak
-    rate (:attr:`slew_rate`): that is how fast the target attitude turns in RM.
+    if it has fewer such turns and its burns lie within the body's reach (``replans_exact``
+    counts them). A rung that needed its twin re-plans with the twin first from then on. The
+    physical rungs' cones grow at the pointing's rate relative to RM, ``pointing_rate_fraction``
+    ω_max less the frame's peak rate (:attr:`slew_rate`): that is how fast the target attitude
+    turns in RM.
     """
 
     mode = "mpc"
