@@ -642,16 +642,8 @@ class MpcGuidance:
         twin = self._twin(planner)
         if twin is None or id(twin) in self._unhelpful:
             return plan
-        twin.keep_out = planner.keep_out  # (a formation's half-spaces, as its sibling's)
-        twin.aim_at(planner.options.box_fraction)  # (a halfway planner's aim moves)
-        other = twin.plan(x, axis, node, reference=plan.a)
-        # (a twin stopped at TWIN_PASSES may still leave burns out of the body's reach: the
-        # reach trigger would re-plan it at the next node, so only a plan it keeps is flown)
-        if (
-            other.a is None
-            or not self._within_reach(other.a, node, axis)
-            or self.unflyable_turns(other, node, axis) >= bad
-        ):
+        other = self._twin_plan(twin, planner, x, axis, node, plan.a)
+        if other is None or self.unflyable_turns(other, node, axis) >= bad:
             # (not asked again for this rung: on long horizons each pass is a Clarabel solve
             # of the whole program, and a twin that did not help at one node seldom does at
             # the next)
@@ -660,6 +652,20 @@ class MpcGuidance:
         self.counts["replans_exact"] += 1
         self._sticky.add(id(twin))
         return other
+
+    def _twin_plan(
+        self, twin: Planner, source: Planner, x: Array, axis: Array, node: int, reference: Array
+    ) -> Plan | None:
+        """``twin``'s plan from x at ``node``, linearized about ``reference``, with ``source``'s
+        keep-out half-spaces and aim; None unless its burns lie within the body's reach (a twin
+        stopped at TWIN_PASSES may leave some out of it: the reach trigger would re-plan it at
+        the next node)."""
+        twin.keep_out = source.keep_out  # (a formation's half-spaces, as its sibling's)
+        twin.aim_at(source.options.box_fraction)  # (a halfway planner's aim moves)
+        plan = twin.plan(x, axis, node, reference=reference)
+        if plan.a is None or not self._within_reach(plan.a, node, axis):
+            return None
+        return plan
 
     def _planner(
         self, policy: MpcPolicy, scn: Scenario, cone_fraction: float | None = None, **opts: Any
@@ -1030,9 +1036,8 @@ class MpcGuidance:
         twin = self._twins.get(id(source))
         if not closest and twin is not None and id(twin) in self._sticky:
             if planner == source.replan:
-                twin.keep_out = source.keep_out
-                new = twin.plan(x, axis, node, reference=self.active.a)
-                if new.a is not None and self._within_reach(new.a, node, axis):
+                new = self._twin_plan(twin, source, x, axis, node, self.active.a)
+                if new is not None:
                     return new
         new = planner(x, axis, node)
         if new is None or closest:
