@@ -93,3 +93,66 @@ def test_an_unflyable_relaxed_first_plan_is_flown_in_the_exact_formulation(paper
     assert mpc.counts["replans_exact"] == 1
     assert plan.summary["consistent"]
     assert np.all(np.abs(plan.x_flown[-1] - mpc.desired_N) <= mpc.box)
+
+
+def _paper_mpc(paper, **overrides):
+    from formfly.core.attitude import body_minus_x_axis
+    from formfly.geometry import Formation
+    from formfly.simulation import MpcGuidance
+
+    scn = paper.with_overrides(overrides) if overrides else paper
+    mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
+    return scn, mpc, body_minus_x_axis(scn.deputy.q0)
+
+
+def test_a_plan_is_checked_for_reach_in_the_cones_it_was_planned_in(paper):
+    """A burn at node j that lies beyond rung 0's cones ((j + ½) ω_p Ts, ω_p the plan's rate)
+    but inside the physical rung's ((j + ½) ω_s Ts, ω_s the pointing's, faster) is out of
+    reach for a plan of rung 0 and within reach for a plan of rung 3: the active plan is
+    checked in the cones of the planner that made it. (Checked in rung 0's, a rung-3 plan
+    whose burns sit on its own cones' edge was re-planned at every node.)"""
+    scn, mpc, axis = _paper_mpc(paper)
+    j = 10
+    slow, fast = mpc.ladder[0].theta_cone, mpc.ladder[3].theta_cone
+    assert fast > slow
+    # halfway between the two cones' edges at node j, well clear of each (0.3° against the
+    # check's 1 mrad tolerance and the tracker's lag, ω_s T / 2 = 0.19°)
+    angle = (j + 0.5) * 0.5 * (slow + fast)
+    assert (j + 0.5) * (fast - slow) / 2 > math.radians(0.3)
+    other = np.cross(axis, [0.0, 0.0, 1.0])
+    other /= np.linalg.norm(other)
+    a = np.zeros((scn.guidance.N, 3))
+    a[j] = scn.guidance.a_max_mps2 * (math.cos(angle) * axis + math.sin(angle) * other)
+    assert not mpc._within_reach(a, 0, axis, mpc.ladder[0])
+    assert mpc._within_reach(a, 0, axis, mpc.ladder[3])
+    from dataclasses import replace
+
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    mpc.active = replace(mpc.ladder[0].plan(x0, axis), a=a)
+    mpc.active_planner = mpc.ladder[3]
+    assert mpc.reachable(0, axis)
+    mpc.active_planner = mpc.ladder[0]
+    assert not mpc.reachable(0, axis)
+
+
+def test_a_margined_rung_whose_plan_the_body_cannot_fly_hands_over(paper):
+    """A rung of margins (0–2) whose answer still has burns the pointing cannot turn the body
+    to in time, after its exact twin, gives no answer: the next rung is asked. The physical
+    limits (rung 3) answer with what they have."""
+    scn, mpc, axis = _paper_mpc(paper)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    good = mpc.ladder[0].plan(x0, axis)
+    assert mpc.unflyable_turns(good, 0, axis) == 0
+    bad_a = good.a.copy()
+    on = np.flatnonzero(np.linalg.norm(bad_a, axis=1) > 0.5 * scn.guidance.a_max_mps2)
+    bad_a[on[1]] = -bad_a[on[0]]  # one node after a burn, the opposite way: 180° in one node
+    from dataclasses import replace
+
+    bad = replace(good, a=bad_a)
+    assert mpc.unflyable_turns(bad, 0, axis) > 0
+    mpc.active = good
+    mpc._unhelpful.update(id(t) for t in (mpc._twin(p) for p in mpc.ladder) if t is not None)
+    for rung in (0, 1, 2):
+        source = mpc.ladder[rung]
+        assert mpc._rung_plan(rung, lambda *_: bad, source, x0, axis, 0) is None
+    assert mpc._rung_plan(3, lambda *_: bad, mpc.ladder[3], x0, axis, 0) is bad

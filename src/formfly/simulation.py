@@ -559,10 +559,13 @@ class MpcGuidance:
     the same start in the exact formulation (:meth:`_flyable`, the rung's *twin*: the include
     angle itself bounded, at the pointing's rate relative to RM) and the twin's plan is flown
     if it has fewer such turns and its burns lie within the body's reach (``replans_exact``
-    counts them). A rung that needed its twin re-plans with the twin first from then on. The
+    counts them). A rung of margins (0–2) whose answer still has such turns gives no answer, and
+    the next rung is asked; the physical limits (rung 3) answer with what they have. A rung that
+    needed its twin re-plans with the twin first from then on. The
     physical rungs' cones grow at the pointing's rate relative to RM, ``pointing_rate_fraction``
     ω_max less the frame's peak rate (:attr:`slew_rate`): that is how fast the target attitude
-    turns in RM.
+    turns in RM. The reach trigger (:meth:`reachable`) checks the active plan in the cones of
+    the planner that made it (``active_planner``).
     """
 
     mode = "mpc"
@@ -663,7 +666,7 @@ class MpcGuidance:
         twin.keep_out = source.keep_out  # (a formation's half-spaces, as its sibling's)
         twin.aim_at(source.options.box_fraction)  # (a halfway planner's aim moves)
         plan = twin.plan(x, axis, node, reference=reference)
-        if plan.a is None or not self._within_reach(plan.a, node, axis):
+        if plan.a is None or not self._within_reach(plan.a, node, axis, source):
             return None
         return plan
 
@@ -753,6 +756,7 @@ class MpcGuidance:
             for rung, scn, cone in ((2, full_thrust, None), (3, self.scenario, physical))
         }
         self.rung = 0
+        self.active_planner: Planner = self.ladder[0]  #: the planner whose plan is flown
         self.box = self.ladder[0].box
         self.desired_N = self.ladder[0].desired[-1]
         self.gate = math.cos(math.radians(policy.pointing_gate_deg))
@@ -773,10 +777,17 @@ class MpcGuidance:
         s that plans; the summary's ``margin_scale`` says which, and its first line that the
         margins were reduced. ``guidance.require_margins = true`` refuses instead
         (:class:`InfeasiblePlan`, saying which margins are missing).
+
+        A rung-0 plan the body cannot fly (:meth:`unflyable_turns`, after its exact twin) counts
+        as none: the margins are then bisected for a plan that exists *and* can be flown. If
+        the physical limits' own plan cannot be flown either, the nominal plan is flown (no
+        margin would help). Flyability is not monotone in the margins as feasibility is, so
+        this bisection finds a flyable scale, not always the largest.
         """
         plan = self.ladder[0].plan(x0, axis)
-        if plan.a is not None:
-            self.active = self._flyable(self.ladder[0], plan, x0, axis, 0)
+        nominal = None if plan.a is None else self._flyable(self.ladder[0], plan, x0, axis, 0)
+        if nominal is not None and (self.require_margins or not self._unflyable(nominal, 0, axis)):
+            self.active = nominal
             return self.active
         if self.require_margins:
             for rung in range(1, len(self.ladder) - 1):
@@ -796,13 +807,20 @@ class MpcGuidance:
             if diagnosis.a is None:
                 raise InfeasiblePlan(diagnosis)
             physical = diagnosis  # (the planner's own defaults found the plan: it is flown)
+        if nominal is not None and self._unflyable(physical, 0, axis):
+            # no margin scale has a plan the body can fly: the nominal one is flown
+            self.active = nominal
+            return self.active
+        # the largest scale whose plan exists and, if the nominal one had turns the body could
+        # not fly, that the body can fly (a plan it cannot is no plan of those margins)
+        flyable = nominal is not None
         lo, best = 0.0, (limits, physical)
         hi = 1.0
         for _ in range(MARGIN_SCALE_STEPS):
             mid = 0.5 * (lo + hi)
             policy = self.nominal.scaled(mid)
             trial = self._rung0(policy).plan(x0, axis)
-            if trial.a is not None:
+            if trial.a is not None and not (flyable and self._unflyable(trial, 0, axis)):
                 lo, best = mid, (policy, trial)
             else:
                 hi = mid
@@ -814,7 +832,7 @@ class MpcGuidance:
 
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere from rung 0's planner (a formation's joint plan)."""
-        self.rung, self.active = 0, plan
+        self.rung, self.active, self.active_planner = 0, plan, self.ladder[0]
         return plan
 
     @property
@@ -946,7 +964,7 @@ class MpcGuidance:
                     break
                 new = planner(x, axis, node)
             if new is not None and new.a is not None:
-                self.rung = rung
+                self.rung, self.active_planner = rung, source
                 self._count_rung(rung)
                 break
             new = None
@@ -1003,18 +1021,25 @@ class MpcGuidance:
         axis : (3,) array
             Unit body −x axis now, RM.
         """
-        return self._within_reach(self.active.a, node, axis)
+        return self._within_reach(self.active.a, node, axis, self.active_planner)
 
-    def _within_reach(self, a: Array, node: int, axis: Array) -> bool:
+    def _within_reach(
+        self, a: Array, node: int, axis: Array, planner: Planner | None = None
+    ) -> bool:
         """Whether the burns of the node thrusts ``a`` lie within reach of ``axis`` at
-        ``node`` (:meth:`reachable`, for any plan)."""
+        ``node`` (:meth:`reachable`, for any plan), in the reachable cones of ``planner``
+        (default rung 0's), the planner whose plan ``a`` is: a physical rung's cones grow at
+        the pointing's rate, rung 0's at the plan's, and a plan of rung 3 checked in rung
+        0's cones is "out of reach" at every node while the body flies it on time (measured:
+        random run 9 of seed 1 re-planned at 417 of its 419 nodes and missed by 61 boxes)."""
         above, lag = self._pointed_above_and_lag()
         pointed = np.linalg.norm(a, axis=1) > above
         # the planner's own a-posteriori reach check, on the burns the body points at, with the
         # body's tracking lag granted (without it, at Ts = 0.5 s the trigger fired every second
         # node of a slew for 0.1° of lag)
         burns = np.where(pointed[:, None], a, 0.0)
-        return self.ladder[0].unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
+        planner = self.ladder[0] if planner is None else planner
+        return planner.unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
 
     def _rung_plan(
         self,
@@ -1042,7 +1067,18 @@ class MpcGuidance:
         new = planner(x, axis, node)
         if new is None or closest:
             return new
-        return self._flyable(source, new, x, axis, node)
+        new = self._flyable(source, new, x, axis, node)
+        if rung < len(self.ladder) - 2 and self._unflyable(new, node, axis):
+            # a plan the body cannot turn to in time is no answer of this rung's margins: the
+            # next rung is asked (the physical limits, rung 3, answer whatever they have)
+            return None
+        return new
+
+    def _unflyable(self, plan: Plan | None, node: int, axis: Array) -> bool:
+        """Whether ``plan`` has thrust and burns the pointing cannot turn to in time."""
+        return (
+            plan is not None and plan.a is not None and self.unflyable_turns(plan, node, axis) > 0
+        )
 
     def _rungs(
         self, node: int
