@@ -1023,12 +1023,10 @@ class MpcGuidance:
         """
         return self._within_reach(self.active.a, node, axis, self.active_planner)
 
-    def _within_reach(
-        self, a: Array, node: int, axis: Array, planner: Planner | None = None
-    ) -> bool:
+    def _within_reach(self, a: Array, node: int, axis: Array, planner: Planner) -> bool:
         """Whether the burns of the node thrusts ``a`` lie within reach of ``axis`` at
-        ``node`` (:meth:`reachable`, for any plan), in the reachable cones of ``planner``
-        (default rung 0's), the planner whose plan ``a`` is: a physical rung's cones grow at
+        ``node`` (:meth:`reachable`, for any plan), in the reachable cones of ``planner``,
+        the planner whose plan ``a`` is: a physical rung's cones grow at
         the pointing's rate, rung 0's at the plan's, and a plan of rung 3 checked in rung
         0's cones is "out of reach" at every node while the body flies it on time (measured:
         random run 9 of seed 1 re-planned at 417 of its 419 nodes and missed by 61 boxes)."""
@@ -1038,7 +1036,6 @@ class MpcGuidance:
         # body's tracking lag granted (without it, at Ts = 0.5 s the trigger fired every second
         # node of a slew for 0.1° of lag)
         burns = np.where(pointed[:, None], a, 0.0)
-        planner = self.ladder[0] if planner is None else planner
         return planner.unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
 
     def _rung_plan(
