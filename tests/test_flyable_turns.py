@@ -105,34 +105,43 @@ def _paper_mpc(paper, **overrides):
     return scn, mpc, body_minus_x_axis(scn.deputy.q0)
 
 
-def test_a_plan_is_checked_for_reach_in_the_cones_it_was_planned_in(paper):
-    """A burn at node j that lies beyond rung 0's cones ((j + ½) ω_p Ts, ω_p the plan's rate)
-    but inside the physical rung's ((j + ½) ω_s Ts, ω_s the pointing's, faster) is out of
-    reach for a plan of rung 0 and within reach for a plan of rung 3: the active plan is
-    checked in the cones of the planner that made it. (Checked in rung 0's, a rung-3 plan
-    whose burns sit on its own cones' edge was re-planned at every node.)"""
+def test_the_reach_trigger_asks_what_the_body_can_turn_to(paper):
+    """The trigger checks a plan's burns at the body's rate, whichever rung made it.
+
+    A burn at node j beyond rung 0's cones, (j + ½) ω_p Ts with ω_p the plan's reserve rate,
+    is still within reach of the body. The body's cones are (j + ½) ω_s Ts, with ω_s the
+    pointing's rate relative to RM, faster. So the trigger keeps the plan: the plan's slower
+    rate is a reserve the body's lag may use. It is not a bound that each node must keep.
+    A burn beyond the body's cones is out of reach for a plan of any rung.
+    """
     scn, mpc, axis = _paper_mpc(paper)
     j = 10
-    slow, fast = mpc.ladder[0].theta_cone, mpc.ladder[3].theta_cone
-    assert fast > slow
-    # halfway between the two cones' edges at node j, well clear of each (0.3° against the
-    # check's 1 mrad tolerance and the tracker's lag, ω_s T / 2 = 0.19°)
-    angle = (j + 0.5) * 0.5 * (slow + fast)
-    assert (j + 0.5) * (fast - slow) / 2 > math.radians(0.3)
+    slow, body = mpc.ladder[0].theta_cone, mpc.slew_rate * scn.guidance.Ts_s
+    assert body > slow
+    # the two cones' edges at node j are well clear of each other: 0.3° against the check's
+    # 1 mrad tolerance and the tracker's lag, ω_s T / 2 = 0.19°
+    assert (j + 0.5) * (body - slow) / 2 > math.radians(0.3)
     other = np.cross(axis, [0.0, 0.0, 1.0])
     other /= np.linalg.norm(other)
-    a = np.zeros((scn.guidance.N, 3))
-    a[j] = scn.guidance.a_max_mps2 * (math.cos(angle) * axis + math.sin(angle) * other)
-    assert not mpc._within_reach(a, 0, axis, mpc.ladder[0])
-    assert mpc._within_reach(a, 0, axis, mpc.ladder[3])
     from dataclasses import replace
 
     x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
-    mpc.active = replace(mpc.ladder[0].plan(x0, axis), a=a)
-    mpc.active_planner = mpc.ladder[3]
-    assert mpc.reachable(0, axis)
-    mpc.active_planner = mpc.ladder[0]
-    assert not mpc.reachable(0, axis)
+    plan = mpc.ladder[0].plan(x0, axis)
+
+    def burn_at(angle: float) -> np.ndarray:
+        a = np.zeros((scn.guidance.N, 3))
+        a[j] = scn.guidance.a_max_mps2 * (math.cos(angle) * axis + math.sin(angle) * other)
+        return a
+
+    between = burn_at((j + 0.5) * 0.5 * (slow + body))  # past rung 0's edge, inside the body's
+    beyond = burn_at((j + 0.5) * body + math.radians(0.5))  # past the body's edge by 0.5°
+    # (0.5°: more than the 1 mrad tolerance and the 0.19° lag together)
+    for rung in (0, 3):
+        mpc.active_planner = mpc.ladder[rung]
+        mpc.active = replace(plan, a=between)
+        assert mpc.reachable(0, axis)
+        mpc.active = replace(plan, a=beyond)
+        assert not mpc.reachable(0, axis)
 
 
 def test_a_margined_rung_whose_plan_the_body_cannot_fly_hands_over(paper):

@@ -565,7 +565,8 @@ class MpcGuidance:
     physical rungs' cones grow at the pointing's rate relative to RM, ``pointing_rate_fraction``
     ω_max less the frame's peak rate (:attr:`slew_rate`): that is how fast the target attitude
     turns in RM. The reach trigger (:meth:`reachable`) checks the active plan in the cones of
-    the planner that made it (``active_planner``).
+    the planner that made it (``active_planner``), grown at the body's rate: the plan's slower
+    rate is a reserve for the body's lag, not a bound to keep at every node.
     """
 
     mode = "mpc"
@@ -1011,8 +1012,16 @@ class MpcGuidance:
 
         Burns are the nodes above the policy's ``pointing_threshold_fraction`` of a_max (the
         ones the body points at); node j is within reach from node k if it lies within
-        (j − k + ½) ω_p Ts of ``axis`` (the reachable cones, ω_p the plan's turn rate), as
-        :meth:`Planner.unreachable_nodes` checks every plan it makes.
+        (j − k + ½) ω_r Ts of ``axis`` (the reachable cones of the planner that made the plan,
+        :meth:`Planner.unreachable_nodes`), ω_r the faster of that planner's cone rate and the
+        pointing's rate relative to RM (:attr:`slew_rate`): the trigger asks whether the body
+        can still fly the plan, and the body turns at the pointing's rate. Rung 0 plans its
+        cones at the slower plan rate so that the body, lagging the plan (a slew's ramp, an
+        initial rate to take out), catches up with the difference; a trigger at the plan's
+        rate took that reserve away at the first node (measured on random run 68 of seed 1:
+        the first burn, 52 nodes ahead and 0.4° past the plan-rate cone, was re-planned at 12
+        of the first 18 nodes, a node later each time, and the run missed by 42 boxes; with the
+        body's rate it lands).
 
         Parameters
         ----------
@@ -1024,19 +1033,21 @@ class MpcGuidance:
         return self._within_reach(self.active.a, node, axis, self.active_planner)
 
     def _within_reach(self, a: Array, node: int, axis: Array, planner: Planner) -> bool:
-        """Whether the burns of the node thrusts ``a`` lie within reach of ``axis`` at
-        ``node`` (:meth:`reachable`, for any plan), in the reachable cones of ``planner``,
-        the planner whose plan ``a`` is: a physical rung's cones grow at
-        the pointing's rate, rung 0's at the plan's, and a plan of rung 3 checked in rung
-        0's cones is "out of reach" at every node while the body flies it on time (measured:
-        random run 9 of seed 1 re-planned at 417 of its 419 nodes and missed by 61 boxes)."""
+        """Whether the burns of the node thrusts ``a`` lie within the body's reach of ``axis``
+        at ``node`` (:meth:`reachable`, for any plan), in the reachable cones of ``planner``,
+        the planner whose plan ``a`` is (its origins after a coast, its trim cap), grown at the
+        faster of its rate and the body's. (A plan of rung 3 checked in rung 0's cones was "out
+        of reach" at every node while the body flew it on time: random run 9 of seed 1
+        re-planned at 417 of its 419 nodes and missed by 61 boxes.)"""
         above, lag = self._pointed_above_and_lag()
         pointed = np.linalg.norm(a, axis=1) > above
         # the planner's own a-posteriori reach check, on the burns the body points at, with the
         # body's tracking lag granted (without it, at Ts = 0.5 s the trigger fired every second
         # node of a slew for 0.1° of lag)
         burns = np.where(pointed[:, None], a, 0.0)
-        return planner.unreachable_nodes(burns, axis, node, slack_rad=lag) == 0
+        body = self.slew_rate * self.scenario.guidance.Ts_s
+        growth = max(planner.theta_cone, body)
+        return planner.unreachable_nodes(burns, axis, node, slack_rad=lag, growth_rad=growth) == 0
 
     def _rung_plan(
         self,

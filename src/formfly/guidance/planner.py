@@ -520,7 +520,12 @@ class Planner:
         return o.trim_cone_rad if in_trim else None
 
     def unreachable_nodes(
-        self, a: Array, d0: Array, k_start: int = 0, slack_rad: float = 0.0
+        self,
+        a: Array,
+        d0: Array,
+        k_start: int = 0,
+        slack_rad: float = 0.0,
+        growth_rad: float | None = None,
     ) -> int:
         """Burning nodes further than the body can turn by then: from d₀, or, after a coast,
         from the burn before it (:func:`~formfly.guidance.program.count_unreachable`, the
@@ -530,7 +535,8 @@ class Planner:
         Zero unless ``respect_initial_attitude``: then a plan is flyable from the start only
         without such nodes, and the successive linearization iterates until there are none.
         ``slack_rad`` widens every cone beyond the solver's tolerance (the closed loop's
-        trigger grants the body its tracking lag).
+        trigger grants the body its tracking lag); ``growth_rad`` is the cones' turn per node
+        (default the planner's own, :attr:`theta_cone`; the trigger's is the body's).
         """
         if not self.respect:
             return 0
@@ -544,7 +550,8 @@ class Planner:
         # lag. 1 mrad of slack: the solver's tolerance on a cone face, 1e-7 of a_max, is an
         # angle of 1e-7 / (|a_k| / a_max) on small nodes.)
         return count_unreachable(
-            a, d0, k_start, self.theta_cone, self._cone_cap(k_start), self.threshold,
+            a, d0, k_start, self.theta_cone if growth_rad is None else growth_rad,
+            self._cone_cap(k_start), self.threshold,
             self.threshold if above is None else max(above, self.threshold), self._chain_from,
             REACH_TOLERANCE_RAD + slack_rad,
         )  # fmt: skip
