@@ -1,4 +1,4 @@
-"""Write the measured numbers that the README and docs/closed_loop.md quote, from the runs.
+"""Write the measured numbers that docs/guide.md and the other docs quote, from the runs.
 
     python docs/update_measured.py            # run what is missing, then write the blocks
     python docs/update_measured.py --only policy,robustness
@@ -25,8 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "measured"
-DOCS = [ROOT / "docs" / f"{name}.md" for name in ("closed_loop", "montecarlo", "studies")]
-DOCS.append(ROOT / "README.md")
+DOCS = [ROOT / "docs" / f"{name}.md" for name in ("closed_loop", "guide", "montecarlo", "studies")]
 
 MPC = "--set 'montecarlo.modes=[\"mpc\"]'"
 GPS2 = "--set navigation.position_sigma_m=0.04 --set navigation.velocity_sigma_mps=0.001"

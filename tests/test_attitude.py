@@ -1,4 +1,4 @@
-"""Quaternion algebra identities (README, "Conventions"), by hypothesis, and against SciPy."""
+"""Quaternion algebra identities (docs/guide.md, "Conventions"), by hypothesis, against SciPy."""
 
 import numpy as np
 from hypothesis import given

@@ -1,4 +1,5 @@
-"""The command line: describe, and bad input as the README says (exit 2, one line, no traceback)."""
+"""The command line: describe, and bad input as docs/guide.md says (exit 2, one line, no
+traceback)."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""Pointing, the sliding-mode tracker and the closed loop (README, "The closed loop")."""
+"""Pointing, the sliding-mode tracker and the closed loop (docs/guide.md, "The closed loop")."""
 
 import json
 import math

@@ -1,5 +1,5 @@
-"""Orbit geometry against Basilisk's orbitalMotion and against its own inverses (README,
-"Conventions")."""
+"""Orbit geometry against Basilisk's orbitalMotion and against its own inverses
+(docs/guide.md, "Conventions")."""
 
 import numpy as np
 from Basilisk.utilities import orbitalMotion

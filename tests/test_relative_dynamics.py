@@ -1,5 +1,5 @@
 """The nonlinear relative dynamics (Eq. 1–4) against Basilisk, Kepler differencing and their
-own Jacobian (Wu et al. 2010; README, "Conventions")."""
+own Jacobian (Wu et al. 2010; docs/guide.md, "Conventions")."""
 
 import numpy as np
 import pytest

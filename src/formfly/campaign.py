@@ -37,7 +37,7 @@ META = "campaign.json"
 
 
 def flatten(row: dict[str, Any]) -> dict[str, Any]:
-    """Vectors as ``key_0, key_1, …`` (the README's CSV files); nested dicts dropped."""
+    """Vectors as ``key_0, key_1, …`` (the CSV files of docs/guide.md); nested dicts dropped."""
     out: dict[str, Any] = {}
     for key, value in row.items():
         if isinstance(value, list | tuple):

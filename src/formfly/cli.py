@@ -1,4 +1,5 @@
-"""The ``formfly`` command line (README, "Set up and run" and the sections per command).
+"""The ``formfly`` command line (README, "Set up and run"; docs/guide.md, one section per
+command).
 
 Exit status: 0 done; 2 bad input (one line on stderr naming the key and the value, never a
 traceback); 3 no feasible plan (several deputies: also no plan that keeps them apart); 4 the run

@@ -1,4 +1,4 @@
-"""Files a run leaves behind: summaries as JSON, tables as CSV (the README's "Files in --out")."""
+"""Files a run leaves behind: summaries as JSON, tables as CSV (docs/guide.md, per command)."""
 
 from __future__ import annotations
 

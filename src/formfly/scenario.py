@@ -1,4 +1,4 @@
-"""Scenarios: the TOML format (README, "Scenario files"), loading, ``--set``, validation.
+"""Scenarios: the TOML format (docs/scenario.md), loading, ``--set``, validation.
 
 A scenario file carries its units in its key names (``a_km``, ``i_deg``, …); loading validates
 every value and converts it to SI (m, s, kg, rad) in the frozen dataclasses below, which is what
@@ -505,7 +505,7 @@ class FormationMember:
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """Collision avoidance of a formation (``[formation]``), m (SPEC: README "Formations")."""
+    """Collision avoidance of a formation (``[formation]``), m (docs/formation.md)."""
 
     keep_out_m: float = 20.0
     chief_keep_out_m: float = 20.0
@@ -514,7 +514,7 @@ class FormationSpec:
 
 @dataclass(frozen=True)
 class GuidanceSpec:
-    """Planner settings (README, "The plan"): thrust, rate bounds, grid, terminal box. SI."""
+    """Planner settings (docs/guide.md, "The plan"): thrust, rate bounds, grid, terminal box. SI."""
 
     a_max_mps2: float
     omega_max_rad_s: float

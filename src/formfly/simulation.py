@@ -99,7 +99,7 @@ MPC_FINAL_NODES = FINAL_NODES
 #: reserve, at one plan each.
 MARGIN_SCALE_STEPS = 6
 #: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans,
-#: 2–3 times faster than QOCO or Clarabel on them with the same answers (README, "Speed");
+#: 2–3 times faster than QOCO or Clarabel on them with the same answers (docs/guide.md, "Speed");
 #: a program it does not solve goes to Clarabel, which solves it or says "infeasible".
 MPC_SOLVERS = ("BANDED", "CLARABEL")
 #: The relative duality gap at which the MPC's plans stop (PlanOptions ``gap_tolerance``):
@@ -1519,7 +1519,7 @@ def navigation_limited_hit_probability(
 
 def _summary(scenario, formation, guidance, nav, first, traj, desired, stats, plant, n_steps,
              wall0) -> dict[str, Any]:  # fmt: skip
-    """The run summary (README, "The closed loop"), with the verdict first in ``notes``."""
+    """The run summary (docs/guide.md, "The closed loop"), with the verdict first in ``notes``."""
     g, att = scenario.guidance, scenario.attitude
     err_f = traj[-1, 1:7] - desired[-1]
     box = g.box

@@ -236,7 +236,7 @@ def radial_state(
 
 
 def rm_matrix(r: ArrayLike, v: ArrayLike) -> Array:
-    """Direction-cosine matrix C_RM←ECI of the chief's RM (Hill) frame (README, "Conventions").
+    """Direction-cosine matrix C_RM←ECI of the chief's RM (Hill) frame (guide, "Conventions").
 
     Rows: x̂ = R/|R| (radial out), ŷ = ẑ × x̂, ẑ = h/|h| (orbit normal).
 

@@ -1,4 +1,4 @@
-"""Guidance: the fuel-optimal SOCP plan (Wu et al. 2010, §3.1; README, "The plan").
+"""Guidance: the fuel-optimal SOCP plan (Wu et al. 2010, §3.1; docs/guide.md, "The plan").
 
 :func:`plan` is the entry point; :mod:`~formfly.guidance.discretize` (exact discretization and
 condensing), :mod:`~formfly.guidance.program` (formulation, scaling, solvers) and

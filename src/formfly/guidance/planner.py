@@ -105,7 +105,7 @@ class Plan:
     hold : str
         ``zoh`` or ``foh``.
     summary : dict
-        The plan summary (README, "The plan": files in ``--out``).
+        The plan summary (docs/guide.md, "The plan": files in ``--out``).
     message : str
         For an infeasible plan: which limit binds and the shortest feasible horizon.
     """
@@ -172,7 +172,7 @@ def measure(
     scenario: Scenario,
     hold: str,
 ) -> dict[str, Any]:
-    """The plan summary's measured quantities (README, "The plan")."""
+    """The plan summary's measured quantities (docs/guide.md, "The plan")."""
     g = scenario.guidance
     dt = g.Ts_s
     threshold = THRUST_ON_FRACTION * g.a_max_mps2
