@@ -55,13 +55,42 @@ def test_margin_scale_zero_is_the_physical_limits_and_one_the_nominal(paper):
     p = MpcPolicy.from_scenario(paper)
     assert p.scaled(1.0) == p
     z = p.scaled(0.0)
-    assert (z.thrust_fraction, z.plan_rate_fraction, z.pointing_rate_fraction, z.trim_fraction) == (
-        1.0, 1.0, 1.0, 1.0,
-    )  # fmt: skip
+    assert (z.thrust_fraction, z.pointing_rate_fraction, z.trim_fraction) == (1.0, 1.0, 1.0)
+    # the plan's turn rate at the limits is the body's in RM, not ω_max (the next test)
+    assert z.plan_rate_fraction == p.physical_rate_fraction < 1.0
     assert z.box_fraction == pytest.approx(0.999)
     half = p.scaled(0.5)
     for name in ("thrust_fraction", "plan_rate_fraction", "trim_fraction", "box_fraction"):
         assert getattr(p, name) <= getattr(half, name) <= getattr(z, name)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    a_km=st.floats(6800.0, 42164.0),
+    e=st.floats(0.0, 0.3),
+    w_deg=st.floats(0.2, 5.0),
+    s=st.floats(0.0, 1.0),
+)
+def test_the_plans_turn_rate_never_outruns_the_body_in_rm(paper, a_km, e, w_deg, s):
+    """The reachable cones are drawn in RM, which turns at the chief's ω_o: a body at ω_max
+    turns a direction in RM at ω_max − |ω_o| at worst. At every margin scale the plan's cones
+    grow no faster than the pointing turns the body relative to RM (its share of ω_max less
+    the frame's peak rate, floored at a quarter of ω_max as the pointing's), for any orbit
+    and slew rate (a perigee above the Earth's surface: a (1 − e) > 6500 km)."""
+    from formfly.geometry import Formation
+    from formfly.policy import peak_frame_rate
+
+    a_km = max(a_km, 6500.0 / (1.0 - e))
+    scn = paper.with_overrides({
+        "chief.a_km": a_km, "chief.e": e, "target.a_km": a_km, "target.e": e,
+        "guidance.omega_max_deg_s": w_deg,
+    })  # fmt: skip
+    p = MpcPolicy.from_scenario(scn).scaled(s)
+    w = scn.guidance.omega_max_rad_s
+    frame = peak_frame_rate(Formation.from_scenario(scn), scn.guidance.t_f_s)
+    body = max(p.pointing_rate_fraction * w - frame, 0.25 * w)
+    # (1e-12: the floating point of one subtraction and one product of fractions near 1)
+    assert p.plan_rate_fraction * w <= body * (1.0 + 1e-12)
 
 
 def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):

@@ -58,6 +58,11 @@ FINAL_NODES = 1
 SETTLING_TIME_CONSTANTS = 1.0
 
 
+def peak_frame_rate(formation: Any, t_f: float) -> float:
+    """The RM frame's largest rate |ω_o| over the maneuver (9 samples of the chief), rad/s."""
+    return float(np.max(np.abs(formation.chief_state(t_f * np.linspace(0, 1, 9)).omega_o)))
+
+
 def tracker_time_constant_s(k: float) -> float:
     """The sliding-mode tracker's attitude-error time constant 2/k, s.
 
@@ -145,6 +150,9 @@ class MpcPolicy:
     pointing_threshold_fraction: float
     #: no re-plan at the last this many nodes
     final_nodes: int = FINAL_NODES
+    #: the fastest the body can turn a direction relative to RM, as a fraction of ω_max: the
+    #: pointing's share less the frame's peak rate (the plan's turn rate at margin scale 0)
+    physical_rate_fraction: float = 1.0
     #: 1: the nominal margins; < 1: every margin scaled by it (:meth:`scaled`)
     margin_scale: float = 1.0
     #: one line per value: how it follows from the scenario
@@ -189,7 +197,8 @@ class MpcPolicy:
         * **aim** W of the box; **band** 1 − W: the window adds at most W;
         * **pointed nodes**: above W a_t (a quarter of the trim's cap), so that every trim
           node that corrects steers the body;
-        * **turn-rate reserves**: the plan turns at 0.8 ω and the target attitude at 0.95 ω:
+        * **turn-rate reserves**: the plan turns at 0.8 ω (at most the body's rate in RM,
+          0.95 ω less the frame's peak rate) and the target attitude at 0.95 ω:
           the body catches up on a plan it lags with the 15 % between them, and on the
           pointing with the last 5 % (chosen values, as the main gate θ_g =
           :data:`POINTING_GATE_DEG`; a misdirected thrust beyond it is wasted, and the
@@ -223,6 +232,10 @@ class MpcPolicy:
         trim_nodes = min(math.ceil(t_trim / Ts - 1e-9), g.N - 1)
         gate = math.radians(POINTING_GATE_DEG)
         reserve = min(3.0 * sigma_f + (1.0 - math.cos(gate)), 0.5)
+        # the body turns a direction fixed in RM at its own rate less the frame's: the cones
+        # (in RM) can grow no faster than the pointing's share of ω_max less the frame's peak
+        # rate (the same floor of a quarter of ω_max as the pointing's)
+        physical = max(pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, 0.25)
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
@@ -238,7 +251,8 @@ class MpcPolicy:
             "replan_band": "1 − W",
             "pointing_threshold_fraction": "W × trim_fraction",
             "plan_rate_fraction": "chosen: 0.8 (the body catches up with the 15 % below the "
-            "pointing's 0.95)",
+            f"pointing's 0.95), at most the body's rate in RM, {physical:.3g}",
+            "physical_rate_fraction": "0.95 less the RM frame's peak rate over ω_max",
             "pointing_rate_fraction": "chosen: 0.95 (5 % for the tracker's overshoot)",
             "pointing_gate_deg": f"chosen: {POINTING_GATE_DEG:g} (thrust beyond it wasted, "
             "made up by the re-plans)",
@@ -251,7 +265,8 @@ class MpcPolicy:
         }  # fmt: skip
         return cls(
             thrust_fraction=1.0 - reserve,
-            plan_rate_fraction=plan_rate,
+            plan_rate_fraction=min(plan_rate, physical),
+            physical_rate_fraction=physical,
             pointing_rate_fraction=pointing_rate,
             box_fraction=W,
             replan_band=1.0 - W,
@@ -271,8 +286,10 @@ class MpcPolicy:
         s = 1 is this policy; s = 0 plans at the physical limits: the whole a_max and ω_max,
         the whole box, no trim cap. In between, each reserve is s times the nominal one:
         thrust 1 − s (1 − f_a), turn rates 1 − s (1 − f_ω), aim 1 − s (1 − f_box), trim cap
-        1 − s (1 − f_trim). Gates, band and the trim's length are not margins of the plan and
-        stay.
+        1 − s (1 − f_trim). The plan's turn rate goes from the nominal to the body's own rate
+        in RM (``physical_rate_fraction``), not to ω_max: the cones are drawn in RM, where the
+        body turns at ω_max less the frame's rate. Gates, band and the trim's length are not
+        margins of the plan and stay.
         """
         s = float(min(max(s, 0.0), 1.0))
         base = self.margin_scale
@@ -287,7 +304,8 @@ class MpcPolicy:
         return replace(
             self,
             thrust_fraction=shrink(self.thrust_fraction),
-            plan_rate_fraction=shrink(self.plan_rate_fraction),
+            plan_rate_fraction=self.physical_rate_fraction
+            - s * (self.physical_rate_fraction - self.plan_rate_fraction),
             pointing_rate_fraction=shrink(self.pointing_rate_fraction),
             box_fraction=min(shrink(self.box_fraction), 0.999),
             trim_fraction=shrink(self.trim_fraction),

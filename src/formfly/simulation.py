@@ -87,7 +87,7 @@ from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.guidance.program import MIN_CONE, count_unflyable
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.policy import FINAL_NODES, MpcPolicy
+from formfly.policy import FINAL_NODES, MpcPolicy, peak_frame_rate
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -1193,11 +1193,6 @@ class Pointing:
 
 
 # -- the loop -------------------------------------------------------------------------------------
-def peak_frame_rate(formation: Formation, t_f: float) -> float:
-    """The RM frame's largest rate |ω_o| over the maneuver (9 samples), rad/s."""
-    return float(np.max(np.abs(formation.chief_state(t_f * np.linspace(0, 1, 9)).omega_o)))
-
-
 class FlightSoftware:
     """formfly's side of the loop, its parts stepped at their rates: navigation and attitude
     control at every attitude step T, guidance at every node Ts. The plant is the caller's:
