@@ -52,6 +52,9 @@ WINDOW_BUDGET = 0.25
 #: No thrust while the body −x axis is further than this from the commanded direction, outside
 #: the trim phase (degrees; a chosen value, see :meth:`MpcPolicy.from_scenario`).
 POINTING_GATE_DEG = 20.0
+#: The plan's and the pointing's turn rates, as fractions of ω_max (chosen values, see
+#: :meth:`MpcPolicy.from_scenario`); the plan's is capped at the body's rate in RM.
+NOMINAL_PLAN_RATE, NOMINAL_POINTING_RATE = 0.8, 0.95
 #: Final approach: no re-plan at the last node, which would have one interval to act in.
 FINAL_NODES = 1
 #: The tracker's attitude error has settled after this many of its time constants 2/k.
@@ -216,7 +219,7 @@ class MpcPolicy:
         sigma_f = max(scenario.montecarlo["thrust_magnitude_sigma"], nav.thrust_sigma_fraction)
         sigma_c = nav.thrust_sigma_fraction
         sigma_axis = math.radians(nav.thrust_sigma_deg)
-        plan_rate, pointing_rate = 0.8, 0.95
+        plan_rate, pointing_rate = NOMINAL_PLAN_RATE, NOMINAL_POINTING_RATE
         t_u = (FINAL_NODES + 1) * Ts
         # the pointing error to expect in the trim: the lag of a torque held for T on a turn at
         # the plan's rate, and a re-plan's first node half a node's turn from the axis (the
@@ -283,13 +286,13 @@ class MpcPolicy:
     def scaled(self, s: float) -> MpcPolicy:
         """The policy with every margin scaled by s ∈ [0, 1] from the nominal (this one).
 
-        s = 1 is this policy; s = 0 plans at the physical limits: the whole a_max and ω_max,
-        the whole box, no trim cap. In between, each reserve is s times the nominal one:
-        thrust 1 − s (1 − f_a), turn rates 1 − s (1 − f_ω), aim 1 − s (1 − f_box), trim cap
-        1 − s (1 − f_trim). The plan's turn rate goes from the nominal to the body's own rate
-        in RM (``physical_rate_fraction``), not to ω_max: the cones are drawn in RM, where the
-        body turns at ω_max less the frame's rate. Gates, band and the trim's length are not
-        margins of the plan and stay.
+        s = 1 is this policy; s = 0 plans at the physical limits: the whole a_max, the whole
+        box, no trim cap, the pointing at ω_max and the plan at the body's own rate in RM. In
+        between, each reserve is s times the nominal one: thrust 1 − s (1 − f_a), pointing
+        rate 1 − s (1 − f_p), aim 1 − s (1 − f_box), trim cap 1 − s (1 − f_trim), and the
+        plan's turn rate ω_b − s (ω_b − f_ω), ω_b = ``physical_rate_fraction``: not towards
+        ω_max, since the cones are drawn in RM, where the body turns at its rate less the
+        frame's. Gates, band and the trim's length are not margins of the plan and stay.
         """
         s = float(min(max(s, 0.0), 1.0))
         base = self.margin_scale

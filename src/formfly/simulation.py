@@ -769,8 +769,9 @@ class MpcGuidance:
         """The first plan, with the largest margins that have one.
 
         Rung 0 with the nominal policy first. Without a plan there, the physical limits are
-        asked (the whole a_max, ω_max and box, no trim cap: :meth:`MpcPolicy.scaled` (0), the
-        problem ``formfly plan --set guidance.respect_initial_attitude=true`` solves); none
+        asked (the whole a_max and box, no trim cap, turns at the body's rate in RM:
+        :meth:`MpcPolicy.scaled` (0); ``formfly plan --set guidance.respect_initial_attitude=true``
+        solves it with the cones at ω_max, which ignores the frame's rate); none
         there either, and the run is refused with that plan's diagnosis (the binding limit,
         the shortest feasible horizon). Otherwise the margin scale s is bisected between the
         two (:data:`MARGIN_SCALE_STEPS` halvings, a full plan at each: feasibility shrinks
