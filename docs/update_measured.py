@@ -203,9 +203,53 @@ def study_row(name: str) -> str:
     )
 
 
+def _scenario_of(set_keys: str):
+    """The scenario a results.csv row's ``set_keys`` reproduces (on the paper's base)."""
+    import tomllib
+
+    from formfly.scenario import load_scenario
+
+    keys = {}
+    for token in shlex.split(set_keys):
+        if token != "--set":
+            key, value = token.split("=", 1)
+            keys[key] = tomllib.loads(f"x = {value}")["x"]
+    return load_scenario("wu2010").with_overrides(keys)
+
+
+def frame_rate_block() -> str:
+    """The random campaigns' outcomes split by whether the body's rate in RM (the pointing's
+    share of ω_max less the RM frame's peak rate) is below the plan's nominal turn rate, so
+    that rung 0 plans at the body's own rate with no reserve to catch up."""
+    from formfly.policy import NOMINAL_PLAN_RATE, MpcPolicy
+
+    head = (
+        "| command | body's rate in RM below the plan's nominal: scenarios | of them landed | "
+        "the others: scenarios | of them landed |\n| --- | --- | --- | --- | --- |\n"
+    )
+    rows = []
+    for name, (command, kind) in MEASUREMENTS.items():
+        if kind != "random":
+            continue
+        split = {True: [0, 0], False: [0, 0]}
+        for r in _rows(_run(name)):
+            scn = _scenario_of(r.get("set_keys", ""))
+            pol = MpcPolicy.from_scenario(scn)
+            faster = pol.physical_rate_fraction < NOMINAL_PLAN_RATE
+            split[faster][0] += 1
+            split[faster][1] += r.get("class") in ("landed", "landed_reduced_margins")
+        rows.append(
+            f"| `{command.split(' --workers')[0]}` | {split[True][0]} | {split[True][1]} | "
+            f"{split[False][0]} | {split[False][1]} |"
+        )
+    return head + "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    blocks = ("policy", "paper-run", "horizon", "robustness", "montecarlo", "random")
+    blocks = (
+        "policy", "paper-run", "horizon", "robustness", "montecarlo", "random", "frame-rate",
+    )  # fmt: skip
     parser.add_argument("--only", help="comma-separated blocks: " + ", ".join(blocks))
     args = parser.parse_args(argv)
     only = set(args.only.split(",")) if args.only else set(blocks)
@@ -246,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
         text = head + "\n".join(table) + "\n\nEvery scenario that did not land:\n\n"
         text += "\n".join(misses) if misses else "- none"
         _replace("random", text)
+    if "frame-rate" in only:
+        _replace("frame-rate", frame_rate_block())
     return 0
 
 
