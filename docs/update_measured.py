@@ -204,17 +204,11 @@ def study_row(name: str) -> str:
 
 
 def _scenario_of(set_keys: str):
-    """The scenario a results.csv row's ``set_keys`` reproduces (on the paper's base)."""
-    import tomllib
-
+    """The scenario a results.csv row's ``set_keys`` reproduces (on the paper's base), read
+    as the command line reads its ``--set`` arguments."""
     from formfly.scenario import load_scenario
 
-    keys = {}
-    for token in shlex.split(set_keys):
-        if token != "--set":
-            key, value = token.split("=", 1)
-            keys[key] = tomllib.loads(f"x = {value}")["x"]
-    return load_scenario("wu2010").with_overrides(keys)
+    return load_scenario("wu2010", [t for t in shlex.split(set_keys) if t != "--set"])
 
 
 def frame_rate_block() -> str:
