@@ -78,7 +78,7 @@ def test_the_plans_turn_rate_never_outruns_the_body_in_rm(paper, a_km, e, w_deg,
     the frame's peak rate, floored at a quarter of ω_max as the pointing's), for any orbit
     and slew rate (a perigee above the Earth's surface: a (1 − e) > 6500 km)."""
     from formfly.geometry import Formation
-    from formfly.policy import peak_frame_rate
+    from formfly.policy import MIN_BODY_RATE_FRACTION, peak_frame_rate
 
     a_km = max(a_km, 6500.0 / (1.0 - e))
     scn = paper.with_overrides({
@@ -88,7 +88,7 @@ def test_the_plans_turn_rate_never_outruns_the_body_in_rm(paper, a_km, e, w_deg,
     p = MpcPolicy.from_scenario(scn).scaled(s)
     w = scn.guidance.omega_max_rad_s
     frame = peak_frame_rate(Formation.from_scenario(scn), scn.guidance.t_f_s)
-    body = max(p.pointing_rate_fraction * w - frame, 0.25 * w)
+    body = max(p.pointing_rate_fraction * w - frame, MIN_BODY_RATE_FRACTION * w)
     # (1e-12: the floating point of one subtraction and one product of fractions near 1)
     assert p.plan_rate_fraction * w <= body * (1.0 + 1e-12)
 

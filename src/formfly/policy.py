@@ -55,6 +55,9 @@ POINTING_GATE_DEG = 20.0
 #: The plan's and the pointing's turn rates, as fractions of ω_max (chosen values, see
 #: :meth:`MpcPolicy.from_scenario`); the plan's is capped at the body's rate in RM.
 NOMINAL_PLAN_RATE, NOMINAL_POINTING_RATE = 0.8, 0.95
+#: The body's turn rate relative to RM is taken as at least this share of ω_max, where the
+#: frame turns nearly as fast as the body may (a chosen floor, the pointing's and the plan's).
+MIN_BODY_RATE_FRACTION = 0.25
 #: Final approach: no re-plan at the last node, which would have one interval to act in.
 FINAL_NODES = 1
 #: The tracker's attitude error has settled after this many of its time constants 2/k.
@@ -237,8 +240,10 @@ class MpcPolicy:
         reserve = min(3.0 * sigma_f + (1.0 - math.cos(gate)), 0.5)
         # the body turns a direction fixed in RM at its own rate less the frame's: the cones
         # (in RM) can grow no faster than the pointing's share of ω_max less the frame's peak
-        # rate (the same floor of a quarter of ω_max as the pointing's)
-        physical = max(pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, 0.25)
+        # rate (the pointing's floor, MIN_BODY_RATE_FRACTION)
+        physical = max(
+            pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, MIN_BODY_RATE_FRACTION
+        )
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",

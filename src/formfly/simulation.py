@@ -87,7 +87,7 @@ from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.guidance.program import MIN_CONE, count_unflyable
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.policy import FINAL_NODES, MpcPolicy, peak_frame_rate
+from formfly.policy import FINAL_NODES, MIN_BODY_RATE_FRACTION, MpcPolicy, peak_frame_rate
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -720,9 +720,9 @@ class MpcGuidance:
         g, w_max = self.scenario.guidance, self.scenario.guidance.omega_max_rad_s
         self.policy = policy
         # the target's peak rate relative to RM, rad/s: the pointing's share of ω_max less the
-        # frame's own rate (at least a quarter of ω_max)
+        # frame's own rate (at least MIN_BODY_RATE_FRACTION of ω_max)
         self.slew_rate = max(policy.pointing_rate_fraction * w_max - self.frame_rate_max,
-                             0.25 * w_max)  # fmt: skip
+                             MIN_BODY_RATE_FRACTION * w_max)  # fmt: skip
         margins, full_thrust, trim = self._limits(policy)
         aim = {"box_fraction": policy.box_fraction, **trim}
         # rungs 3 and 4, the physical limits, grow their reachable cones at the pointing's
