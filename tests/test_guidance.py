@@ -497,3 +497,38 @@ def test_an_infeasible_later_linearization_is_not_diagnosed_as_a_short_horizon(p
     assert p.status == "infeasible" and len(calls) == 2
     assert "feasible linearized about the natural motion" in p.message
     assert "shortest feasible horizon" not in p.message
+
+
+@pytest.mark.parametrize("cones_to_blame", [True, False])
+def test_an_infeasible_pass_is_blamed_on_its_moved_cones_only_when_freeing_them_plans(
+    paper, monkeypatch, cones_to_blame
+):
+    """A pass after the first draws its reachable cones from the previous pass's thrust
+    directions (moved past the 89° cap towards them, reached from its burns after a coast).
+    When such a pass is infeasible, the diagnosis blames those cones only if the same pass
+    with cones drawn from the axis alone is feasible; otherwise the linearization, as before.
+    (The solver is replaced by one that refuses the passes the test names, so the attribution
+    is checked whatever answer a machine's floating point gives.)"""
+    from formfly.guidance.program import ProgramSolution
+
+    real = Planner._solve
+    calls = []
+
+    def refuse(self, data, form):
+        # (zero rows: no direction to draw from, as in a pass from no previous plan)
+        calls.append(bool(np.any(data.d_goal) or np.any(data.burns)))
+        drawn_from_plan = calls[-1]
+        if drawn_from_plan or (not cones_to_blame and len(calls) > 1):
+            return ProgramSolution("infeasible", None, None, math.nan, "CLARABEL", 0.0, [])
+        return real(self, data, form)
+
+    monkeypatch.setattr(Planner, "_solve", refuse)
+    scn = paper.with_overrides({"guidance.relaxation": "exact",
+                                "guidance.respect_initial_attitude": True})  # fmt: skip
+    p = plan(scn, options=PlanOptions(suggest_horizon=False))
+    assert p.status == "infeasible"
+    # pass 1 from the axis (no previous directions), pass 2 from pass 1's, then the check
+    assert calls[:2] == [False, True] and len(calls) >= 3
+    blamed = "reachable cones drawn from the first pass's thrust directions" in p.message
+    assert blamed == cones_to_blame, p.message
+    assert ("linearized about the natural motion" in p.message) != cones_to_blame

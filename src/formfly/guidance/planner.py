@@ -44,6 +44,7 @@ from formfly.guidance.discretize import (
 from formfly.guidance.keep_out import KeepOut, program_rows
 from formfly.guidance.program import (
     BACKENDS,
+    INITIAL_CONE_MAX,
     SOLVERS,
     TURN_LIMITS,
     ProgramData,
@@ -345,6 +346,9 @@ class _Run:
     d0: Array  #: unit body −x axis at the start node
     k_start: int
     history: list[dict[str, Any]]
+    #: a pass after the first was infeasible with its reachable cones moved towards the
+    #: previous pass's directions, and feasible with those nodes left free (the diagnosis)
+    moved_cones_infeasible: bool = False
 
     def times(self) -> dict[str, float]:
         return {"solve_time_s": self.solve_time, "plan_time_s": time.perf_counter() - self.start}
@@ -632,6 +636,7 @@ class Planner:
         solution: ProgramSolution | None = None
         history: list[dict[str, Any]] = []
         consistent = False
+        moved_cones = False
         exact_pass = 0
         best: tuple | None = None
         for iteration in range(1, self.options.max_iterations + 1):
@@ -649,6 +654,8 @@ class Planner:
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s
             if solution.status != "optimal":
+                if solution.status == "infeasible" and self.options.diagnose:
+                    moved_cones = self._moved_cones_infeasible(data, form)
                 break
             x_flown = push(grid, x0, solution.a, hold, k_start)
             gap = x_flown[-1] - tmap.terminal_state(solution.a)
@@ -666,8 +673,20 @@ class Planner:
             chosen = best[1]
         else:  # the last solve failed: report it (no thrust)
             chosen = _Solve(solution, None, None, None, False)
-        run = _Run(start, solve_time, x0, d0, k_start, history)
+        run = _Run(start, solve_time, x0, d0, k_start, history, moved_cones)
         return self._finish(run, chosen)
+
+    def _moved_cones_infeasible(self, data: ProgramData, form: str) -> bool:
+        """Whether an infeasible pass is feasible with its reachable cones drawn as the first
+        pass draws them, from the axis alone: without the goals that move the cones past the
+        convex cap towards the previous pass's directions, and without the burns a node after
+        a coast is reached from (:func:`~formfly.guidance.program.reachable_cones`,
+        :func:`~formfly.guidance.program.turn_origins`). Then those cones, not the
+        linearization, lost the plan. One more solve, on the diagnosis's path only."""
+        # (a pass from no previous plan has zero rows: nothing drawn from a plan)
+        if not (np.any(data.d_goal) or np.any(data.burns)):
+            return False
+        return self._solve(replace(data, d_goal=None, burns=None), form).status == "optimal"
 
     def aim_at(self, box_fraction: float) -> None:
         """Aim the next solves at this fraction of the terminal box (PlanOptions.box_fraction)."""
@@ -776,7 +795,8 @@ class Planner:
             # (the diagnosis's probes have no keep-out: they would blame something else)
             message = "no plan that keeps the keep-out half-spaces"
         elif status == "infeasible" and self.options.diagnose:
-            message = self.diagnose_infeasible(run.x0, run.d0, run.k_start)
+            message = self.diagnose_infeasible(run.x0, run.d0, run.k_start,
+                                               run.moved_cones_infeasible)  # fmt: skip
         elif status != "infeasible":
             tried = ", ".join(f"{s} {w}" for s, w in (solution.attempts if solution else []))
             message = (
@@ -857,9 +877,24 @@ class Planner:
                        gap_tolerance=o.gap_tolerance)  # fmt: skip
         return answer.status == "optimal"
 
-    def diagnose_infeasible(self, x0: Array, d0: Array, k_start: int = 0) -> str:
-        """One line: which limit binds, and the shortest feasible horizon at the given Ts."""
+    def diagnose_infeasible(
+        self, x0: Array, d0: Array, k_start: int = 0, moved_cones: bool = False
+    ) -> str:
+        """One line: which limit binds, and the shortest feasible horizon at the given Ts.
+
+        ``moved_cones``: the pass that failed was feasible with its goal-moved reachable
+        cones left free (:meth:`_moved_cones_infeasible`), which the message then blames."""
         g = self.scenario.guidance
+        if moved_cones:
+            return (
+                f"no feasible plan for N = {g.N}, Ts = {g.Ts_s:g} s: the reachable cones drawn "
+                "from the first pass's thrust directions (moved towards them past the convex "
+                f"cap of {math.degrees(INITIAL_CONE_MAX):g} deg, or reached from its burns "
+                "after a coast) admit no plan, though the cones drawn from the axis alone "
+                "admit one; a longer horizon, a faster body "
+                "(guidance.omega_max_deg_s) or an initial attitude nearer the first burns may "
+                "plan"
+            )
         if self.feasible_once(x0, d0, k_start):
             # every diagnosis below linearizes about the natural motion: here that program is
             # feasible, and only the plan's own (successive) linearization lost the box
