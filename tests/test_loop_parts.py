@@ -551,7 +551,43 @@ def test_the_ladder_asks_for_the_box_again_after_a_closest_approach(paper):
     mpc.rung = last
     order = [r for r, _, _ in mpc._rungs(100)]
     assert order[0] == last - 1 and order[-1] == last
-    fresh = [p for _, p, _ in mpc._rungs(100) if getattr(p, "__name__", "") == "_fresh_plan"]
-    assert len(fresh) == 1
+    names = [getattr(p, "__name__", "") for _, p, _ in mpc._rungs(100)]
+    assert names.count("_fresh_plan") == 1
+    # (about the flown plan first: its directions are where the body is turning)
+    assert names.index("_active_plan") == names.index("_fresh_plan") - 1
     mpc.rung = 1
     assert next(r for r, _, _ in mpc._rungs(100)) == 1  # (a margin given up stays given up)
+
+
+def test_a_plan_about_the_flown_plan_keeps_the_box_when_rung_3s_own_ones_fail(paper, monkeypatch):
+    """Before the box is given up, rung 3 is planned about the plan being flown: where its own
+    re-plan and its fresh plan (about the natural motion) have no answer but that one has, the
+    re-plan flies it and the box is kept (no closest approach counted). The planner is
+    replaced by one that answers only about the flown plan, so the ladder itself is tested."""
+    from dataclasses import replace
+
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    first = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    physical = mpc.ladder[len(mpc.ladder) - 2]
+    refused = replace(first, status="infeasible", a=None, x=None, x_flown=None, sigma=None)
+    real = type(physical).plan
+    asked = []
+
+    def only_about_the_flown_plan(self, x, axis=None, k_start=0, reference=None):
+        if self is not physical:
+            return refused  # (the halfway planners too: no other answer)
+        about_flown = reference is not None and np.array_equal(reference, first.a)
+        asked.append(about_flown)
+        return real(self, x, axis, k_start, reference) if about_flown else refused
+
+    monkeypatch.setattr(physical, "replan", lambda *args, **kwargs: refused)
+    monkeypatch.setattr(type(physical), "plan", only_about_the_flown_plan)
+    mpc.rung = len(mpc.ladder) - 2  # (the physical limits last answered)
+    k = 40
+    axis = first.a[k] / np.linalg.norm(first.a[k])
+    new = mpc._replan(k, first.x_flown[k], axis, None)
+    assert asked == [True]  # (asked about the flown plan once; the fresh plan not needed)
+    assert new is not None and new.feasible
+    assert mpc.counts["replan_box_given_up"] == 0 and mpc.rung == len(mpc.ladder) - 2

@@ -547,9 +547,11 @@ class MpcGuidance:
 
     Rung 2 is :meth:`_halfway_plan` (the closest approach's error b*, then the cheapest plan
     to (1 + b*)/2 of the box), and rung 3 tries the same under the physical limits before
-    aiming at the whole box. The first plan is rung 0's. Where rung 0 has no plan but one
-    exists at the physical limits, the loop flies with the largest margins that have one
-    (:meth:`first_plan`: every margin scaled by one factor, ``margin_scale``), or, with
+    aiming at the whole box, re-planned about its own last plan, then about the plan being
+    flown (:meth:`_active_plan`), then afresh (:meth:`_fresh_plan`). The first plan is rung
+    0's. Where rung 0 has no plan but one exists at the physical limits, the loop flies with
+    the largest margins that have one (:meth:`first_plan`: every margin scaled by one factor,
+    ``margin_scale``), or, with
     ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`). Later re-plans start from
     the rung last used (a margin given up is not retried).
 
@@ -1106,11 +1108,27 @@ class MpcGuidance:
             if r != 2:
                 rungs.append((r, p.replan, p))
             if r == len(self.ladder) - 2:
-                # before the box is given up, the physical limits planned afresh, linearized
-                # about the natural motion rather than the last plan (a re-plan can lose a plan
-                # that exists: its linearization carries the last plan's burns)
+                # before the box is given up, the physical limits planned about the plan
+                # being flown, then afresh about the natural motion (a re-plan can lose a plan
+                # that exists: its linearization, and the goals its reachable cones move to,
+                # are those of the rung's own last plan, which may be long stale)
+                rungs.append((r, self._active_plan, p))
                 rungs.append((r, self._fresh_plan, p))
         return rungs
+
+    def _active_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
+        """Rung 3 planned from x at ``node``, linearized about the plan being flown.
+
+        The reachable cones wider than the convex cap move towards the reference's burn
+        directions (:func:`~formfly.guidance.program.reachable_cones`). About the flown
+        plan, those are the directions the body is already turning to; about a stale plan of
+        rung 3's own or the natural motion, they can be directions no plan from here can
+        meet, and the program is infeasible where a plan exists (random run 53 of seed 1: at
+        node 459 of 646, a slew of 169° left, rung 3's re-plan and its fresh plan were
+        infeasible and this plan consistent at its first pass)."""
+        if self.active is None or self.active.a is None:
+            return None
+        return self.ladder[len(self.ladder) - 2].plan(x, axis, node, reference=self.active.a)
 
     def _fresh_plan(self, x: Array, axis: Array, node: int) -> Plan | None:
         """Rung 3 planned anew from x at ``node``, about the natural motion."""
