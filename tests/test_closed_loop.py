@@ -286,8 +286,17 @@ def test_schedule_is_continuous(paper_schedule, frac):
         # turn through: these lost every rung at once before the reach trigger
         {"guidance.N": 155, "attitude_seed": 19},
         {"guidance.N": 160, "attitude_seed": 8},
+        # one attitude step a node, a light body six times the paper's rate: each turn between
+        # nodes spans one held torque (its feedforward the target's mean acceleration over it;
+        # with the one at the step's start the body spun at five times omega_max)
+        {
+            "guidance.Ts_s": 0.5,
+            "guidance.N": 2000,
+            "guidance.omega_max_deg_s": 4.76,
+            "deputy.inertia_kgm2": [1.8, 0.8, 2.1],
+        },
     ],
-    ids=["N150", "amax5", "q104", "q117", "N155-q19", "N160-q8"],
+    ids=["N150", "amax5", "q104", "q117", "N155-q19", "N160-q8", "Ts0.5-fast-light"],
 )
 def test_mpc_lands_off_the_paper_numbers(paper, overrides):
     """Perfect navigation, no dispersion: scenarios the first release missed by metres (and
@@ -298,11 +307,13 @@ def test_mpc_lands_off_the_paper_numbers(paper, overrides):
     overrides = dict(overrides)
     if "attitude_seed" in overrides:
         overrides["deputy.q0"] = random_attitude(overrides.pop("attitude_seed")).tolist()
-    run = simulate(paper.with_overrides(overrides))
+    scn = paper.with_overrides(overrides)
+    run = simulate(scn)
     s = run.summary
     assert s["landed"], s["notes"]
     assert s["replan_box_given_up"] == 0
-    assert s["max_body_rate_deg_s"] <= 0.8
+    # (the target turns at 0.95 omega_max at most: the tracker's overshoot fits in the rest)
+    assert s["max_body_rate_deg_s"] <= math.degrees(scn.guidance.omega_max_rad_s)
 
 
 def test_run_exit_status_tells_a_miss_and_an_infeasible_plan(tmp_path, capsys):

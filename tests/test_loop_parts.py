@@ -500,10 +500,11 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     assert miss(edge) > 0.99
     assert miss(closest) < 0.5  # so the aim is (1 + b*)/2 of the box, inside by a margin
     assert miss(halfway) <= 0.5 * (1.0 + miss(closest)) + 1e-3 and miss(halfway) < 0.8
-    # rung 2 is the halfway plan alone; rung 3 tries it before its own edge, then afresh
+    # rung 2 is the halfway plan alone; rung 3 tries it before its own edge, then about the
+    # plan being flown, then afresh
     mpc.rung = 2
     tried = [(r, fn) for r, fn, _ in mpc._rungs(k) if r in (2, 3)]
-    assert [r for r, _ in tried] == [2, 3, 3, 3]
+    assert [r for r, _ in tried] == [2, 3, 3, 3, 3]
     assert all(isinstance(fn, partial) for _, fn in tried[:2])
 
 

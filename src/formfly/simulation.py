@@ -1333,6 +1333,14 @@ class FlightSoftware:
         T, X, q, axis, plant, stats = self.T, self._X, self._q, self._axis, self.plant, self.stats
         t = j * T
         target = self.pointing.at(t)
+        # the torque is held over the step, so its feedforward is the target's mean angular
+        # acceleration over the step, not the one at its start: a turn whose rate profile
+        # spans a step or two (a node period equal to T, a fast body) would otherwise be
+        # accelerated by its peak for a whole step (random run 87 of seed 1, Ts = T = 0.5 s:
+        # the body spun at 23 deg/s, five times its omega_max, 1.5 s into the run). For a
+        # profile smooth over T the two agree to O(T) of its jerk.
+        ahead = self.pointing.at(t + T)
+        target = replace(target, omega_dot=(ahead.omega - target.omega) / T)
         w_frame, _ = self.formation.frame_rate(t)
         ctrl = self.controller(q, self._w, target, w_frame)
         stats["rate_limited"] += ctrl.rate_limited

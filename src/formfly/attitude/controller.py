@@ -6,6 +6,12 @@ Crassidis, Vadali & Markley, J. Guid. Control Dyn. 23(3), 2000, 564–572).
 
 so that ṡ = −G Θ: s reaches its boundary layer and, on it, δq decays as exp(−k t / 2).
 
+The closed loop holds the torque for the attitude period T, so it passes ω̇_e as the target's
+mean acceleration over the step, (ω_e(t + T) − ω_e(t)) / T
+(:meth:`formfly.simulation.FlightSoftware.control`): held for T, the torque then takes ω from
+ω_e(t) to ω_e(t + T), where the instantaneous ω̇_e(t), held, overshoots a rate profile that
+changes within a step.
+
 formfly keeps attitudes relative to the *rotating* RM frame. The error quaternion δq̄ = q̄ ⊗ q̄_e⁻¹
 is the same whichever frame both are referred to, but its kinematics must then use rates
 relative to that frame:
