@@ -91,8 +91,11 @@ def test_killed_study_resumes_without_losing_points(tmp_path, capsys):
     cmd = [sys.executable, "-m", "formfly", "study", "amax", "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     results = out / "results.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
+    # killed once three points are written, however long the machine takes to get there (a
+    # fixed deadline failed on a loaded machine, where the first run also compiles the
+    # kernels); the cap only keeps a hung study from hanging the suite
+    deadline = time.monotonic() + 1200
+    while proc.poll() is None and time.monotonic() < deadline:
         if results.exists() and len(results.read_text().splitlines()) >= 4:
             break
         time.sleep(0.05)
