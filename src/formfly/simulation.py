@@ -551,9 +551,8 @@ class MpcGuidance:
     flown (:meth:`_active_plan`), then afresh (:meth:`_fresh_plan`). The first plan is rung
     0's. Where rung 0 has no plan but one exists at the physical limits, the loop flies with
     the largest margins that have one (:meth:`first_plan`: every margin scaled by one factor,
-    ``margin_scale``), or, with
-    ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`). Later re-plans start from
-    the rung last used (a margin given up is not retried).
+    ``margin_scale``), or, with ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`).
+    Later re-plans start from the rung last used (a margin given up is not retried).
 
     Every plan of rungs 0–3 is checked against the chain of turns the pointing flies
     (:meth:`unflyable_turns`). The paper's relaxation bounds a turn through σ, not |a|, so a
