@@ -303,6 +303,41 @@ def test_turns_of_different_sizes_do_not_step_the_target_rate(shares):
         assert math.acos(min(1.0, float(d @ a[k]) / np.linalg.norm(a[k]))) <= 1e-6
 
 
+@settings(max_examples=20, deadline=None)
+@given(
+    st.floats(5.0, 170.0),  # the slew to the burn, deg
+    st.integers(2, 6),  # burning nodes
+    st.floats(0.2, 1.0),  # each node's turn, as a share of omega Ts
+    st.floats(1.0, 20.0),  # Ts, s
+)
+def test_a_slew_flown_early_waits_at_its_burn_until_the_burn_is_due(slew_deg, burns, share, Ts):
+    """A coast, then a burn turning share × ω Ts per node. The slew across the coast is flown
+    early, and the target then *waits* on the first burn's direction: over the first half of
+    the first burning interval (a zoh node's direction is keyed at its middle) it points along
+    that node's thrust. It must not start the burn's next turn at its early arrival, which
+    would fly the first node off its direction by up to a node's turn (random run 58 of seed 1:
+    0.9 deg, two boxes of velocity). Exact geometry: 1e-9 rad is a few hundred rounding errors
+    of the composed unit rotations."""
+    from formfly.attitude import PointingSchedule, align_minus_x
+    from formfly.attitude.pointing import MIN_SLEW_S, RAMP_S
+
+    formation = formfly.Formation.from_scenario(formfly.load_scenario("wu2010"))
+    omega = math.radians(0.8)
+    slew = 0.95 * omega
+    # a coast long enough for the slew (φ/ω + RAMP_S, at least MIN_SLEW_S) with a node to spare
+    coast = math.ceil((math.radians(slew_deg) / slew + RAMP_S + MIN_SLEW_S) / Ts) + 1
+    angles = math.radians(slew_deg) + np.arange(burns) * share * omega * Ts
+    a = np.zeros((coast + burns, 3))
+    a[coast:] = 1e-3 * np.c_[np.cos(angles), np.sin(angles), np.zeros(burns)]
+    q0 = align_minus_x(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    t_nodes = np.arange(len(a) + 1) * Ts
+    schedule = PointingSchedule(t_nodes, a, "zoh", 5e-5, q0, 0.0, formation, slew)
+    d_first = a[coast] / np.linalg.norm(a[coast])
+    for t in np.linspace(t_nodes[coast], t_nodes[coast] + 0.5 * Ts, 7):
+        d = schedule.at(float(t)).direction
+        assert np.linalg.norm(np.cross(d, d_first)) <= 1e-9 and d @ d_first > 0.0
+
+
 def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
     """One attitude step of the plant: a 2 % weak thruster delivers 98 % of the commanded Δv;
     differential drag is C (a_D,deputy − a_D,chief), and zero for equal B at the chief."""

@@ -259,6 +259,7 @@ class PointingSchedule:
             # RAMP_S up to the peak rate, constant, RAMP_S down; it reaches the angle φ at peak
             # rate ω in φ/ω + RAMP_S (a smoothstep would take 1.5 φ/ω)
             trapezoid = not continues and rate0 <= 1e-9
+            t_due = t_key  #: when the plan wants the body there
             dur = max(t_key - t0, 1e-9)
             if self._slew_rate_max is not None and angle > 0.0:
                 if trapezoid:
@@ -287,7 +288,12 @@ class PointingSchedule:
             else:
                 self._rate_end = np.zeros(3)
             # else: no time to turn, a step in the target that the controller will see
-            self._q, self._t = rotated(q, axis, angle), t_key
+            # a slew flown early waits at its direction until the key is due: the next turn (a
+            # burn's turn to its next node) starts from there, not from the early arrival
+            # (random run 58 of seed 1: the turn from a burn's first node to its second began
+            # at the end of the coast's slew, 300 s early, and the first node was flown 0.9 deg
+            # off its direction, two boxes of velocity at 0.47 a_max over a 15.5 s node)
+            self._q, self._t = rotated(q, axis, angle), (t_key if continues else max(t_key, t_due))
 
     def at(self, t: float) -> TargetState:
         """q̄_e, ω_e, ω̇_e at time t (s)."""
