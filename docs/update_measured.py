@@ -185,8 +185,14 @@ def random_row(name: str) -> tuple[str, list[str]]:
         f"{classes.get('missed', 0)} | {classes.get('refused', 0)} | "
         f"{classes.get('failed', 0)} | {flown} |"
     )
+
+    def limit(r: dict) -> str:
+        """The miss's navigation limit, where the sensor allowed less than every landing."""
+        p = r.get("navigation_limited_hit_probability")
+        return f" (navigation limit {100 * float(p):.1f} %)" if p and float(p) < 1.0 else ""
+
     misses = [
-        f"- `{cmd.split(' --workers')[0]}`, run {r.get('run')}: {r.get('class')}, "
+        f"- `{cmd.split(' --workers')[0]}`, run {r.get('run')}: {r.get('class')}{limit(r)}, "
         f"{r.get('message', '')[:160]}; `formfly run {r.get('set_keys', '')}`"
         for r in rows
         if r.get("class") in ("missed", "refused", "failed")

@@ -213,9 +213,11 @@ def test_user_overrides_apply_on_top_and_take_part_in_the_search():
     assert rs.feasible(scn, d.n_min) and not rs.feasible(scn, d.n_min - 1)
 
 
-def fake_result(landed, scale=None):
-    """What the study reads of a run: its summary (errors zero: only the class is under test)."""
+def fake_result(landed, scale=None, limit=1.0):
+    """What the study reads of a run: its summary (errors zero: only the class is under test),
+    with the navigation's limit ``limit``."""
     summary = {
+        "navigation_limited_hit_probability": limit,
         "terminal_position_error_m": [0.0, 0.0, 0.0],
         "terminal_velocity_error_mps": [0.0, 0.0, 0.0],
         "in_box": [landed] * 6,
@@ -268,10 +270,16 @@ def test_classes_exit_status_and_the_campaign_goes_on(tmp_path, monkeypatch, cap
     assert "landed 2 of 2 flown (100.0 %)" in first
     # each row not landed is listed with its reproducing command
     assert stdout.count("formfly run wu2010 --set") == 2
-    # a miss makes it 4; the same folder is another campaign, so a new one
-    outcomes[3] = fake_result(False)
+    # a miss makes it 4; the same folder is another campaign, so a new one. The miss says what
+    # its sensor allowed, and the summary has the mean limit over the flown runs
+    outcomes[3] = fake_result(False, limit=0.9)
     status = main([*argv[:-1], str(tmp_path / "fake2")])
     assert status == 4
+    stdout = capsys.readouterr().out
+    summary = json.loads((tmp_path / "fake2" / "summary.json").read_text())
+    assert summary["navigation_limited_hit_rate"] == pytest.approx(0.95, rel=1e-12)  # (1 + 0.9)/2
+    assert "navigation limit 95.0 %" in stdout.splitlines()[0]
+    assert "(navigation limit 90.0 %)" in stdout
 
 
 @pytest.fixture(scope="module")

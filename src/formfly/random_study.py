@@ -524,7 +524,7 @@ ROW_KEYS = [
     *[f"terminal_velocity_error_mps_{i}" for i in range(3)],
     "delta_v_mps", "plan_delta_v_mps", "N", "N_min", "horizon_factor", "N_over_N_min",
     "Ts_s", "t_f_s", "a_max_mps2", "replans", "replan_failures", "replan_box_given_up",
-    "max_body_rate_deg_s", "plan_status",
+    "max_body_rate_deg_s", "plan_status", "navigation_limited_hit_probability",
     "relative_size_m", "cross_track_m", *ROE_COLUMNS, "r0_distance_m", "v0_speed_mps",
     "chief_perigee_altitude_km", "scenario_draws", "ts_draws", "horizon_probes",
     "draw_time_s", "wall_time_s", "message",
@@ -610,6 +610,9 @@ def evaluate_random(context: dict, point: dict) -> dict[str, Any]:
         "replan_box_given_up": s.get("replan_box_given_up", 0),
         "max_body_rate_deg_s": s.get("max_body_rate_deg_s"),
         "plan_status": (s.get("plan") or {}).get("status", "optimal"),
+        # the best the sensor allows for the burns flown (1 with perfect navigation): a miss
+        # whose probability is well under 1 is the navigation's as much as the loop's
+        "navigation_limited_hit_probability": s.get("navigation_limited_hit_probability"),
         "message": "; ".join(s.get("notes") or []),
         "wall_time_s": time.perf_counter() - wall0,
     }
@@ -668,7 +671,10 @@ def random_summary(rows: list[dict[str, Any]], source: str, seed: int) -> dict[s
     landed = counts["landed"] + counts["landed_reduced_margins"]
     rate = landed / flown if flown else None
     keys = ("run", "class", "N", "N_min", "horizon_factor", "terminal_position_error_boxes",
-            "terminal_velocity_error_boxes", "message", "set_keys")  # fmt: skip
+            "terminal_velocity_error_boxes", "navigation_limited_hit_probability", "message",
+            "set_keys")  # fmt: skip
+    limits = [r.get("navigation_limited_hit_probability") for r in rows if r.get("class") in FLOWN]
+    limits = [float(v) for v in limits if v not in (None, "")]
     return {
         "study": NAME,
         "seed": seed,
@@ -678,6 +684,9 @@ def random_summary(rows: list[dict[str, Any]], source: str, seed: int) -> dict[s
         "landed": landed,
         "landing_rate": rate,
         "landing_rate_percent": None if rate is None else 100.0 * rate,
+        # the mean over the flown scenarios of the best hit probability their sensor allows
+        # (as the Monte Carlo's): the landed rate the navigation alone would leave
+        "navigation_limited_hit_rate": float(np.mean(limits)) if limits else None,
         "not_landed": [
             {
                 **{k: r.get(k) for k in keys},
@@ -699,6 +708,11 @@ def format_random(summary: dict[str, Any], out: Path) -> str:
         f"random: {summary['points']} scenarios (seed {summary['seed']}): "
         + ", ".join(f"{counts[c]} {c}" for c in CLASSES)
         + f"; landed {summary['landed']} of {summary['flown']} flown ({percent})"
+        + (
+            f"; navigation limit {100.0 * limit:.1f} %"
+            if (limit := summary.get("navigation_limited_hit_rate")) is not None and limit < 1.0
+            else ""
+        )
     ]
     for m in summary["not_landed"]:
         where = f"  {m['class']:<8} run {m['run']:>3}"
@@ -707,6 +721,9 @@ def format_random(summary: dict[str, Any], out: Path) -> str:
         if m["class"] == "missed":
             what = (f"{m['terminal_position_error_boxes']:.3g} boxes in position, "
                     f"{m['terminal_velocity_error_boxes']:.3g} in velocity")  # fmt: skip
+            limit = m.get("navigation_limited_hit_probability")
+            if limit not in (None, "") and float(limit) < 1.0:
+                what += f" (navigation limit {100.0 * float(limit):.1f} %)"
         else:
             what = m["message"] or ""
         lines.append(f"{where}: {what}")
