@@ -310,32 +310,44 @@ def test_turns_of_different_sizes_do_not_step_the_target_rate(shares):
     st.floats(0.2, 1.0),  # each node's turn, as a share of omega Ts
     st.floats(1.0, 20.0),  # Ts, s
 )
-def test_a_slew_flown_early_waits_at_its_burn_until_the_burn_is_due(slew_deg, burns, share, Ts):
+def test_a_slew_flown_early_waits_at_its_burn_and_reaches_the_next_node_on_time(
+    slew_deg, burns, share, Ts
+):
     """A coast, then a burn turning share × ω Ts per node. The slew across the coast is flown
-    early, and the target then *waits* on the first burn's direction: over the first half of
-    the first burning interval (a zoh node's direction is keyed at its middle) it points along
-    that node's thrust. It must not start the burn's next turn at its early arrival, which
-    would fly the first node off its direction by up to a node's turn (random run 58 of seed 1:
-    0.9 deg, two boxes of velocity). Exact geometry: 1e-9 rad is a few hundred rounding errors
-    of the composed unit rotations."""
+    early, and the target then *waits* on the first burn's direction: from the burn's start it
+    points along that node's thrust until the middle of its interval (a zoh node's key), or
+    until the turn to the second node must leave to reach that node's key at the peak-rate
+    bound (from rest, a Hermite of slopes (0, 1), 4/3 of its mean rate at its peak), if that
+    is earlier. It reaches the second node's key on time, never over the bound. (Started at
+    the slew's early arrival, that turn flew the first node off its direction by up to a
+    node's turn: random run 58 of seed 1, 0.9 deg, two boxes of velocity; started at the
+    first key, it was stretched and came late.) Exact geometry: 1e-9 rad is a few hundred
+    rounding errors of the composed unit rotations; the rate by construction, to a few eps."""
     from formfly.attitude import PointingSchedule, align_minus_x
-    from formfly.attitude.pointing import MIN_SLEW_S, RAMP_S
+    from formfly.attitude.pointing import MIN_SLEW_S, RAMP_S, hermite_peak
 
     formation = formfly.Formation.from_scenario(formfly.load_scenario("wu2010"))
     omega = math.radians(0.8)
     slew = 0.95 * omega
     # a coast long enough for the slew (φ/ω + RAMP_S, at least MIN_SLEW_S) with a node to spare
     coast = math.ceil((math.radians(slew_deg) / slew + RAMP_S + MIN_SLEW_S) / Ts) + 1
-    angles = math.radians(slew_deg) + np.arange(burns) * share * omega * Ts
+    turn = share * omega * Ts
+    angles = math.radians(slew_deg) + np.arange(burns) * turn
     a = np.zeros((coast + burns, 3))
     a[coast:] = 1e-3 * np.c_[np.cos(angles), np.sin(angles), np.zeros(burns)]
     q0 = align_minus_x(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
     t_nodes = np.arange(len(a) + 1) * Ts
     schedule = PointingSchedule(t_nodes, a, "zoh", 5e-5, q0, 0.0, formation, slew)
-    d_first = a[coast] / np.linalg.norm(a[coast])
-    for t in np.linspace(t_nodes[coast], t_nodes[coast] + 0.5 * Ts, 7):
+    d_first, d_second = (a[k] / np.linalg.norm(a[k]) for k in (coast, coast + 1))
+    t_second = t_nodes[coast + 1] + 0.5 * Ts
+    leave = min(t_nodes[coast] + 0.5 * Ts, t_second - hermite_peak(0.0, 1.0) * turn / slew)
+    for t in np.linspace(t_nodes[coast], leave, 7):
         d = schedule.at(float(t)).direction
         assert np.linalg.norm(np.cross(d, d_first)) <= 1e-9 and d @ d_first > 0.0
+    d = schedule.at(float(t_second)).direction
+    assert np.linalg.norm(np.cross(d, d_second)) <= 1e-9 and d @ d_second > 0.0
+    for t in np.linspace(t_nodes[coast], t_second, 200):
+        assert np.linalg.norm(schedule.at(float(t)).rate_rm) <= slew * (1.0 + 1e-9)
 
 
 def test_plant_applies_the_thrust_errors_and_differential_drag(paper):

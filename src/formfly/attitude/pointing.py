@@ -225,6 +225,7 @@ class PointingSchedule:
         self._starts: list[float] = []
         self._q = np.asarray(q_start, dtype=float) / np.linalg.norm(q_start)
         self._t = float(t_start)
+        self._t_free = self._t  #: when the target got to self._q (< self._t: it waits there)
         self._at_rest = self._rate_start is None  #: the target's rate at self._t is zero
         #: the target's rate relative to RM at self._t (RM components)
         self._rate_end = np.zeros(3) if self._rate_start is None else self._rate_start
@@ -238,6 +239,15 @@ class PointingSchedule:
                 continue  # overrun by a stretched turn
             q, t0 = self._q, self._t
             axis, angle = _slew(body_minus_x_axis(q), d)
+            if continues and self._at_rest and self._t_free < t0 and self._slew_rate_max:
+                # the turn to a burn's second node after the wait on its first starts from
+                # rest, a cubic Hermite of slopes (0, 1) that peaks at hermite_peak(0, 1) = 4/3
+                # of its mean rate: it leaves the wait as late as it can and still reach its
+                # key at the peak-rate bound (started at the wait's end, a turn at the plan's
+                # 0.8 ω_max per node against the pointing's 0.95 was stretched and reached its
+                # key late, and the burn's next turns could not make that up)
+                lead = hermite_peak(0.0, 1.0) * angle / self._slew_rate_max
+                t0 = max(self._t_free, min(t0, t_key - lead))
             # the first turn of a re-planned schedule starts at the rate already under way (a
             # cubic Hermite from it); a continued turn hands over at constant rate (m1 = 1)
             first = not self._segments and self._rate_start is not None and angle > 1e-12
@@ -294,6 +304,7 @@ class PointingSchedule:
             # at the end of the coast's slew, 300 s early, and the first node was flown 0.9 deg
             # off its direction, two boxes of velocity at 0.47 a_max over a 15.5 s node)
             self._q, self._t = rotated(q, axis, angle), (t_key if continues else max(t_key, t_due))
+            self._t_free = t_key
 
     def at(self, t: float) -> TargetState:
         """q̄_e, ω_e, ω̇_e at time t (s)."""
