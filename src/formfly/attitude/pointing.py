@@ -14,7 +14,9 @@ Time profile (what the closed loop measured, docs/closed_loop.md):
   a burn that ends holds its direction to the end of its interval;
 * during a coast the body turns towards the *next* burn at once, at the slew-rate bound (just
   under ω_max; never in less than ``MIN_SLEW_S``), and waits there: a re-plan that moves the
-  burn finds the body ready, not in mid-slew;
+  burn finds the body ready, not in mid-slew. It waits until the burn's first key, or until
+  the turn to the burn's second node must leave (from rest, at 4/3 of that turn's mean rate
+  at its peak) to reach its own key at the bound, if that is earlier;
 * between the keys of two burning nodes the target turns at the turn's mean rate (at most ω_max
   Ts per Ts, so never faster than the plan allows), reached from the rate the turn before ended
   with along a cubic Hermite, so that turns of different sizes do not step the rate at their
