@@ -1192,13 +1192,14 @@ class Pointing:
         self.schedule = PointingSchedule(
             plan.t, plan.a, plan.hold, self.point_above, q0, 0.0, formation, slew_rate
         )
+        self._last: tuple[PointingSchedule | None, float, Any] = (None, math.nan, None)
 
     def burning(self, t: float, dt: float) -> bool:
         """Whether the active plan was burning over the last attitude step."""
         return float(np.linalg.norm(self.plan.thrust_at(t - 0.5 * dt))) > self.point_above
 
     def retarget(self, plan: Plan, t: float, dt: float) -> None:
-        now = self.schedule.at(t)
+        now = self.at(t)
         burning = self.burning(t, dt)
         self.schedule = PointingSchedule(
             plan.t, plan.a, plan.hold, self.point_above, now.q, t, self.formation, self.slew,
@@ -1207,7 +1208,14 @@ class Pointing:
         self.plan = plan
 
     def at(self, t: float):
-        return self.schedule.at(t)
+        # the loop asks for t + T at one step (the mean feedforward) and for the same t at the
+        # next (and at a re-plan, of the old schedule): the last answer is kept for its
+        # schedule and time, so that each attitude step evaluates the schedule once
+        schedule, t_last, state = self._last
+        if schedule is not self.schedule or t_last != t:
+            state = self.schedule.at(t)
+            self._last = (self.schedule, t, state)
+        return state
 
 
 # -- the loop -------------------------------------------------------------------------------------

@@ -305,7 +305,8 @@ class PointingSchedule:
             # (random run 58 of seed 1: the turn from a burn's first node to its second began
             # at the end of the coast's slew, 300 s early, and the first node was flown 0.9 deg
             # off its direction, two boxes of velocity at 0.47 a_max over a 15.5 s node)
-            self._q, self._t = rotated(q, axis, angle), (t_key if continues else max(t_key, t_due))
+            # (a continued turn is never early: its key is only ever stretched later)
+            self._q, self._t = rotated(q, axis, angle), max(t_key, t_due)
             self._t_free = t_key
 
     def at(self, t: float) -> TargetState:
