@@ -218,13 +218,14 @@ def _scenario_of(set_keys: str):
 
 
 def frame_rate_block() -> str:
-    """The random campaigns' outcomes split by whether the body's rate in RM (the pointing's
-    share of ω_max less the RM frame's peak rate) is below the plan's nominal turn rate, so
-    that rung 0 plans at the body's own rate with no reserve to catch up."""
-    from formfly.policy import NOMINAL_PLAN_RATE, MpcPolicy
+    """The random campaigns' outcomes split by whether the RM frame's peak rate is above the
+    15 % of ω_max between the plan's and the pointing's rates: measured in RM, those bodies
+    would have no reserve to catch up a plan they lag."""
+    from formfly.geometry import Formation
+    from formfly.policy import NOMINAL_PLAN_RATE, NOMINAL_POINTING_RATE, peak_frame_rate
 
     head = (
-        "| command | body's rate in RM below the plan's nominal: scenarios | of them landed | "
+        "| command | frame faster than 0.15 ω_max: scenarios | of them landed | "
         "the others: scenarios | of them landed |\n| --- | --- | --- | --- | --- |\n"
     )
     rows = []
@@ -234,8 +235,9 @@ def frame_rate_block() -> str:
         split = {True: [0, 0], False: [0, 0]}
         for r in _rows(_run(name)):
             scn = _scenario_of(r.get("set_keys", ""))
-            pol = MpcPolicy.from_scenario(scn)
-            faster = pol.physical_rate_fraction < NOMINAL_PLAN_RATE
+            g = scn.guidance
+            frame = peak_frame_rate(Formation.from_scenario(scn), g.t_f_s) / g.omega_max_rad_s
+            faster = frame > NOMINAL_POINTING_RATE - NOMINAL_PLAN_RATE
             split[faster][0] += 1
             split[faster][1] += r.get("class") in ("landed", "landed_reduced_margins")
         rows.append(

@@ -129,9 +129,11 @@ def test_the_reach_trigger_asks_what_the_body_can_turn_to(paper):
     plan = mpc.ladder[0].plan(x0, axis)
 
     def burn_at(angle: float) -> np.ndarray:
+        # (drawn in the turn frame, where the cones are: the axis held inertially from node 0,
+        # and taken back into RM at node j's pointing time, as a plan's thrusts are)
         a = np.zeros((scn.guidance.N, 3))
         a[j] = scn.guidance.a_max_mps2 * (math.cos(angle) * axis + math.sin(angle) * other)
-        return a
+        return mpc.ladder[0].from_turn_frame(a)
 
     between = burn_at((j + 0.5) * 0.5 * (slow + body))  # past rung 0's edge, inside the body's
     beyond = burn_at((j + 0.5) * body + math.radians(0.5))  # past the body's edge by 0.5°

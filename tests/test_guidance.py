@@ -287,11 +287,13 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
 
     # node k's direction is reached by the middle of its interval, where the pointing centres
     # it: within (k + 1/2) omega_max Ts of the initial axis — and the first burns chase that
-    # bound (the paper's first burn wants to be 32 degrees away)
+    # bound (the paper's first burn wants to be 32 degrees away). The angles the body turns:
+    # in the frame the plan measures turns in (inertial, the initial axis held there)
+    a_turn = p.a if p.turn_frames is None else np.einsum("kji,kj->ki", p.turn_frames, p.a)
     used = []
     for k in range(20):
         if norms[k] > 1e-3 * A_MAX:
-            angle = math.acos(np.clip(p.a[k] @ d0 / norms[k], -1, 1))
+            angle = math.acos(np.clip(a_turn[k] @ d0 / norms[k], -1, 1))
             assert angle <= (k + 0.5) * theta + beyond(k)
             used.append(angle / ((k + 0.5) * theta))
     assert max(used) > 0.99

@@ -71,12 +71,14 @@ def test_margin_scale_zero_is_the_physical_limits_and_one_the_nominal(paper):
     w_deg=st.floats(0.2, 5.0),
     s=st.floats(0.0, 1.0),
 )
-def test_the_plans_turn_rate_never_outruns_the_body_in_rm(paper, a_km, e, w_deg, s):
-    """The reachable cones are drawn in RM, which turns at the chief's ω_o: a body at ω_max
-    turns a direction in RM at ω_max − |ω_o| at worst. At every margin scale the plan's cones
-    grow no faster than the pointing turns the body relative to RM (its share of ω_max less
-    the frame's peak rate, floored at a quarter of ω_max as the pointing's), for any orbit
-    and slew rate (a perigee above the Earth's surface: a (1 − e) > 6500 km)."""
+def test_the_plans_turn_rate_never_outruns_the_body(paper, a_km, e, w_deg, s):
+    """With turns measured in RM (``turn_frame = "rm"``) the reachable cones are drawn in RM,
+    which turns at the chief's ω_o: a body at ω_max turns a direction in RM at ω_max − |ω_o|
+    at worst. At every margin scale the plan's cones grow no faster than the pointing turns
+    the body relative to RM (its share of ω_max less the frame's peak rate, floored at a
+    quarter of ω_max as the pointing's), for any orbit and slew rate (a perigee above the
+    Earth's surface: a (1 − e) > 6500 km). Measured inertially (the default), the cones and
+    the pointing's bound are both the body's own rate: the plan's is at most the pointing's."""
     from formfly.geometry import Formation
     from formfly.policy import MIN_BODY_RATE_FRACTION, peak_frame_rate
 
@@ -85,11 +87,14 @@ def test_the_plans_turn_rate_never_outruns_the_body_in_rm(paper, a_km, e, w_deg,
         "chief.a_km": a_km, "chief.e": e, "target.a_km": a_km, "target.e": e,
         "guidance.omega_max_deg_s": w_deg,
     })  # fmt: skip
-    p = MpcPolicy.from_scenario(scn).scaled(s)
     w = scn.guidance.omega_max_rad_s
-    frame = peak_frame_rate(Formation.from_scenario(scn), scn.guidance.t_f_s)
-    body = max(p.pointing_rate_fraction * w - frame, MIN_BODY_RATE_FRACTION * w)
+    p = MpcPolicy.from_scenario(scn).scaled(s)
     # (1e-12: the floating point of one subtraction and one product of fractions near 1)
+    assert p.plan_rate_fraction <= p.pointing_rate_fraction * (1.0 + 1e-12)
+    rm = scn.with_overrides({"guidance.turn_frame": "rm"})
+    p = MpcPolicy.from_scenario(rm).scaled(s)
+    frame = peak_frame_rate(Formation.from_scenario(rm), rm.guidance.t_f_s)
+    body = max(p.pointing_rate_fraction * w - frame, MIN_BODY_RATE_FRACTION * w)
     assert p.plan_rate_fraction * w <= body * (1.0 + 1e-12)
 
 

@@ -146,7 +146,7 @@ def plan_thrust_magnitude(plan: Plan, path: Path) -> Path:
 def plan_include_angle(plan: Plan, path: Path) -> Path:
     """Fig. 10 (planned): the include angle between successive burning thrusts vs ω_max Ts."""
     g = plan.scenario.guidance
-    theta = np.degrees(include_angles(plan.a, plan.summary["include_angle_threshold_mps2"]))
+    theta = np.degrees(plan.include_angles())  # (in the frame the limit is measured in)
     limit = math.degrees(g.omega_max_rad_s * g.Ts_s)
     t = plan.t[1 : len(plan.a)]
     fig, ax = plt.subplots(figsize=(7.0, 3.8))

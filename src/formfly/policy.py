@@ -64,9 +64,25 @@ FINAL_NODES = 1
 SETTLING_TIME_CONSTANTS = 1.0
 
 
+def _frame_samples(formation: Any, t_f: float) -> Any:
+    """The chief over the maneuver, 64 samples an orbit (at least 9): an eccentric orbit's
+    frame turns fastest at perigee, which a few samples of a long maneuver could miss."""
+    n = max(9, math.ceil(64.0 * t_f / formation.chief.period_s) + 1)
+    return formation.chief_state(t_f * np.linspace(0.0, 1.0, n))
+
+
 def peak_frame_rate(formation: Any, t_f: float) -> float:
-    """The RM frame's largest rate |ω_o| over the maneuver (9 samples of the chief), rad/s."""
-    return float(np.max(np.abs(formation.chief_state(t_f * np.linspace(0, 1, 9)).omega_o)))
+    """The RM frame's largest rate |ω_o| over the maneuver, rad/s."""
+    return float(np.max(np.abs(_frame_samples(formation, t_f).omega_o)))
+
+
+def frame_rate_bounds(formation: Any, t_f: float) -> tuple[float, float, float]:
+    """max |ω_x|, min ω_o and max ω_o of the RM frame over the maneuver, rad/s (the bounds
+    :func:`~formfly.attitude.pointing.rm_slew_rate` turns into a rate relative to RM)."""
+    cs = _frame_samples(formation, t_f)
+    w_o = np.asarray(cs.omega_o, dtype=float)
+    w_x = np.abs(np.asarray(cs.omega_x, dtype=float))
+    return float(np.max(w_x)), float(np.min(w_o)), float(np.max(w_o))
 
 
 def tracker_time_constant_s(k: float) -> float:
@@ -238,12 +254,16 @@ class MpcPolicy:
         trim_nodes = min(math.ceil(t_trim / Ts - 1e-9), g.N - 1)
         gate = math.radians(POINTING_GATE_DEG)
         reserve = min(3.0 * sigma_f + (1.0 - math.cos(gate)), 0.5)
-        # the body turns a direction fixed in RM at its own rate less the frame's: the cones
-        # (in RM) can grow no faster than the pointing's share of ω_max less the frame's peak
-        # rate (the pointing's floor, MIN_BODY_RATE_FRACTION)
-        physical = max(
-            pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, MIN_BODY_RATE_FRACTION
-        )
+        # turns measured inertially (guidance.turn_frame = "inertial"): the plan's cones and
+        # the pointing's bound are both the body's own rate, so the body flies the pointing's
+        # share. Measured in RM, the body turns a direction fixed in RM at its own rate less
+        # the frame's: the cones (in RM) can grow no faster than the pointing's share of
+        # ω_max less the frame's peak rate (the pointing's floor, MIN_BODY_RATE_FRACTION)
+        physical = pointing_rate
+        if g.turn_frame == "rm":
+            physical = max(
+                pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, MIN_BODY_RATE_FRACTION
+            )
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
@@ -260,7 +280,8 @@ class MpcPolicy:
             "pointing_threshold_fraction": "W × trim_fraction",
             "plan_rate_fraction": "chosen: 0.8 (the body catches up with the 15 % below the "
             f"pointing's 0.95), at most the body's rate in RM, {physical:.3g}",
-            "physical_rate_fraction": "0.95 less the RM frame's peak rate over ω_max",
+            "physical_rate_fraction": "0.95 (turns measured inertially; in RM: less the RM "
+            "frame's peak rate over ω_max)",
             "pointing_rate_fraction": "chosen: 0.95 (5 % for the tracker's overshoot)",
             "pointing_gate_deg": f"chosen: {POINTING_GATE_DEG:g} (thrust beyond it wasted, "
             "made up by the re-plans)",

@@ -190,6 +190,12 @@ class _Guidance(BaseModel):
     """
     control_hold: Literal["zoh", "foh"] = "zoh"
     """Thrust between nodes: "zoh" (held, the paper's) or "foh" (linear)."""
+    turn_frame: Literal["inertial", "rm"] = "inertial"
+    """Frame the turn-rate limit ω_max is measured in: "inertial" (the body's own rate: the
+    angle between two nodes' directions held inertially, the RM frame's rotation over the node
+    counted) or "rm" (the paper's: the angle between their RM components, which a body in a
+    fast-turning frame may need up to ω_max + ω_o to fly).
+    """
     respect_initial_attitude: bool = False
     """Plan: keep node k within (k + ½) ω_max Ts of the initial body −x axis, so the plan can be
     flown from t = 0 (the closed loop always does).
@@ -526,6 +532,8 @@ class GuidanceSpec:
     relaxation: str = "wu2010"
     #: How a_k acts between nodes: ``zoh`` (constant) or ``foh`` (linear between nodes).
     control_hold: str = "zoh"
+    #: Frame of the turn-rate limit: ``inertial`` (the body's rate) or ``rm`` (the paper's).
+    turn_frame: str = "inertial"
     #: First burns within reach of the initial body −x axis (ω_max per Ts of turning).
     respect_initial_attitude: bool = False
     #: Closed loop: ``mpc`` (checked every Ts, re-planned when off course or out of reach) or
@@ -868,6 +876,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             box_velocity_mps=g.box_velocity_mps,
             relaxation=g.relaxation,
             control_hold=g.control_hold,
+            turn_frame=g.turn_frame,
             respect_initial_attitude=g.respect_initial_attitude,
             mode=g.mode,
             require_margins=g.require_margins,

@@ -87,7 +87,13 @@ from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
 from formfly.guidance.program import MIN_CONE, count_unflyable
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
-from formfly.policy import FINAL_NODES, MIN_BODY_RATE_FRACTION, MpcPolicy, peak_frame_rate
+from formfly.policy import (
+    FINAL_NODES,
+    MIN_BODY_RATE_FRACTION,
+    MpcPolicy,
+    frame_rate_bounds,
+    peak_frame_rate,
+)
 from formfly.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -558,14 +564,16 @@ class MpcGuidance:
     (:meth:`unflyable_turns`). The paper's relaxation bounds a turn through σ, not |a|, so a
     plan may turn between two burns faster than the body can; such a plan is re-planned from
     the same start in the exact formulation (:meth:`_flyable`, the rung's *twin*: the include
-    angle itself bounded, at the pointing's rate relative to RM) and the twin's plan is flown
+    angle itself bounded, at the pointing's rate) and the twin's plan is flown
     if it has fewer such turns and its burns lie within the body's reach (``replans_exact``
     counts them). A rung of margins (0–2) whose answer still has such turns gives no answer, and
     the next rung is asked; the physical limits (rung 3) answer with what they have. A rung that
     needed its twin re-plans with the twin first from then on. The
-    physical rungs' cones grow at the pointing's rate relative to RM, ``pointing_rate_fraction``
-    ω_max less the frame's peak rate (:attr:`slew_rate`): that is how fast the target attitude
-    turns in RM. The reach trigger (:meth:`reachable`) checks the active plan in the cones of
+    physical rungs' cones grow at the pointing's rate (:attr:`slew_rate`): with turns measured
+    inertially (``guidance.turn_frame``), ``pointing_rate_fraction`` ω_max, the pointing
+    turning about RM axes at the rate that keeps the inertial one under it; measured in RM,
+    that less the frame's peak rate, how fast the target attitude turns in RM. The reach
+    trigger (:meth:`reachable`) checks the active plan in the cones of
     the planner that made it (``active_planner``), grown at the body's rate: the plan's slower
     rate is a reserve for the body's lag, not a bound to keep at every node.
     """
@@ -581,6 +589,11 @@ class MpcGuidance:
     ) -> None:
         g = scenario.guidance
         self.scenario, self.formation, self.frame_rate_max = scenario, formation, frame_rate_max
+        #: turns measured inertially: the RM frame's rate bounds, for the pointing's turns
+        #: about RM axes (:func:`~formfly.attitude.pointing.rm_slew_rate`); None: in RM
+        self.frame_rate = (
+            frame_rate_bounds(formation, g.t_f_s) if g.turn_frame == "inertial" else None
+        )
         #: the nominal policy (margin_scale 1), derived from the scenario
         self.nominal = policy or MpcPolicy.from_scenario(scenario, formation)
         self.require_margins = g.require_margins
@@ -720,10 +733,14 @@ class MpcGuidance:
         """The ladder, the halfway planners, the gates and the trim phase of ``policy``."""
         g, w_max = self.scenario.guidance, self.scenario.guidance.omega_max_rad_s
         self.policy = policy
-        # the target's peak rate relative to RM, rad/s: the pointing's share of ω_max less the
-        # frame's own rate (at least MIN_BODY_RATE_FRACTION of ω_max)
-        self.slew_rate = max(policy.pointing_rate_fraction * w_max - self.frame_rate_max,
-                             MIN_BODY_RATE_FRACTION * w_max)  # fmt: skip
+        # the target's peak rate, rad/s, in the frame turns are measured in: inertially, the
+        # pointing's share of ω_max (the pointing turns about RM axes at the rate that keeps
+        # the inertial one under it); in RM, that share less the frame's own rate (at least
+        # MIN_BODY_RATE_FRACTION of ω_max)
+        self.slew_rate = policy.pointing_rate_fraction * w_max
+        if self.frame_rate is None:
+            self.slew_rate = max(self.slew_rate - self.frame_rate_max,
+                                 MIN_BODY_RATE_FRACTION * w_max)  # fmt: skip
         margins, full_thrust, trim = self._limits(policy)
         aim = {"box_fraction": policy.box_fraction, **trim}
         # rungs 3 and 4, the physical limits, grow their reachable cones at the pointing's
@@ -991,16 +1008,19 @@ class MpcGuidance:
 
         The chain of :func:`~formfly.guidance.program.count_unflyable`: from ``axis`` at
         ``node`` to the first burn the policy points at, then from each to the next, at the
-        pointing's peak rate relative to RM (:attr:`slew_rate`), within the program's
+        pointing's peak rate (:attr:`slew_rate`), within the program's
         narrowest cone (:data:`~formfly.guidance.program.MIN_CONE`) and the body's tracking
-        lag (:meth:`reachable`). The paper's turn limit (Eq. 41) bounds the turn through σ,
+        lag (:meth:`reachable`), in the planners' turn frame. The paper's turn limit (Eq. 41)
+        bounds the turn through σ,
         so a plan of the ``wu2010`` relaxation that pays σ above |a| may turn by any angle
         between two smaller burns, and the planner's cones about the axis (:meth:`reachable`)
         do not see it. Reported for the first plan (``first_plan_unflyable_turns``).
         """
         above, lag = self._pointed_above_and_lag()
         growth = self.slew_rate * self.scenario.guidance.Ts_s
-        return count_unflyable(plan.a, axis, node, growth, above, MIN_CONE + lag)
+        frame = self.ladder[0]  # (every planner of the ladder has the grid's turn frame)
+        a, axis = frame.to_turn_frame(plan.a), frame.axis_to_turn_frame(axis, node)
+        return count_unflyable(a, axis, node, growth, above, MIN_CONE + lag)
 
     def _pointed_above_and_lag(self) -> tuple[float, float]:
         """The thrust above which a node is pointed at (m/s²), and the body's tracking lag
@@ -1183,15 +1203,23 @@ class Pointing:
     """
 
     def __init__(
-        self, plan: Plan, q0: Array, formation: Formation, point_above: float, slew_rate: float
+        self,
+        plan: Plan,
+        q0: Array,
+        formation: Formation,
+        point_above: float,
+        slew_rate: float,
+        frame_rate: tuple[float, float, float] | None = None,
     ) -> None:
         self.formation = formation
         self.point_above = point_above
         self.slew = slew_rate
+        self.frame_rate = frame_rate
         self.plan = plan
         self.schedule = PointingSchedule(
-            plan.t, plan.a, plan.hold, self.point_above, q0, 0.0, formation, slew_rate
-        )
+            plan.t, plan.a, plan.hold, self.point_above, q0, 0.0, formation, slew_rate,
+            frame_rate=frame_rate,
+        )  # fmt: skip
         self._last: tuple[PointingSchedule | None, float, Any] = (None, math.nan, None)
 
     def burning(self, t: float, dt: float) -> bool:
@@ -1203,7 +1231,7 @@ class Pointing:
         burning = self.burning(t, dt)
         self.schedule = PointingSchedule(
             plan.t, plan.a, plan.hold, self.point_above, now.q, t, self.formation, self.slew,
-            rate_start=now.rate_rm, continue_turn=burning,
+            rate_start=now.rate_rm, continue_turn=burning, frame_rate=self.frame_rate,
         )  # fmt: skip
         self.plan = plan
 
@@ -1302,9 +1330,11 @@ class FlightSoftware:
         slew = (
             guidance.slew_rate if mode == "mpc" else policy.plan_rate_fraction * g.omega_max_rad_s
         )
+        frame_rate = frame_rate_bounds(formation, g.t_f_s) if g.turn_frame == "inertial" else None
         self.pointing = Pointing(
-            first, dep.q0, formation, policy.pointing_threshold_fraction * g.a_max_mps2, slew
-        )
+            first, dep.q0, formation, policy.pointing_threshold_fraction * g.a_max_mps2, slew,
+            frame_rate,
+        )  # fmt: skip
         self.threshold = first.summary["include_angle_threshold_mps2"]
         self.rows: list[list] = []
         self.stats = {"rate_limited": 0, "torque_limited": 0, "w_peak": 0.0,

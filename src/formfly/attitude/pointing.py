@@ -108,6 +108,37 @@ class _Segment:
     ramp: float = 0.0  #: > 0: a trapezoid from rest to rest, this fraction of it per ramp
 
 
+def rm_slew_rate(
+    axis: Array, inertial_rate: float, frame_rate: tuple[float, float, float], floor: float = 0.0
+) -> float:
+    """Largest rate r of a turn about a fixed RM axis whose inertial rate stays under a bound.
+
+    The body's inertial rate is r â + ω_f, ω_f = [ω_x, 0, ω_o] the RM frame's (RM
+    components), so |r â + ω_f|² = r² + 2 r c + |ω_f|² ≤ ω² gives
+    r = −c + √(c² + ω² − |ω_f|²), c = â·ω_f: ω − ω_o for a turn about the orbit normal with
+    the frame, ω + ω_o against it, √(ω² − ω_o²) across it. r falls as c grows, so ω_x (whose
+    sign changes round a J2 orbit) is taken along â, and ω_o at both ends of its range.
+
+    Parameters
+    ----------
+    axis : (3,) array
+        Unit rotation axis, RM.
+    inertial_rate : float
+        The bound on the body's inertial rate ω, rad/s.
+    frame_rate : (float, float, float)
+        max |ω_x|, min ω_o, max ω_o over the maneuver, rad/s.
+    floor : float
+        The least rate returned (a frame turning faster than ω leaves no r for some axes).
+    """
+    wx, wo_lo, wo_hi = frame_rate
+    rate = math.inf
+    for wo in (wo_lo, wo_hi):
+        c = abs(float(axis[0])) * wx + float(axis[2]) * wo
+        disc = c * c + inertial_rate * inertial_rate - wx * wx - wo * wo
+        rate = min(rate, -c + math.sqrt(max(disc, 0.0)))
+    return max(rate, floor)
+
+
 def _trapezoid(tau: float, ramp: float) -> tuple[float, float, float]:
     """s, ds/dτ, d²s/dτ² of a rest-to-rest trapezoid in τ ∈ [0, 1], ramps of ``ramp`` each.
 
@@ -170,6 +201,11 @@ class PointingSchedule:
         Peak rate of the target relative to RM, rad/s (normally just under ω_max). A turn that
         its keyframe leaves too little time for is stretched to respect it (the body then
         arrives late), and keyframes it overruns are skipped.
+    frame_rate : (float, float, float), optional
+        With it, ``slew_rate_max`` bounds the target's *inertial* rate: each turn about its
+        RM axis is flown at most at :func:`rm_slew_rate` of it (max |ω_x|, min ω_o, max ω_o
+        of the RM frame over the maneuver, rad/s). Without it, ``slew_rate_max`` is the rate
+        relative to RM.
     rate_start : (3,) array_like, optional
         The target's rate relative to RM at ``t_start`` (RM components): a re-planned schedule
         continues the motion already under way instead of restarting from rest (its first turn
@@ -188,8 +224,10 @@ class PointingSchedule:
         slew_rate_max: float | None = None,
         rate_start: ArrayLike | None = None,
         continue_turn: bool = False,
+        frame_rate: tuple[float, float, float] | None = None,
     ) -> None:
         self.chief = chief
+        self._frame_rate = frame_rate
         t_nodes = np.asarray(t_nodes, dtype=float)
         a = np.asarray(a_nodes, dtype=float)
         Ts = float(t_nodes[1] - t_nodes[0])
@@ -241,14 +279,15 @@ class PointingSchedule:
                 continue  # overrun by a stretched turn
             q, t0 = self._q, self._t
             axis, angle = _slew(body_minus_x_axis(q), d)
-            if continues and self._at_rest and self._t_free < t0 and self._slew_rate_max:
+            rate_max = self._rate_about(axis)
+            if continues and self._at_rest and self._t_free < t0 and rate_max:
                 # the turn to a burn's second node after the wait on its first starts from
                 # rest, a cubic Hermite of slopes (0, 1) that peaks at hermite_peak(0, 1) = 4/3
                 # of its mean rate: it leaves the wait as late as it can and still reach its
                 # key at the peak-rate bound (started at the wait's end, a turn at the plan's
                 # 0.8 ω_max per node against the pointing's 0.95 was stretched and reached its
                 # key late, and the burn's next turns could not make that up)
-                lead = hermite_peak(0.0, 1.0) * angle / self._slew_rate_max
+                lead = hermite_peak(0.0, 1.0) * angle / rate_max
                 t0 = max(self._t_free, min(t0, t_key - lead))
             # the first turn of a re-planned schedule starts at the rate already under way (a
             # cubic Hermite from it); a continued turn hands over at constant rate (m1 = 1)
@@ -273,14 +312,14 @@ class PointingSchedule:
             trapezoid = not continues and rate0 <= 1e-9
             t_due = t_key  #: when the plan wants the body there
             dur = max(t_key - t0, 1e-9)
-            if self._slew_rate_max is not None and angle > 0.0:
+            if rate_max is not None and angle > 0.0:
                 if trapezoid:
-                    fastest = t0 + angle / self._slew_rate_max + RAMP_S
+                    fastest = t0 + angle / rate_max + RAMP_S
                 else:
                     # the profile peaks at hermite_peak × its mean rate (linear 1)
                     m0 = float(np.clip(rate0 * dur / angle, 0.0, m0_cap)) if first else 0.0
                     peak = 1.0 if linear else hermite_peak(m0, m1)
-                    fastest = t0 + peak * angle / self._slew_rate_max
+                    fastest = t0 + peak * angle / rate_max
                 # a slew from rest or across a coast is flown early (but never in less than
                 # MIN_SLEW_S, which the held-torque loop could not follow)
                 t_key = max(t_key, fastest) if continues else max(fastest, t0 + MIN_SLEW_S)
@@ -308,6 +347,14 @@ class PointingSchedule:
             # (a continued turn is never early: its key is only ever stretched later)
             self._q, self._t = rotated(q, axis, angle), max(t_key, t_due)
             self._t_free = t_key
+
+    def _rate_about(self, axis: Array) -> float | None:
+        """The peak rate relative to RM of a turn about ``axis`` (RM), rad/s (None: no bound)."""
+        w = self._slew_rate_max
+        if w is None or self._frame_rate is None:
+            return w
+        # (a frame turning nearly as fast as the body: at least a quarter of the bound)
+        return rm_slew_rate(axis, w, self._frame_rate, floor=0.25 * w)
 
     def at(self, t: float) -> TargetState:
         """q̄_e, ω_e, ω̇_e at time t (s)."""

@@ -124,6 +124,18 @@ class Plan:
     scenario: Scenario | None = field(default=None, repr=False)
     #: The last linearization (reference, Φ_k, Γ_k) the plan was solved on.
     linearization: Discretization | None = field(default=None, repr=False)
+    #: (n, 3, 3) C_RM←I per control: the frame its turn limit is measured in
+    #: (:func:`turn_frames`; None: RM)
+    turn_frames: Array | None = field(default=None, repr=False)
+
+    def include_angles(self) -> Array:
+        """Include angle between consecutive burning nodes, in the frame the plan's turn
+        limit is measured in (rad; NaN where either node coasts)."""
+        if self.a is None:
+            raise ValueError(f"no thrust in a plan with status {self.status!r}")
+        a = self.a if self.turn_frames is None else np.einsum("kji,kj->ki", self.turn_frames,
+                                                                self.a)  # fmt: skip
+        return include_angles(a, self.summary["include_angle_threshold_mps2"])
 
     @property
     def feasible(self) -> bool:
@@ -172,12 +184,14 @@ def measure(
     desired_N: Array,
     scenario: Scenario,
     hold: str,
+    a_turn: Array | None = None,
 ) -> dict[str, Any]:
-    """The plan summary's measured quantities (docs/guide.md, "The plan")."""
+    """The plan summary's measured quantities (docs/guide.md, "The plan"); the include angles
+    between the thrusts ``a_turn`` in the turn frame (default ``a``, turns measured in RM)."""
     g = scenario.guidance
     dt = g.Ts_s
     threshold = THRUST_ON_FRACTION * g.a_max_mps2
-    theta = include_angles(a, threshold)
+    theta = include_angles(a if a_turn is None else a_turn, threshold)
     limit = g.omega_max_rad_s * dt
     on = ~np.isnan(theta)
     norms = np.linalg.norm(a, axis=1)
@@ -199,6 +213,49 @@ def measure(
         "thrust_max_mps2": float(np.max(norms)),
         "burning_nodes": int(np.sum(norms > threshold)),
     }
+
+
+def turn_frames(
+    formation: Formation, t: Array, hold: str, n: int, turn_frame: str
+) -> tuple[Array | None, Array | None]:
+    """C_RM←I at each control's pointing time and at each node time, I = RM of t[0] held
+    inertially; (None, None) for ``turn_frame = "rm"``.
+
+    The body turns inertially at up to ω_max, but RM turns too, at ω_o about its normal (and
+    ω_x about the radial with J2): a direction fixed in RM turns inertially at ω_o, and
+    a turn in RM of ω_max Ts may need (ω_max + ω_o) Ts of the body. In the turn frame I the
+    angle between two nodes' directions is the body's own turn, so the paper's turn limit
+    (Eq. 41), the exact cones and the reachable cones written on the program's variables in
+    I bound what the body really turns. A zero-order-hold control is pointed at the middle of
+    its interval, a first-order one at its node (:mod:`formfly.attitude.pointing`).
+
+    Parameters
+    ----------
+    formation : Formation
+        The chief's motion (two-body or J2).
+    t : (N + 1,) array
+        Node times, s.
+    hold : {"zoh", "foh"}
+    n : int
+        Number of controls.
+    turn_frame : {"inertial", "rm"}
+
+    Returns
+    -------
+    R : (n, 3, 3) ndarray or None
+        v_RM = R_k v_I at control k's pointing time.
+    R_nodes : (N + 1, 3, 3) ndarray or None
+        The same at the node times.
+    """
+    if turn_frame == "rm":
+        return None, None
+    t = np.asarray(t, dtype=float)
+    C0 = formation.chief_state(t[:1]).rm_matrix[0]
+    Ts = float(t[1] - t[0])
+    t_point = t[:n] + (0.5 * Ts if hold == "zoh" else 0.0)
+    R = formation.chief_state(t_point).rm_matrix @ C0.T
+    R_nodes = formation.chief_state(t).rm_matrix @ C0.T
+    return R, R_nodes
 
 
 def live_data(data: ProgramData) -> ProgramData:
@@ -420,6 +477,12 @@ class Planner:
         self.theta_cone = self.theta_max if rate is None else rate * g.Ts_s
         self.n = n_controls(g.N, self.hold)
         self.threshold = THRUST_ON_FRACTION * g.a_max_mps2
+        #: ``guidance.turn_frame``: the frame the program measures turns in
+        self.turn_frame = g.turn_frame
+        #: (n, 3, 3) C_RM←I at each node's pointing time and (N + 1, 3, 3) at the node times,
+        #: I the RM frame of node 0 held inertially (None: turns measured in RM)
+        self._R, self._R_nodes = turn_frames(self.formation, self.grid.t, self.hold, self.n,
+                                             g.turn_frame)  # fmt: skip
         self._sigma_cap = None
         self._chain_from = None  # the trim phase's first node: its burn followed node by node
         if self.options.trim_nodes > 0:
@@ -443,7 +506,11 @@ class Planner:
             keep = KeepOut(keep.nodes[live], keep.normals[live], keep.bounds[live],
                            keep.others[live], keep.soft)  # fmt: skip
         if len(keep):
-            data.keep_out = program_rows(disc, x0, keep)
+            M, h = program_rows(disc, x0, keep)
+            if self._R is not None:  # (rows on the thrusts in the turn frame, as G's)
+                K = len(h)
+                M = np.einsum("rki,kij->rkj", M.reshape(K, self.n, 3), self._R).reshape(K, -1)
+            data.keep_out = (M, h)
 
     def remember(self, plan: Plan) -> None:
         """Take ``plan`` (one of this planner's, from node 0) as the last: the next
@@ -453,6 +520,21 @@ class Planner:
             return
         disc = plan.linearization  # (from node 0: the joint plan's plans all are)
         self._last, self._last_tmap, self._warm = (plan.a, 0), (disc, condense(disc)), None
+
+    # -- the turn frame ------------------------------------------------------------------------
+    def to_turn_frame(self, a: Array) -> Array:
+        """Node vectors (n, 3) from RM into the frame the program measures turns in."""
+        a = np.asarray(a, dtype=float)
+        return a if self._R is None else np.einsum("kji,kj->ki", self._R, a)
+
+    def from_turn_frame(self, a: Array) -> Array:
+        """Node vectors (n, 3) from the turn frame back into RM."""
+        return a if self._R is None else np.einsum("kij,kj->ki", self._R, a)
+
+    def axis_to_turn_frame(self, d: Array, k: int) -> Array:
+        """A direction in RM at node time t_k, in the turn frame."""
+        d = np.asarray(d, dtype=float)
+        return d if self._R_nodes is None else self._R_nodes[k].T @ d
 
     def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
         shape = (n, self.hold, form, self.respect, self.options.objective)
@@ -475,8 +557,17 @@ class Planner:
     ) -> ProgramData:
         g = self.scenario.guidance
         successive = TURN_LIMITS[form].successive  # (exact: margins, and the last iterate's axes)
+        # every direction the program compares across nodes is in the turn frame: the map
+        # from the thrusts to the terminal state takes them there (G_k C_RM←I,k), and the axis
+        # now and the previous iterate's directions are brought into it
+        G = tmap.G
+        if self._R is not None:
+            G = np.einsum("rki,kij->rkj", G.reshape(6, self.n, 3), self._R).reshape(6, -1)
+        d0 = self.axis_to_turn_frame(d0, k_start)
+        if previous is not None:
+            previous = self.to_turn_frame(previous)
         data = ProgramData(
-            G=tmap.G,
+            G=G,
             offset=tmap.offset(x_start) - self.desired[-1],
             box=self.box * self.options.box_fraction,
             a_max=g.a_max_mps2,
@@ -553,6 +644,7 @@ class Planner:
         # Ts = 0.5 s re-plan at nearly every node and miss: the floor absorbs the tracker's
         # lag. 1 mrad of slack: the solver's tolerance on a cone face, 1e-7 of a_max, is an
         # angle of 1e-7 / (|a_k| / a_max) on small nodes.)
+        a, d0 = self.to_turn_frame(a), self.axis_to_turn_frame(d0, k_start)
         return count_unreachable(
             a, d0, k_start, self.theta_cone if growth_rad is None else growth_rad,
             self._cone_cap(k_start), self.threshold,
@@ -577,12 +669,18 @@ class Planner:
             solution = solve(shape, live_data(data), o.scaling, solvers, backend="direct",
                              gap_tolerance=o.gap_tolerance, warm=warm)  # fmt: skip
             self._keep(shape, solution)
-            return _padded(solution, k)
+            return self._in_rm(_padded(solution, k))
         shape = self._shape(self.n, form, data)
         solution = solve(shape, data, o.scaling, solvers, backend=o.backend,
                          gap_tolerance=o.gap_tolerance)  # fmt: skip
         self._keep(shape, solution)
-        return solution
+        return self._in_rm(solution)
+
+    def _in_rm(self, solution: ProgramSolution) -> ProgramSolution:
+        """The answer's thrusts in RM (the program's are in the turn frame)."""
+        if solution.a is None or self._R is None:
+            return solution
+        return replace(solution, a=self.from_turn_frame(solution.a))
 
     def _keep(self, shape: tuple, solution: ProgramSolution) -> None:
         """Keep an answer's iterate for the next re-plan to start from (or forget the last)."""
@@ -592,7 +690,7 @@ class Planner:
             self._warm = None
 
     def _violations(self, a: Array) -> int:
-        theta = include_angles(a, self.threshold)
+        theta = include_angles(self.to_turn_frame(a), self.threshold)
         return int(np.nansum(theta > self.theta_max))
 
     # -- the successive linearization --------------------------------------------------------------
@@ -770,6 +868,7 @@ class Planner:
         base = {
             "formulation": self.formulation,
             "control_hold": self.hold,
+            "turn_frame": self.turn_frame,
             "respect_initial_attitude": self.respect,
             "N": self.scenario.guidance.N,
             "Ts_s": self.scenario.guidance.Ts_s,
@@ -815,12 +914,21 @@ class Planner:
         self._last_tmap = (disc, chosen.tmap)
         x_plan = linear_states(disc, run.x0, solution.a)
         x_flown = chosen.x_flown
+        # (in the turn frame: the angles the body turns, the axis at k_start held there)
+        a_turn = self.to_turn_frame(solution.a)
         measured = measure(
-            solution.a, solution.sigma, x_flown[-1], self.desired[-1], self.scenario, self.hold
+            solution.a,
+            solution.sigma,
+            x_flown[-1],
+            self.desired[-1],
+            self.scenario,
+            self.hold,
+            a_turn=a_turn,
         )
         burning = np.flatnonzero(np.linalg.norm(solution.a, axis=1) > self.threshold)
+        d0_turn = self.axis_to_turn_frame(run.d0, run.k_start)
         first_angle = (
-            math.degrees(angle_between(solution.a[burning[0]], run.d0)) if burning.size else 0.0
+            math.degrees(angle_between(a_turn[burning[0]], d0_turn)) if burning.size else 0.0
         )
         gap = x_flown[-1] - x_plan[-1]
         status, message = "optimal", ""
@@ -844,7 +952,7 @@ class Planner:
         }
         return Plan(
             status, self.grid.t, x_plan, x_flown, self.desired, solution.a, solution.sigma,
-            self.hold, summary, message, self.scenario, disc,
+            self.hold, summary, message, self.scenario, disc, self._R,
         )  # fmt: skip
 
     # -- infeasibility -----------------------------------------------------------------------------
