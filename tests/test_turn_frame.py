@@ -131,3 +131,29 @@ def test_the_rm_frame_is_the_papers_measure(slow_leo_plan):
     assert np.allclose(np.linalg.norm(b, axis=1), np.linalg.norm(a, axis=1), rtol=1e-12)
     assert np.allclose(planner.from_turn_frame(b), a, rtol=0.0, atol=1e-12 * np.abs(a).max())
     assert not np.allclose(b, a)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**16), w_deg=st.floats(0.2, 1.0))
+def test_the_pointing_keeps_the_bodys_inertial_rate_under_its_bound(paper, seed, w_deg):
+    """A schedule over random burns and coasts (the paper's low orbit, where the frame turns at
+    a third to a sixteenth of these bodies' rates), sampled densely: the target's inertial rate
+    |ω_e| (the RM-relative turn plus the frame's own rate) stays under the bound it was given.
+    1e-9: the rounding of the profile's slopes; every turn is timed so that its peak is at
+    most the bound."""
+    from formfly.attitude.pointing import PointingSchedule
+    from formfly.policy import frame_rate_bounds
+
+    formation = Formation.from_scenario(paper)
+    rng = np.random.default_rng(seed)
+    N, Ts = 60, 5.0
+    t = Ts * np.arange(N + 1)
+    a = np.zeros((N, 3))
+    on = rng.random(N) < 0.4
+    a[on] = rng.normal(size=(int(on.sum()), 3)) * 1e-3
+    w = math.radians(w_deg)
+    bounds = frame_rate_bounds(formation, t[-1])
+    schedule = PointingSchedule(t, a, "zoh", 1e-6, paper.deputy.q0, 0.0, formation, w,
+                                frame_rate=bounds)  # fmt: skip
+    rates = [np.linalg.norm(schedule.at(s).omega) for s in np.linspace(0.0, t[-1], 3001)]
+    assert max(rates) <= w * (1.0 + 1e-9)

@@ -17,6 +17,11 @@ Time profile (what the closed loop measured, docs/closed_loop.md):
   burn finds the body ready, not in mid-slew. It waits until the burn's first key, or until
   the turn to the burn's second node must leave (from rest, at 4/3 of that turn's mean rate
   at its peak) to reach its own key at the bound, if that is earlier;
+* the slew-rate bound is the body's inertial rate where the schedule is given the frame's
+  rate range (``frame_rate``, the closed loop with ``guidance.turn_frame = "inertial"``): a turn
+  about an RM axis â is flown at most at :func:`rm_slew_rate`, under which |r â + ω_f| stays
+  within the bound, so a turn with the frame's rotation is slower in RM and one against it
+  faster;
 * between the keys of two burning nodes the target turns at the turn's mean rate (at most ω_max
   Ts per Ts, so never faster than the plan allows), reached from the rate the turn before ended
   with along a cubic Hermite, so that turns of different sizes do not step the rate at their
