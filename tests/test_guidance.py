@@ -17,7 +17,7 @@ from formfly.core.thrust import include_angles
 from formfly.guidance import PlanOptions, plan
 from formfly.guidance.banded import TOL_GAP_REL
 from formfly.guidance.discretize import Grid, discretize, push
-from formfly.guidance.planner import REACH_TOLERANCE_RAD, Planner
+from formfly.guidance.planner import REACH_TOLERANCE_RAD, Planner, into_turn_frame
 from formfly.guidance.program import MIN_CONE, OBJECTIVE_TOL_MPS, Scaling
 
 A_MAX = 0.002
@@ -289,7 +289,7 @@ def test_respect_initial_attitude(paper, paper_plan, formulation):
     # it: within (k + 1/2) omega_max Ts of the initial axis — and the first burns chase that
     # bound (the paper's first burn wants to be 32 degrees away). The angles the body turns:
     # in the frame the plan measures turns in (inertial, the initial axis held there)
-    a_turn = p.a if p.turn_frames is None else np.einsum("kji,kj->ki", p.turn_frames, p.a)
+    a_turn = into_turn_frame(p.turn_frames, p.a)
     used = []
     for k in range(20):
         if norms[k] > 1e-3 * A_MAX:

@@ -1330,7 +1330,13 @@ class FlightSoftware:
         slew = (
             guidance.slew_rate if mode == "mpc" else policy.plan_rate_fraction * g.omega_max_rad_s
         )
-        frame_rate = frame_rate_bounds(formation, g.t_f_s) if g.turn_frame == "inertial" else None
+        # (the MPC's own frame-rate bounds; the open loop's computed here)
+        if mode == "mpc":
+            frame_rate = guidance.frame_rate
+        else:
+            frame_rate = (
+                frame_rate_bounds(formation, g.t_f_s) if g.turn_frame == "inertial" else None
+            )
         self.pointing = Pointing(
             first, dep.q0, formation, policy.pointing_threshold_fraction * g.a_max_mps2, slew,
             frame_rate,

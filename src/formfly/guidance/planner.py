@@ -133,8 +133,7 @@ class Plan:
         limit is measured in (rad; NaN where either node coasts)."""
         if self.a is None:
             raise ValueError(f"no thrust in a plan with status {self.status!r}")
-        a = self.a if self.turn_frames is None else np.einsum("kji,kj->ki", self.turn_frames,
-                                                                self.a)  # fmt: skip
+        a = into_turn_frame(self.turn_frames, self.a)
         return include_angles(a, self.summary["include_angle_threshold_mps2"])
 
     @property
@@ -213,6 +212,12 @@ def measure(
         "thrust_max_mps2": float(np.max(norms)),
         "burning_nodes": int(np.sum(norms > threshold)),
     }
+
+
+def into_turn_frame(R: Array | None, a: Array) -> Array:
+    """Node vectors (n, 3) from RM into the turn frame of :func:`turn_frames` (R None: RM)."""
+    a = np.asarray(a, dtype=float)
+    return a if R is None else np.einsum("kji,kj->ki", R, a)
 
 
 def turn_frames(
@@ -524,8 +529,7 @@ class Planner:
     # -- the turn frame ------------------------------------------------------------------------
     def to_turn_frame(self, a: Array) -> Array:
         """Node vectors (n, 3) from RM into the frame the program measures turns in."""
-        a = np.asarray(a, dtype=float)
-        return a if self._R is None else np.einsum("kji,kj->ki", self._R, a)
+        return into_turn_frame(self._R, a)
 
     def from_turn_frame(self, a: Array) -> Array:
         """Node vectors (n, 3) from the turn frame back into RM."""
