@@ -337,8 +337,9 @@ def test_a_plan_without_room_for_the_margins_is_flown_with_the_largest_that_fit(
 ):
     """N = 150 from a random attitude: the fuel-optimal plan exists at the physical limits
     (checked with the planner alone) but not with the loop's nominal margins. By default the
-    run flies the largest share of them that has a plan, says so on its first line and in
-    ``margin_scale``; the bisection's answer plans, and one step more margin does not.
+    run flies the largest share of them that has a plan the body can fly, says so on its first
+    line and in ``margin_scale``; the bisection's answer has one, and one step more margin
+    does not.
     ``guidance.require_margins = true`` refuses before flying (exit 3), names the margins and
     gives the shortest horizon that has room for them, which does."""
     from formfly.guidance import plan
@@ -360,8 +361,10 @@ def test_a_plan_without_room_for_the_margins_is_flown_with_the_largest_that_fit(
     assert 0.0 < s["margin_scale"] < 1.0 and "REDUCED MARGINS" in s["notes"][0]
     mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
     step = 0.5**MARGIN_SCALE_STEPS
-    for scale, feasible in ((s["margin_scale"], True), (s["margin_scale"] + step, False)):
-        assert (mpc._rung0(mpc.nominal.scaled(scale)).plan(x0, axis).a is not None) == feasible
+    for scale, flies in ((s["margin_scale"], True), (s["margin_scale"] + step, False)):
+        # (a plan with a turn the body cannot fly is no plan of those margins)
+        trial = mpc._rung0(mpc.nominal.scaled(scale)).plan(x0, axis)
+        assert (trial.a is not None and not mpc._unflyable(trial, 0, axis)) == flies
     # refused on request
     strict = [*args, "--set", "guidance.require_margins=true"]
     status = main([*strict, "--out", str(tmp_path / "margins")])

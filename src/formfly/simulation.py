@@ -467,6 +467,19 @@ class OpenLoopGuidance:
         self.active = plan
         return plan
 
+    def _flown_at(self, policy: MpcPolicy, plan: Plan, x0: Array, axis: Array) -> Plan | None:
+        """``plan`` (from node 0), or its exact twin's, as the ladder of ``policy`` would fly
+        it (:meth:`_flyable`, at that policy's pointing rate), if the body can fly it; None if
+        not. The ladder is built for the question and the one in use put back (it made the
+        nominal plan, and its planners remember it)."""
+        kept = dict(self.__dict__)
+        try:
+            self._build(policy)
+            flown = self._flyable(self.ladder[0], plan, x0, axis, 0)
+            return None if self._unflyable(flown, 0, axis) else flown
+        finally:
+            self.__dict__.update(kept)
+
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere (a formation's joint plan, from :attr:`planner`)."""
         self.active = plan
@@ -798,11 +811,14 @@ class MpcGuidance:
         margins were reduced. ``guidance.require_margins = true`` refuses instead
         (:class:`InfeasiblePlan`, saying which margins are missing).
 
-        A rung-0 plan the body cannot fly (:meth:`unflyable_turns`, after its exact twin) counts
-        as none: the margins are then bisected for a plan that exists *and* can be flown. If
-        the physical limits' own plan cannot be flown either, the nominal plan is flown (no
-        margin would help). Flyability is not monotone in the margins as feasibility is, so
-        this bisection finds a flyable scale, not always the largest.
+        A plan the body cannot fly (:meth:`unflyable_turns`, after its exact twin) counts as
+        none, at every scale: the margins are bisected for a plan that exists *and* can be
+        flown. If the physical limits' plan of the paper's relaxation cannot be flown, its
+        exact twin's is asked at the same limits (:meth:`_flown_at`), and if that one can,
+        each scale's twin is asked the same way and the flown plan's re-plans start from the
+        twin. If neither can be flown, the nominal plan is flown (no margin would help), or
+        without one the largest scale that plans. Flyability is not monotone in the margins
+        as feasibility is, so this bisection finds a flyable scale, not always the largest.
         """
         plan = self.ladder[0].plan(x0, axis)
         nominal = None if plan.a is None else self._flyable(self.ladder[0], plan, x0, axis, 0)
@@ -827,19 +843,33 @@ class MpcGuidance:
             if diagnosis.a is None:
                 raise InfeasiblePlan(diagnosis)
             physical = diagnosis  # (the planner's own defaults found the plan: it is flown)
-        if nominal is not None and self._unflyable(physical, 0, axis):
-            # no margin scale has a plan the body can fly: the nominal one is flown
-            self.active = nominal
-            return self.active
-        # the largest scale whose plan exists and, if the nominal one had turns the body could
-        # not fly, that the body can fly (a plan it cannot is no plan of those margins)
-        flyable = nominal is not None
+        exact = False  # (whether the plans the body can fly are the exact twin's)
+        flyable = True  # (whether the scale's plan must be one the body can fly)
+        if self._unflyable(physical, 0, axis):
+            # the physical limits' relaxed plan turns faster than the body can: their exact
+            # twin (the include angle itself bounded) is asked at the same limits
+            twin = self._flown_at(limits, physical, x0, axis)
+            if twin is not None:
+                physical, exact = twin, True
+            elif nominal is not None:
+                # no margin scale has a plan the body can fly: the nominal one is flown
+                self.active = nominal
+                return self.active
+            else:
+                flyable = False  # (none flies: the largest scale that plans is flown)
+        # the largest scale whose plan exists and the body can fly (a plan it cannot is no plan
+        # of those margins: run 64 of the random study's seed 2 had none at the nominal margins,
+        # flew the first scale that planned, with three turns out of the body's reach, and
+        # missed by 3800 boxes)
         lo, best = 0.0, (limits, physical)
         hi = 1.0
         for _ in range(MARGIN_SCALE_STEPS):
             mid = 0.5 * (lo + hi)
             policy = self.nominal.scaled(mid)
-            trial = self._rung0(policy).plan(x0, axis)
+            planner = self._rung0(policy)
+            trial = planner.plan(x0, axis)
+            if exact and self._unflyable(trial, 0, axis):
+                trial = self._flyable(planner, trial, x0, axis, 0)
             if trial.a is not None and not (flyable and self._unflyable(trial, 0, axis)):
                 lo, best = mid, (policy, trial)
             else:
@@ -847,8 +877,24 @@ class MpcGuidance:
         policy, plan = best
         self._build(policy)
         self.ladder[0].remember(plan)  # (its re-plans linearize about the plan flown)
+        if plan.summary.get("formulation") == "exact":
+            # rung 0's re-plans start from its twin, as after a twin's re-plan (_rung_plan)
+            self._sticky.add(id(self._twin(self.ladder[0])))
         self.active = self._flyable(self.ladder[0], plan, x0, axis, 0)
         return self.active
+
+    def _flown_at(self, policy: MpcPolicy, plan: Plan, x0: Array, axis: Array) -> Plan | None:
+        """``plan`` (from node 0), or its exact twin's, as the ladder of ``policy`` would fly
+        it (:meth:`_flyable`, at that policy's pointing rate), if the body can fly it; None if
+        not. The ladder is built for the question and the one in use put back (it made the
+        nominal plan, and its planners remember it)."""
+        kept = dict(self.__dict__)
+        try:
+            self._build(policy)
+            flown = self._flyable(self.ladder[0], plan, x0, axis, 0)
+            return None if self._unflyable(flown, 0, axis) else flown
+        finally:
+            self.__dict__.update(kept)
 
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere from rung 0's planner (a formation's joint plan)."""
