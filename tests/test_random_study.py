@@ -104,7 +104,8 @@ def flown(d):
 @settings(max_examples=8)
 @given(st.integers(0, 2**31 - 1))
 def test_drawn_keys_inside_the_documented_ranges(seed):
-    d = draw(seed)
+    # (the keys' ranges: the relaxation's horizon, the same keys, without the flyable search)
+    d = draw(seed, horizon="relaxed")
     k = d.keys
     assert list(k) == list(rs.KEYS)
     scn = flown(d)  # validates: every key of the scenario's own bounds
@@ -154,10 +155,13 @@ def test_drawn_keys_inside_the_documented_ranges(seed):
 
 
 def test_the_generator_is_deterministic_in_its_rng():
-    a = random_scenario(np.random.default_rng(run_seed(3, 1)))
-    b = random_scenario(np.random.default_rng(run_seed(3, 1)))
-    c = random_scenario(np.random.default_rng(run_seed(3, 2)))
+    # (the flyable horizon's determinism: the slice's rows drawn again, below)
+    a = random_scenario(np.random.default_rng(run_seed(3, 1)), horizon="relaxed")
+    b = random_scenario(np.random.default_rng(run_seed(3, 1)), horizon="relaxed")
+    c = random_scenario(np.random.default_rng(run_seed(3, 2)), horizon="relaxed")
     assert a == b and a != c
+    with pytest.raises(ValueError, match="horizon must be one of"):
+        random_scenario(np.random.default_rng(0), horizon="longest")
 
 
 @pytest.mark.parametrize("seed", [0, 5])
@@ -165,7 +169,7 @@ def test_target_relative_orbit_propagated_is_bounded_and_in_range(seed):
     """The target's motion relative to the chief, integrated (DOP853 on the nonlinear relative
     equations, not the generator's Kepler differencing) over one chief period from its initial
     relative state: its size and cross-track share in the drawn ranges, and closed (δa = 0)."""
-    d = draw(seed)
+    d = draw(seed, horizon="relaxed")
     scn = flown(d)
     formation = formfly.Formation.from_scenario(scn)
     period = 2 * math.pi * math.sqrt(scn.chief.a_m**3 / MU_EARTH)
@@ -186,16 +190,74 @@ def test_target_relative_orbit_propagated_is_bounded_and_in_range(seed):
 def test_shortest_horizon_is_the_shortest():
     d = draw(11)
     scn = flown(d)
-    assert rs.feasible(scn, d.n_min)
-    assert not rs.feasible(scn, d.n_min - 1)
+    n = d.n_min_relaxed
+    assert rs.feasible(scn, n)
+    assert not rs.feasible(scn, n - 1)
     # the search from either side finds it (from far below, and from above it)
-    assert rs.shortest_horizon(scn, rs.N_MAX, n_start=2) == d.n_min
-    assert rs.shortest_horizon(scn, rs.N_MAX, n_start=3 * d.n_min) == d.n_min
-    assert rs.shortest_horizon(scn, d.n_min - 1) is None
+    assert rs.shortest_horizon(scn, rs.N_MAX, n_start=2) == n
+    assert rs.shortest_horizon(scn, rs.N_MAX, n_start=3 * n) == n
+    assert rs.shortest_horizon(scn, n - 1) is None
+    # the drawn N_min: the shortest the body can fly, from the relaxation's up
+    assert d.n_min >= n and rs.flyable(scn, d.n_min)
+    assert d.n_min == n or not rs.flyable(scn, d.n_min - 1)
+    assert rs.shortest_flyable_horizon(scn, rs.N_MAX, n) == d.n_min
+    assert rs.shortest_flyable_horizon(scn, d.n_min - 1, n) is None
+
+
+def _worst_turn_excess(scn, plan, d0):
+    """The largest excess, rad, of a turn the body must fly for ``plan`` over ω_max times the
+    time it has, measured in ECI apart from the planner's turn frame: the chief's own RM
+    matrices at the middles of the intervals (where the pointing holds a zero-order-hold node),
+    from the initial axis at t = 0 to the first burn, then from each burn to the next."""
+    g = scn.guidance
+    chief = flown_formation(scn).chief_state
+    C = chief(plan.t[:-1] + 0.5 * g.Ts_s).rm_matrix
+    a = np.einsum("kji,kj->ki", C, plan.a)
+    prev, t_prev, worst = chief(np.array([0.0])).rm_matrix[0].T @ d0, 0.0, -math.inf
+    for k in np.flatnonzero(np.linalg.norm(plan.a, axis=1) > 1e-3 * g.a_max_mps2):
+        u = a[k] / np.linalg.norm(a[k])
+        angle = math.atan2(np.linalg.norm(np.cross(prev, u)), float(prev @ u))
+        t = (k + 0.5) * g.Ts_s
+        worst = max(worst, angle - g.omega_max_rad_s * (t - t_prev))
+        prev, t_prev = u, t
+    return worst
+
+
+def flown_formation(scn):
+    from formfly.geometry import Formation
+
+    return Formation.from_scenario(scn)
+
+
+def test_the_flyable_horizon_has_a_plan_the_body_turns_through_and_the_relaxations_has_not():
+    """Run 0 of seed 11 (ω_max = 1.6°/s, Ts = 19.5 s): at the drawn N_min the paper's
+    relaxation has a plan, but one whose chain of turns, measured in ECI, runs over ω_max by
+    degrees (it bounds a turn through σ, not |a|); the exact formulation planned from it turns
+    within ω_max Ts of every burn before, to the program's narrowest cone (0.5°, the tolerance
+    the count grants), and N_min − 1 has no plan of either kind."""
+    from formfly.core.attitude import body_minus_x_axis
+    from formfly.guidance.planner import Planner, PlanOptions
+    from formfly.guidance.program import MIN_CONE
+
+    d = draw(11)
+    scn = flown(d).with_overrides({"guidance.N": d.n_min})
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    d0 = body_minus_x_axis(scn.deputy.q0)
+    quiet = {"diagnose": False, "suggest_horizon": False}
+    relaxed = Planner(scn, respect_initial_attitude=True, hold="zoh", options=PlanOptions(**quiet))
+    plan = relaxed.plan(x0, d0)
+    assert plan.a is not None
+    assert _worst_turn_excess(scn, plan, d0) > math.radians(5.0)
+    exact = Planner(scn, formulation="exact", respect_initial_attitude=True, hold="zoh",
+                    options=PlanOptions(**quiet, exact_any_solver=True))  # fmt: skip
+    flyable = exact.plan(x0, d0, reference=plan.a)
+    assert flyable.a is not None
+    assert _worst_turn_excess(scn, flyable, d0) <= MIN_CONE
+    assert not rs.flyable(flown(d), d.n_min - 1)
 
 
 def test_the_set_keys_reproduce_the_scenario():
-    d = draw(2)
+    d = draw(2, horizon="relaxed")
     text = rs.set_arguments(d.keys)
     args = shlex.split(text)
     assert args[::2] == ["--set"] * len(d.keys)
@@ -210,7 +272,9 @@ def test_user_overrides_apply_on_top_and_take_part_in_the_search():
     d = draw(4, overrides=user)
     scn = scenario_from_dict(apply_overrides(BASE.raw, {**d.keys, **user}))
     assert scn.guidance.a_max_mps2 == 0.004
-    assert rs.feasible(scn, d.n_min) and not rs.feasible(scn, d.n_min - 1)
+    n = d.n_min_relaxed
+    assert rs.feasible(scn, n) and not rs.feasible(scn, n - 1)
+    assert rs.flyable(scn, d.n_min) and (d.n_min == n or not rs.flyable(scn, d.n_min - 1))
 
 
 def fake_result(landed, scale=None, limit=1.0):
@@ -329,13 +393,14 @@ def test_slice_rows_reproduce_from_their_set_keys(slice_run):
     _, out, _ = slice_run
     user = {"deputy.isp_s": 300.0, "guidance.box_velocity_mps": 0.002}
     rows = list(csv.DictReader(open(out / "results.csv", newline="")))
-    for r in rows[:3]:
+    # (the two drawn fastest: every draw searches the flyable horizon again)
+    for r in sorted(rows, key=lambda r: float(r["draw_time_s"]))[:2]:
         args = shlex.split(r["set_keys"])[1::2]
         d = rs.draw_random_scenario(
             np.random.default_rng(int(r["seed"])), BASE, user, name=f"random-1-{r['run']}"
         )
         assert load_scenario("wu2010", args).raw == apply_overrides(BASE.raw, {**d.keys, **user})
-        assert int(r["N_min"]) == d.n_min
+        assert int(r["N_min"]) == d.n_min and int(r["N_min_relaxed"]) == d.n_min_relaxed
 
 
 def test_slice_resumes_without_flying_again(slice_run, capsys):

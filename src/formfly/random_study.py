@@ -154,13 +154,15 @@ class RandomDraw:
     """One drawn scenario: its ``--set`` keys and what was found on the way."""
 
     keys: dict[str, Any]  #: the ``--set`` keys (file units), :data:`KEYS`
-    n_min: int  #: shortest feasible horizon at the drawn Ts (physical limits, from q̄₀)
+    n_min: int  #: shortest horizon at the drawn Ts with a plan the body can fly (from q̄₀)
     horizon_factor: float  #: the drawn f; N = ⌈f N_min⌉
     scenario_draws: int  #: scenarios drawn until this one (1: the first)
     ts_draws: int  #: guidance steps drawn for this scenario
     roe_m: tuple[float, ...]  #: the target's ROE, a × [δa, δλ, δe_x, δe_y, δi_x, δi_y], m
     relative_size_m: float  #: the target's largest distance from the chief over an orbit
     cross_track_m: float  #: its largest cross-track |z| over an orbit
+    #: shortest horizon with a plan of the paper's relaxation (Eq. 41), flyable or not
+    n_min_relaxed: int = 0
     probes: int = 0  #: feasibility probes of the horizon searches
     draw_time_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -266,6 +268,90 @@ def feasible(scn: Scenario, n: int, formation: Any = None) -> bool:
     return probe.feasible_once(x0, body_minus_x_axis(scn.deputy.q0), cached=False)
 
 
+#: The horizons a draw's N_min can be (draw_random_scenario's ``horizon``).
+HORIZONS = ("flyable", "relaxed")
+#: Passes of the exact formulation in a flyability probe (:func:`flyable`). A horizon the
+#: body can fly settles in a few (2 at N = 396 for run 1 of seed 1, from 14 turns out of
+#: reach to none); one it cannot keeps about as many turns out of reach at every pass (14 at
+#: the first, 14 at the 30th, N = 394), and a probe that is not flyable is the costly one.
+#: The search's answer is the shortest horizon found flyable so: a horizon flyable only
+#: after more passes is counted as not flyable, and the drawn N is longer for it.
+FLYABLE_EXACT_PASSES = 10
+
+
+def turns_out_of_reach(planner: Any, plan: Any, d0: np.ndarray) -> int:
+    """How many burns of ``plan`` (one of ``planner``'s, from node 0) a body turning at ω_max
+    cannot point at in time: the chain of turns from ``d0`` to the first burn and from each
+    burn to the next, at ω_max Ts per node, in the planner's turn frame
+    (:func:`~formfly.guidance.program.count_unflyable`). Burns are the nodes above the
+    planner's own ``include_angle_threshold``; a turn within the program's narrowest cone
+    (:data:`~formfly.guidance.program.MIN_CONE`, 0.5°) of the limit is one the exact
+    formulation itself admits at its fixed point, so it counts as flown."""
+    from formfly.guidance.program import MIN_CONE, count_unflyable
+
+    g = planner.scenario.guidance
+    a = planner.to_turn_frame(plan.a)
+    axis = planner.axis_to_turn_frame(d0, 0)
+    growth = g.omega_max_rad_s * g.Ts_s
+    return count_unflyable(a, axis, 0, growth, planner.threshold, MIN_CONE)
+
+
+def flyable(scn: Scenario, n: int, formation: Any = None) -> bool:
+    """Whether a plan of ``n`` steps exists at the physical limits that a body turning at
+    ω_max can fly.
+
+    :func:`feasible` first. The paper's relaxation bounds a turn through σ, not |a| (Eq. 41),
+    so its plan may turn between two burns faster than ω_max (measured on the slow bodies of
+    the random study: 40° in one 15 s node at 0.25°/s, on a burn of 0.17 a_max): the plan is
+    made (successive linearization) and its turns counted (:func:`turns_out_of_reach`); if
+    any is out of reach, the exact formulation (the include angle itself bounded, successive
+    convexification, from that plan) is asked, and its plan must have none.
+
+    Parameters
+    ----------
+    scn : Scenario
+        The scenario; its ``guidance.N`` is replaced by ``n``.
+    n : int
+        Number of steps of the probe (≥ 2).
+    formation : Formation, optional
+        The dynamics model (default: the scenario's), shared by the probes of one search.
+
+    Returns
+    -------
+    bool
+    """
+    from formfly.guidance.planner import Planner, PlanOptions
+
+    if not feasible(scn, n, formation):
+        return False
+    probe = scn.with_overrides({"guidance.N": int(n)})
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    d0 = body_minus_x_axis(scn.deputy.q0)
+    quiet = PlanOptions(diagnose=False, suggest_horizon=False)
+    relaxed = Planner(probe, respect_initial_attitude=True, hold="zoh", options=quiet,
+                      formation=formation)  # fmt: skip
+    plan = relaxed.plan(x0, d0)
+    if plan.a is None:
+        return False
+    if turns_out_of_reach(relaxed, plan, d0) == 0:
+        return True
+    twin = Planner(
+        probe,
+        formulation="exact",
+        respect_initial_attitude=True,
+        hold="zoh",
+        options=PlanOptions(
+            diagnose=False,
+            suggest_horizon=False,
+            exact_any_solver=True,
+            max_iterations=FLYABLE_EXACT_PASSES,
+        ),
+        formation=formation,
+    )
+    answer = twin.plan(x0, d0, reference=plan.a)
+    return answer.a is not None and turns_out_of_reach(twin, answer, d0) == 0
+
+
 def shortest_horizon(
     scn: Scenario, n_cap: int, n_start: int | None = None, counter: list[int] | None = None
 ) -> int | None:
@@ -320,6 +406,57 @@ def shortest_horizon(
     return hi
 
 
+def shortest_flyable_horizon(
+    scn: Scenario, n_cap: int, n_from: int, counter: list[int] | None = None
+) -> int | None:
+    """The smallest N in [``n_from``, ``n_cap``] for which :func:`flyable` holds.
+
+    ``n_from`` is the relaxation's N_min (:func:`shortest_horizon`): no shorter horizon has a
+    plan at all. Galloping from it (n_from + 1, + 2, + 4, …), then bisection, so that N_min is
+    flyable and N_min − 1 was probed not flyable (or is under ``n_from``). Most scenarios fly
+    within a few nodes of the relaxation's N_min, and a probe that is not flyable is the
+    costly one (every pass of the exact formulation), so the search probes near it first.
+
+    Parameters
+    ----------
+    scn : Scenario
+    n_cap : int
+        The longest horizon probed.
+    n_from : int
+        The first probe: the relaxation's shortest horizon.
+    counter : list of one int, optional
+        Incremented once per probe.
+
+    Returns
+    -------
+    int or None
+        N_min, or None if no horizon up to ``n_cap`` is flyable.
+    """
+    from formfly.geometry import Formation
+
+    formation = Formation.from_scenario(scn)
+
+    def ok(n: int) -> bool:
+        if counter is not None:
+            counter[0] += 1
+        return flyable(scn, n, formation)
+
+    if ok(n_from):
+        return n_from
+    lo, step = n_from, 1
+    while True:
+        hi = min(n_from + step, n_cap)
+        if hi <= lo:
+            return None
+        if ok(hi):
+            break
+        lo, step = hi, 2 * step
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
 def _base_raw(base: Scenario | dict | str | None) -> dict:
     from formfly.scenario import load_scenario
 
@@ -335,6 +472,7 @@ def draw_random_scenario(
     *,
     n_max: int = N_MAX,
     name: str = "random",
+    horizon: str = "flyable",
 ) -> RandomDraw:
     """One scenario drawn by :func:`random_scenario`, with what was found on the way.
 
@@ -344,6 +482,11 @@ def draw_random_scenario(
         As :func:`random_scenario`.
     name : str
         The drawn ``name`` key (the study's: ``random-<seed>-<run>``).
+    horizon : {"flyable", "relaxed"}
+        Which N_min the horizon is drawn from: the shortest a body turning at ω_max can fly
+        (:func:`shortest_flyable_horizon`, the study's), or the paper's relaxation's
+        (:func:`shortest_horizon` alone: the same keys, faster, but a slow body may be drawn
+        under every horizon it can fly).
 
     Returns
     -------
@@ -354,6 +497,8 @@ def draw_random_scenario(
     RuntimeError
         No scenario of :data:`SCENARIO_DRAWS` had a horizon in range.
     """
+    if horizon not in HORIZONS:
+        raise ValueError(f"horizon must be one of {HORIZONS}, not {horizon!r}")
     start = time.perf_counter()
     raw = _base_raw(base)
     user = dict(overrides or {})
@@ -387,13 +532,19 @@ def draw_random_scenario(
             n_start = int(0.5 * _horizon_estimate_s(scn) / scn.guidance.Ts_s)
             if n_start > n_cap:
                 continue  # far too long at this Ts even by the estimate: no probe
-            n_min = shortest_horizon(scn, n_cap, n_start, probes)
-            if n_min is None or n_min < N_MIN_FLOOR:
+            n_relaxed = shortest_horizon(scn, n_cap, n_start, probes)
+            if n_relaxed is None or n_relaxed < N_MIN_FLOOR:
+                continue
+            n_min = n_relaxed
+            if horizon == "flyable":
+                n_min = shortest_flyable_horizon(scn, n_cap, n_relaxed, probes)
+            if n_min is None:
                 continue
             keys["guidance.N"] = math.ceil(factor * n_min)
             return RandomDraw(
                 keys={k: keys[k] for k in KEYS},
                 n_min=n_min,
+                n_min_relaxed=n_relaxed,
                 horizon_factor=factor,
                 scenario_draws=scenario_draw,
                 ts_draws=ts_draw,
@@ -415,6 +566,7 @@ def random_scenario(
     overrides: dict[str, Any] | None = None,
     *,
     n_max: int = N_MAX,
+    horizon: str = "flyable",
 ) -> dict[str, Any]:
     """A random scenario as the ``--set`` keys that give it (file units), deterministic in ``rng``.
 
@@ -455,9 +607,15 @@ def random_scenario(
       whole multiple of attitude.T_s = 0.5 s (kept at the paper's); box half-widths
       log-uniform, position in [1, 50] cm, velocity in [0.1, 5] mm/s (a tight docking-class
       box to a loose station-keeping one).
-    - **horizon**: N = ⌈f N_min⌉ with f uniform in [1.1, 2], N_min the shortest feasible
-      horizon at the drawn Ts (:func:`shortest_horizon`: physical limits, first thrust within
-      reach of q̄₀, zero-order hold, one linearization about the natural motion). A run's cost
+    - **horizon**: N = ⌈f N_min⌉ with f uniform in [1.1, 2], N_min the shortest horizon at
+      the drawn Ts with a plan at the physical limits that a body turning at ω_max can fly
+      (:func:`shortest_flyable_horizon`, :func:`flyable`), searched up from the shortest with
+      a plan of the paper's relaxation (:func:`shortest_horizon`: first thrust within reach
+      of q̄₀, zero-order hold, one linearization about the natural motion). The relaxation
+      bounds a turn through σ, not |a|, and its N_min alone put slow bodies below any horizon
+      they can fly: the eight runs of seeds 1 and 2 drawn so that missed by 80–6000 boxes and
+      were probed were each drawn under their flyable N_min (e.g. N = 258 against 433 at
+      0.22°/s). A run's cost
       grows with N (the re-plans over the remaining horizon; about 25 s at N = 1000 on one
       core), so N ≤ ``n_max`` (1500): a drawn Ts whose N_min exceeds ``n_max`` / f, or is under
       20 (the loop's trim phase is its last 6 nodes), is drawn again (up to 4 times; long
@@ -474,6 +632,8 @@ def random_scenario(
         Keys set on top of the drawn ones (file units), as the flight will be.
     n_max : int
         Longest horizon.
+    horizon : {"flyable", "relaxed"}
+        As :func:`draw_random_scenario`.
 
     Returns
     -------
@@ -481,7 +641,7 @@ def random_scenario(
         ``{"chief.a_km": …, …, "guidance.N": …}``: every key of :data:`KEYS` (``name`` is
         ``"random"``).
     """
-    return draw_random_scenario(rng, base, overrides, n_max=n_max).keys
+    return draw_random_scenario(rng, base, overrides, n_max=n_max, horizon=horizon).keys
 
 
 # -- the study ----------------------------------------------------------------------------------
@@ -522,7 +682,8 @@ ROW_KEYS = [
     "terminal_position_error_boxes", "terminal_velocity_error_boxes",
     *[f"terminal_position_error_m_{i}" for i in range(3)],
     *[f"terminal_velocity_error_mps_{i}" for i in range(3)],
-    "delta_v_mps", "plan_delta_v_mps", "N", "N_min", "horizon_factor", "N_over_N_min",
+    "delta_v_mps", "plan_delta_v_mps", "N", "N_min", "N_min_relaxed", "horizon_factor",
+    "N_over_N_min",
     "Ts_s", "t_f_s", "a_max_mps2", "replans", "replan_failures", "replan_box_given_up",
     "max_body_rate_deg_s", "plan_status", "navigation_limited_hit_probability",
     "relative_size_m", "cross_track_m", *ROE_COLUMNS, "r0_distance_m", "v0_speed_mps",
@@ -561,7 +722,8 @@ def evaluate_random(context: dict, point: dict) -> dict[str, Any]:
     row |= {
         **{k: keys.get(k) for k in KEYS},
         "set_keys": set_arguments(keys),
-        "N": g.N, "N_min": draw.n_min, "horizon_factor": draw.horizon_factor,
+        "N": g.N, "N_min": draw.n_min, "N_min_relaxed": draw.n_min_relaxed,
+        "horizon_factor": draw.horizon_factor,
         "N_over_N_min": g.N / draw.n_min, "Ts_s": g.Ts_s, "t_f_s": g.t_f_s,
         "a_max_mps2": g.a_max_mps2,
         "relative_size_m": draw.relative_size_m, "cross_track_m": draw.cross_track_m,
