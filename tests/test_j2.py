@@ -183,8 +183,8 @@ def test_the_tabulated_chief_is_the_chief(j2_scenario, times):
     cached = Formation.from_scenario(j2_scenario)
     cached.tabulate(np.r_[times[::2], 0.5 * np.arange(20)])
     close = {"rtol": 1e-11, "atol": 1e-17}
+    fresh = Formation.from_scenario(j2_scenario)  # (chief_state computes at every call)
     for t in [*times, *times]:  # asked twice: the second answer is a cache hit
-        fresh = Formation.from_scenario(j2_scenario)
         R, w, wd, kwargs = cached.frame_at(t)
         cs = fresh.chief_state(t)
         np.testing.assert_allclose([R, w, wd], [cs.R, cs.omega_o, cs.omega_o_dot], **close)

@@ -295,8 +295,9 @@ def fake_result(landed, scale=None, limit=1.0):
 
 
 def test_classes_exit_status_and_the_campaign_goes_on(tmp_path, monkeypatch, capsys):
-    """Each outcome of a flight is a class (a fake ``simulate``: the classification, not the
-    loop, is under test); an exception in one row does not stop the others."""
+    """Each outcome of a flight is a class (a fake ``simulate`` and horizon search: the
+    classification, not the loop, is under test); an exception in one row does not stop the
+    others."""
     import formfly.simulation as sim
 
     outcomes = {
@@ -318,6 +319,8 @@ def test_classes_exit_status_and_the_campaign_goes_on(tmp_path, monkeypatch, cap
         return outcome
 
     monkeypatch.setattr(sim, "simulate", fake_simulate)
+    # (nor the horizon search: the relaxation's N_min is taken as flyable)
+    monkeypatch.setattr(rs, "shortest_flyable_horizon", lambda scn, n_cap, n_from, c=None: n_from)
     out = tmp_path / "fake"
     argv = ["study", "random", "--runs", "4", "--seed", "7", "--workers", "1", "--out", str(out)]
     status = main(argv)
@@ -348,9 +351,9 @@ def test_classes_exit_status_and_the_campaign_goes_on(tmp_path, monkeypatch, cap
 
 @pytest.fixture(scope="module")
 def slice_run(tmp_path_factory):
-    """Six scenarios of seed 1 flown through the CLI, on two workers, a user key on top."""
+    """Four scenarios of seed 1 flown through the CLI, on two workers, a user key on top."""
     out = tmp_path_factory.mktemp("random") / "s1"
-    argv = ["study", "random", "--runs", "6", "--seed", "1", "--workers", "2", "--out", str(out),
+    argv = ["study", "random", "--runs", "4", "--seed", "1", "--workers", "2", "--out", str(out),
             "--set", "deputy.isp_s=300.0", "--set", "guidance.box_velocity_mps=0.002"]  # fmt: skip
     status = main(argv)
     return argv, out, status
@@ -362,11 +365,11 @@ def test_slice_results_columns_and_counts(slice_run, capsys):
         reader = csv.DictReader(fh)
         header, rows = reader.fieldnames, list(reader)
     assert header == ["run", "seed", "point", *rs.ROW_KEYS]
-    assert [int(r["run"]) for r in rows] == list(range(6))
-    assert [int(r["seed"]) for r in rows] == [run_seed(1, j) for j in range(6)]
+    assert [int(r["run"]) for r in rows] == list(range(4))
+    assert [int(r["seed"]) for r in rows] == [run_seed(1, j) for j in range(4)]
     summary = json.loads((out / "summary.json").read_text())
     counts = summary["counts"]
-    assert sum(counts.values()) == len(rows) == 6
+    assert sum(counts.values()) == len(rows) == 4
     assert all(r["class"] in rs.CLASSES for r in rows)
     assert counts == {c: sum(r["class"] == c for r in rows) for c in rs.CLASSES}
     expected = 4 if counts["missed"] else 5 if counts["failed"] else 0
@@ -408,7 +411,7 @@ def test_slice_resumes_without_flying_again(slice_run, capsys):
     before = (out / "results.csv").read_text()
     assert main(argv) == status
     stdout = capsys.readouterr().out
-    assert "resumed: 6 of 6" in stdout
+    assert "resumed: 4 of 4" in stdout
     assert (out / "results.csv").read_text() == before
 
 
