@@ -467,19 +467,6 @@ class OpenLoopGuidance:
         self.active = plan
         return plan
 
-    def _flown_at(self, policy: MpcPolicy, plan: Plan, x0: Array, axis: Array) -> Plan | None:
-        """``plan`` (from node 0), or its exact twin's, as the ladder of ``policy`` would fly
-        it (:meth:`_flyable`, at that policy's pointing rate), if the body can fly it; None if
-        not. The ladder is built for the question and the one in use put back (it made the
-        nominal plan, and its planners remember it)."""
-        kept = dict(self.__dict__)
-        try:
-            self._build(policy)
-            flown = self._flyable(self.ladder[0], plan, x0, axis, 0)
-            return None if self._unflyable(flown, 0, axis) else flown
-        finally:
-            self.__dict__.update(kept)
-
     def adopt(self, plan: Plan) -> Plan:
         """Fly a first plan made elsewhere (a formation's joint plan, from :attr:`planner`)."""
         self.active = plan
