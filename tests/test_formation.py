@@ -410,6 +410,7 @@ def flown(tmp_path_factory):
     return status, json.loads((out / "summary.json").read_text()), out
 
 
+@pytest.mark.xdist_group("formation_flown")  # (its module fixture once, in one worker)
 def test_the_shipped_formation_lands_every_deputy_kept_apart(flown):
     status, s, _ = flown
     assert status == 0
@@ -422,6 +423,7 @@ def test_the_shipped_formation_lands_every_deputy_kept_apart(flown):
     assert s["plan"]["independent_min_separation_m"] < KEEP_OUT  # (alone they would collide)
 
 
+@pytest.mark.xdist_group("formation_flown")  # (its module fixture once, in one worker)
 def test_the_formation_files_carry_the_deputy_column(flown):
     """trajectory.csv and plan.csv have a deputy column first; the separation recomputed from
     trajectory.csv's own positions, at every attitude step, keeps the keep-out and is the

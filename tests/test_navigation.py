@@ -221,6 +221,7 @@ def test_process_noise_discretization(model, x0):
 # ---------------------------------------------------------------------------- consistency
 
 
+@pytest.mark.xdist_group("covered_mc")  # (its module fixture once, in one worker)
 def test_nees_and_nis_within_chi2_bounds_with_covered_unmodelled_acceleration(covered_mc):
     """The default filter against a truth with 1e-6 m/s² it does not model: the ensemble-average
     NEES (16 runs, 96 dof per time) is inside its two-sided 95 % bounds on average and at ≥ 90 %
@@ -244,6 +245,7 @@ def test_nees_and_nis_within_chi2_bounds_with_covered_unmodelled_acceleration(co
     assert np.mean((per_run > lo_run) & (per_run < hi_run)) >= 0.9, per_run
 
 
+@pytest.mark.xdist_group("covered_mc")  # (its module fixture once, in one worker)
 def test_steady_state_accuracy_beats_the_sensor_and_matches_p(covered_mc):
     """After convergence the velocity 1-σ is ≈ 0.044 mm/s per axis: > 10× below the raw 0.5 mm/s
     and well under the ≈ 0.13 mm/s the 0.4 mm/s terminal box needs; position ≈ 2.7 mm. The actual

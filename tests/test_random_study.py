@@ -359,6 +359,7 @@ def slice_run(tmp_path_factory):
     return argv, out, status
 
 
+@pytest.mark.xdist_group("random_slice")  # (its module fixture once, in one worker)
 def test_slice_results_columns_and_counts(slice_run, capsys):
     _, out, status = slice_run
     with open(out / "results.csv", newline="") as fh:
@@ -390,6 +391,7 @@ def test_slice_results_columns_and_counts(slice_run, capsys):
             assert (r["landed"] == "True") == (r["class"] != "missed")
 
 
+@pytest.mark.xdist_group("random_slice")  # (its module fixture once, in one worker)
 def test_slice_rows_reproduce_from_their_set_keys(slice_run):
     """Every row's set_keys give the scenario it flew: drawn again from (seed, run), with the
     user's keys on top."""
@@ -406,6 +408,7 @@ def test_slice_rows_reproduce_from_their_set_keys(slice_run):
         assert int(r["N_min"]) == d.n_min and int(r["N_min_relaxed"]) == d.n_min_relaxed
 
 
+@pytest.mark.xdist_group("random_slice")  # (its module fixture once, in one worker)
 def test_slice_resumes_without_flying_again(slice_run, capsys):
     argv, out, status = slice_run
     before = (out / "results.csv").read_text()

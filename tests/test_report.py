@@ -43,6 +43,7 @@ class _Page(HTMLParser):
         self._in = None
 
 
+@pytest.mark.xdist_group("paper_report")  # (its module fixture once, in one worker)
 def test_report_has_a_verdict_units_and_every_figure_with_its_caption(paper_report):
     """A verdict line, key figures with units and sensible digits (no raw 16-digit floats,
     no None, no Python lists of tuples), and each of the run's and the plan's figures, present
@@ -75,6 +76,7 @@ def _chromium():
     return path
 
 
+@pytest.mark.xdist_group("paper_report")  # (its module fixture once, in one worker)
 def test_report_renders_in_headless_chromium(paper_report, tmp_path):
     """Opened in headless Chromium: no console error, every figure decoded, the verdict on
     screen, and a screenshot taken."""
