@@ -283,17 +283,15 @@ def turns_out_of_reach(planner: Any, plan: Any, d0: np.ndarray) -> int:
     """How many burns of ``plan`` (one of ``planner``'s, from node 0) a body turning at ω_max
     cannot point at in time: the chain of turns from ``d0`` to the first burn and from each
     burn to the next, at ω_max Ts per node, in the planner's turn frame
-    (:func:`~formfly.guidance.program.count_unflyable`). Burns are the nodes above the
+    (:meth:`~formfly.guidance.planner.Planner.unflyable_turns`). Burns are the nodes above the
     planner's own ``include_angle_threshold``; a turn within the program's narrowest cone
     (:data:`~formfly.guidance.program.MIN_CONE`, 0.5°) of the limit is one the exact
     formulation itself admits at its fixed point, so it counts as flown."""
-    from formfly.guidance.program import MIN_CONE, count_unflyable
+    from formfly.guidance.program import MIN_CONE
 
     g = planner.scenario.guidance
-    a = planner.to_turn_frame(plan.a)
-    axis = planner.axis_to_turn_frame(d0, 0)
     growth = g.omega_max_rad_s * g.Ts_s
-    return count_unflyable(a, axis, 0, growth, planner.threshold, MIN_CONE)
+    return planner.unflyable_turns(plan.a, d0, 0, growth, planner.threshold, MIN_CONE)
 
 
 def flyable(scn: Scenario, n: int, formation: Any = None) -> bool:

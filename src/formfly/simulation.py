@@ -85,7 +85,7 @@ from formfly.geometry import Formation, frame_tuples
 from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
 from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
-from formfly.guidance.program import MIN_CONE, count_unflyable
+from formfly.guidance.program import MIN_CONE
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.policy import (
     FINAL_NODES,
@@ -855,7 +855,7 @@ class MpcGuidance:
             policy = self.nominal.scaled(mid)
             planner = self._rung0(policy)
             trial = planner.plan(x0, axis)
-            if exact and self._unflyable(trial, 0, axis):
+            if exact:  # (its twin, if it has turns the body cannot fly)
                 trial = self._flyable(planner, trial, x0, axis, 0)
             if trial.a is not None and not (flyable and self._unflyable(trial, 0, axis)):
                 lo, best = mid, (policy, trial)
@@ -1052,8 +1052,7 @@ class MpcGuidance:
         above, lag = self._pointed_above_and_lag()
         growth = self.slew_rate * self.scenario.guidance.Ts_s
         frame = self.ladder[0]  # (every planner of the ladder has the grid's turn frame)
-        a, axis = frame.to_turn_frame(plan.a), frame.axis_to_turn_frame(axis, node)
-        return count_unflyable(a, axis, node, growth, above, MIN_CONE + lag)
+        return frame.unflyable_turns(plan.a, axis, node, growth, above, MIN_CONE + lag)
 
     def _pointed_above_and_lag(self) -> tuple[float, float]:
         """The thrust above which a node is pointed at (m/s²), and the body's tracking lag

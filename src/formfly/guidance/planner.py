@@ -52,6 +52,7 @@ from formfly.guidance.program import (
     Scaling,
     TurnLimit,
     available_memory_bytes,
+    count_unflyable,
     count_unreachable,
     largest_fitting_n,
     program_memory_bytes,
@@ -539,6 +540,17 @@ class Planner:
         """A direction in RM at node time t_k, in the turn frame."""
         d = np.asarray(d, dtype=float)
         return d if self._R_nodes is None else self._R_nodes[k].T @ d
+
+    def unflyable_turns(
+        self, a: Array, d0: Array, k_start: int, growth: float, pointed_above: float,
+        tolerance: float,
+    ) -> int:  # fmt: skip
+        """:func:`~formfly.guidance.program.count_unflyable` of node thrusts ``a`` (RM) from the
+        axis ``d0`` (RM) at node ``k_start``, both taken into this planner's turn frame: how
+        many burns above ``pointed_above`` a body turning ``growth`` rad a node cannot point
+        at in time, within ``tolerance`` rad."""
+        a_turn, axis = self.to_turn_frame(a), self.axis_to_turn_frame(d0, k_start)
+        return count_unflyable(a_turn, axis, k_start, growth, pointed_above, tolerance)
 
     def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
         shape = (n, self.hold, form, self.respect, self.options.objective)
