@@ -1,5 +1,7 @@
 """Shared fixtures; hypothesis runs derandomized so that the suite is deterministic."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
@@ -14,6 +16,25 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("formfly")
+
+#: The BLAS thread pools' variables (OpenBLAS, and the OpenMP and MKL builds' own).
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Spread the cores over the xdist workers: each worker's BLAS gets cores // workers
+    threads, so that workers × threads ≤ cores (two workers of two threads each on two cores
+    queue for the cores: the suite took 223 s so on two cores, 201 s with one thread each).
+    Set in the controller, before it starts the workers, which inherit the environment; left
+    alone if the user set any of the variables, or with ``-n 0`` (one process: all cores)."""
+    workers = getattr(config.option, "numprocesses", None)
+    if hasattr(config, "workerinput") or not isinstance(workers, int) or workers < 2:
+        return
+    if any(name in os.environ for name in BLAS_THREADS):
+        return
+    threads = str(max(1, (os.cpu_count() or 1) // workers))
+    for name in BLAS_THREADS:
+        os.environ[name] = threads
 
 
 @pytest.fixture(scope="session")
