@@ -257,6 +257,58 @@ def test_exact_meets_the_limit_where_wu2010_does_not(paper):
     assert exact.summary["delta_v_mps"] >= unlimited * (1 - 2 * TOL_GAP_REL)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_every_pass_of_the_exact_descent_meets_the_limit(paper, monkeypatch, seed):
+    """The exact cones are an inner approximation: once the restoration has an iterate inside
+    them, every pass without buffers answers thrusts whose burning pairs are within the
+    limit, however far from a fixed point. Slow bodies (0.2-1 deg/s) of random thrust, horizon
+    and initial attitude, every answer of every pass checked. Slack: the descent aims
+    EXACT_MARGIN / 2 inside the limit, and an answer meets a cone's rows to Clarabel's
+    tol_feas (1e-7) times (1 + sqrt 2) for its 3 rows, times 3 for the program's size
+    (tolerances.row_slack): an angle error of that over the smaller node's |a~|."""
+    from formfly.guidance.planner import EXACT_MARGIN
+    from formfly.guidance.program import SOLVER_OPTIONS
+    from formfly.studies import random_attitude
+
+    rng = np.random.default_rng(seed)
+    scn = paper.with_overrides({
+        "guidance.omega_max_deg_s": float(rng.uniform(0.4, 1.0)),
+        "guidance.N": int(rng.integers(200, 320)),
+        "guidance.a_max_mps2": float(rng.uniform(0.002, 0.004)),
+        "guidance.relaxation": "exact", "guidance.respect_initial_attitude": True,
+        "deputy.q0": list(random_attitude(int(rng.integers(0, 1000)))),
+    })  # fmt: skip
+    answers = []
+    solve = Planner._solve
+
+    def recorded(self, data, form):
+        solution = solve(self, data, form)
+        if form == "exact" and solution.status == "optimal":
+            answers.append((data.buffered, self.to_turn_frame(solution.a)))
+        return solution
+
+    monkeypatch.setattr(Planner, "_solve", recorded)
+    result = Planner(scn).plan()
+    g = scn.guidance
+    theta = g.omega_max_rad_s * g.Ts_s
+    descent = [a for buffered, a in answers if not buffered]
+    assert descent, [r["include_angle_violations"] for r in result.summary["history"]]
+    tol = 3 * (1 + math.sqrt(2)) * SOLVER_OPTIONS["CLARABEL"]["tol_feas"]
+    for a in descent:
+        size = np.linalg.norm(a, axis=1) / g.a_max_mps2
+        on = size > 1e-3  # (THRUST_ON_FRACTION: the pairs the summary counts)
+        pair = on[1:] & on[:-1]
+        angles = _pair_angles(a)[pair]
+        slack = tol / np.minimum(size[1:], size[:-1])[pair]
+        assert np.all(angles <= theta * (1 - 0.5 * EXACT_MARGIN) + slack)
+
+
+def _pair_angles(a: np.ndarray) -> np.ndarray:
+    """The angle between each node's thrust and the one before it, rad (atan2: exact near 0)."""
+    cross = np.linalg.norm(np.cross(a[1:], a[:-1]), axis=1)
+    return np.arctan2(cross, np.einsum("ij,ij->i", a[1:], a[:-1]))
+
+
 def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, paper):
     assert paper_plan.summary["include_angle_violations"] == 0
     exact = plan(paper, formulation="exact")

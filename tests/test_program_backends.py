@@ -13,7 +13,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tolerances import EPS, clarabel_feasibility
+from tolerances import EPS, buffer_slack, clarabel_feasibility
 
 import formfly.guidance.planner as planner_module
 from formfly.guidance import PlanOptions, plan
@@ -99,11 +99,11 @@ def _reference_into(conic: ConicProgram, program: SocpProgram) -> None:
 
 
 def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkeypatch):
-    """Same status; the same optimum and fuel (1e-6 relative; 1e-5 for the exact relaxation,
-    whose buffers priced at up to 1e4 move them by that much within the solver's 1e-7, and
-    for the closest approach's miss); and
-    each answer passes the *other* program's a-posteriori check (residuals ≤ VIOLATION_TOL),
-    with the same objective value there."""
+    """Same status; the same optimum and fuel (1e-6 relative; 1e-5 for the closest
+    approach's miss and for the exact cones; and where those have buffers, also what the
+    buffers' price makes of the solver's tolerance on their cones, :func:`buffer_slack`);
+    and each answer passes the *other* program's a-posteriori check (residuals ≤
+    VIOLATION_TOL), with the same objective value there."""
     cases = _family_programs(paper, monkeypatch)
     shapes = {(s[2], s[3], s[4]) for s, _ in cases}
     assert {"wu2010", "exact"} <= {f for f, _, _ in shapes} and ("wu2010", True, "fuel") in shapes
@@ -118,20 +118,23 @@ def test_direct_program_equals_the_cvxpy_formulation_over_a_family(paper, monkey
         if ref.status != "optimal":
             continue
         rel = 1e-5 if shape[2] == "exact" else 1e-6
-        if shape[4] == "fuel":  # (with ``miss``, the fuel is a 1e-3 tie-break: not compared)
-            assert fast.objective == pytest.approx(ref.objective, rel=rel), shape
         reference = get_program.__wrapped__(*shape, "CLARABEL", "cvxpy")
         conic = get_program.__wrapped__(*shape, "", "direct")
         for program in (reference, conic):
             program.set_data(data, Scaling())
         assert reference.run("CLARABEL")[0] == conic.run("CLARABEL")[0] == "optimal"
         optimum_direct = conic.q @ conic.x
+        buffers = buffer_slack(conic, data.penalty) if shape[2] == "exact" and data.buffered else 0
+        if shape[4] == "fuel":  # (with ``miss``, the fuel is a 1e-3 tie-break: not compared)
+            # (program units to m/s: σ̃ is σ / unit, over Δt a node)
+            per_unit = Scaling().thrust_unit(data) * data.dt
+            assert fast.objective == pytest.approx(ref.objective, rel=rel, abs=buffers * per_unit)
         # (the miss, in boxes, is known to the solver's feasibility tolerance over a box
         # of 2e-4 program units: 1e-5 too)
         rel = 1e-5 if shape[4] == "miss" else rel
         # (abs: each answer is within Clarabel's absolute gap tol_gap_abs of the optimum, so
         # the two within twice that when the optimum is below 1; the values here are 10-90)
-        gap_abs = 2 * SOLVER_OPTIONS["CLARABEL"]["tol_gap_abs"]
+        gap_abs = 2 * SOLVER_OPTIONS["CLARABEL"]["tol_gap_abs"] + buffers
         assert optimum_direct == pytest.approx(reference.problem.value, rel=rel, abs=gap_abs)
         # the direct answer meets the CVXPY model's own constraints (program units) ...
         clipped = conic.x.copy()

@@ -30,6 +30,18 @@ def clarabel_feasibility(conic: ConicProgram) -> float:
     return SOLVER_OPTIONS["CLARABEL"]["tol_feas"] * max(1.0, size)
 
 
+def buffer_slack(conic: ConicProgram, penalty: float) -> float:
+    """How far two Clarabel answers of one exact-cone program *with buffers* may differ in
+    objective, program units. Each buffer ν_k sits in the two 3-row cones of its pair, which
+    an answer meets only to (1 + √2) :func:`clarabel_feasibility` (a cone's residual off
+    its rows'): ν_k may be that much under what the cones ask, and at its price that lowers
+    the objective by ``penalty`` times as much, on each of the n − 1 pairs; two answers, each
+    on its own side, twice that. The fuel part moves by the same at most (the buffers and σ
+    trade at the price)."""
+    pairs = len(conic.i_nu) if conic.i_nu is not None else 0
+    return 2.0 * penalty * pairs * (1.0 + math.sqrt(2.0)) * clarabel_feasibility(conic)
+
+
 def row_slack(plan, *b_parts) -> float:
     """How far the solver's answer of a fuel plan may sit outside one row of its program,
     program units: the feasibility tolerance (banded's TOL_FEAS, Clarabel's tol_feas, both

@@ -66,13 +66,24 @@ Array = NDArray[np.float64]
 #: ``include_angle_threshold_mps2``).
 THRUST_ON_FRACTION = 1e-3
 #: The exact formulation aims this fraction inside the include-angle limit, so that solver
-#: tolerance on its bilinear constraint (≈1e-8 / sin θ rad) cannot count as a violation.
+#: tolerance on its bilinear constraint (≈1e-8 / sin θ rad) cannot count as a violation. Its
+#: restoration aims the whole margin inside, its descent half of it: an iterate the
+#: restoration brought within its own cones (to the solver's tolerance, ≪ θ EXACT_MARGIN / 2)
+#: lies strictly inside the descent's, so that the descent's first pass has a feasible start.
 EXACT_MARGIN = 1e-3
-#: Price of the exact formulation's cone buffer: start, growth per pass, cap.
-EXACT_PENALTY = (1e2, 3.0, 3e3)
-#: The exact formulation's iteration is done when its objective changes by less than this
-#: fraction between passes (and no pair violates the limit).
-EXACT_OBJECTIVE_TOL = 1e-6
+#: Price of the exact formulation's cone buffer per unit of ã (the program's objective counts
+#: a node at full thrust as 1): start, growth per pass, cap. The buffers only restore a start
+#: that breaks the limit (:class:`~formfly.guidance.program.ExactCones`); a price above the
+#: fuel a turn faster than ω_max would save ends it. The cap is chosen: on the slow-body
+#: plan of tests/test_turn_frame.py (ω_max = 0.5°/s, N = 250) at 3e3 three pairs stayed
+#: 0.2 % over the limit through all 30 passes, at 1e4 the limit was met at pass 9 and the
+#: plan done at pass 10, and at 3e4 Clarabel and ECOS answered ``optimal_inaccurate`` at
+#: pass 8.
+EXACT_PENALTY = (1e2, 3.0, 1e4)
+#: The exact formulation's descent (hard cones, every pass flyable) is done when its
+#: objective changes by less than this fraction between passes: 0.01 % of the fuel, under the
+#: 0.1 % the box aim (``box_fraction``) already leaves.
+EXACT_OBJECTIVE_TOL = 1e-4
 #: Slack of the a-posteriori reachability check of :meth:`Planner.unreachable_nodes`, rad.
 REACH_TOLERANCE_RAD = 1e-3
 #: Longest horizon the infeasibility diagnosis searches, steps.
@@ -275,6 +286,7 @@ def live_data(data: ProgramData) -> ProgramData:
         G=np.asarray(data.G)[:, 3 * k :],
         k_start=0,
         directions=cut(data.directions),
+        burning=cut(data.burning),
         d_goal=goal if goal is None or np.ndim(goal) == 1 else cut(goal),
         burns=cut(data.burns),
         sigma_cap=cut(data.sigma_cap),
@@ -605,6 +617,7 @@ class Planner:
         )
         if successive:
             data.directions = node_directions(previous, self.threshold)
+            data.burning = np.linalg.norm(previous, axis=1) > self.threshold
             data.penalty = min(EXACT_PENALTY[0] * EXACT_PENALTY[1] ** exact_pass, EXACT_PENALTY[2])
         return data
 
@@ -705,9 +718,9 @@ class Planner:
         elif solution.status == "optimal":
             self._warm = None
 
-    def _violations(self, a: Array) -> int:
-        theta = include_angles(self.to_turn_frame(a), self.threshold)
-        return int(np.nansum(theta > self.theta_max))
+    def _include_angles(self, a: Array) -> Array:
+        """Each burning node's angle to the burn before it, in the turn frame (NaN: none)."""
+        return include_angles(self.to_turn_frame(a), self.threshold)
 
     # -- the successive linearization --------------------------------------------------------------
     def plan(
@@ -752,6 +765,7 @@ class Planner:
         consistent = False
         moved_cones = False
         exact_pass = 0
+        descent = False  # (exact: an iterate met the limit; the cones drop their buffers)
         best: tuple | None = None
         for iteration in range(1, self.options.max_iterations + 1):
             disc = discretize(grid, x_ref, a_ref, hold, k_start)
@@ -765,9 +779,30 @@ class Planner:
                               chain=solution is not None)  # fmt: skip
             self._keep_out_data(data, disc, x0)
             exact_pass += TURN_LIMITS[form].successive
+            data.buffered = not descent
+            if descent:
+                data.theta_max = self.theta_max * (1.0 - 0.5 * EXACT_MARGIN)
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s
+            if descent and solution.status != "optimal":
+                # the pair cones hold the last iterate, but the rest of the program moved
+                # with it (the dynamics relinearized about it, against a box it meets at its
+                # edge; the reachable cones drawn from its burns): with buffers the pass is
+                # feasible again, and the restoration goes on
+                data.buffered, descent = True, False
+                solution = self._solve(data, form)
+                solve_time += solution.solve_time_s
             if solution.status != "optimal":
+                if (
+                    best is not None
+                    and TURN_LIMITS[form].successive
+                    and history[-1]["formulation"] == form
+                ):
+                    # a pass with buffers is feasible whatever its start: a failure after an
+                    # earlier exact pass is numerical (Clarabel's and ECOS's
+                    # optimal_inaccurate), and the passes before it stand
+                    solution = best[1].solution
+                    break
                 if solution.status == "infeasible" and self.options.diagnose:
                     moved_cones = self._moved_cones_infeasible(data, form)
                 break
@@ -775,8 +810,16 @@ class Planner:
             gap = x_flown[-1] - tmap.terminal_state(solution.a)
             consistent = self._consistent(x_flown[-1], gap)
             consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
-            violations = self._violations(solution.a) if self.turn.limits_turn else 0
+            theta = self._include_angles(solution.a) if self.turn.limits_turn else None
+            violations = 0 if theta is None else int(np.nansum(theta > self.theta_max))
+            # (the descent starts from an iterate inside its cones: every pair within them)
+            inside = theta is not None and not np.any(
+                theta > self.theta_max * (1.0 - 0.5 * EXACT_MARGIN)
+            )
+            descent = descent or (TURN_LIMITS[form].successive and inside)
             history.append(_history_row(iteration, form, solution, gap, violations, consistent))
+            if TURN_LIMITS[form].successive:
+                history[-1]["cone_buffers"] = bool(data.buffered)
             rank = (not consistent, violations, solution.objective)
             if best is None or rank < best[0]:
                 best = (rank, _Solve(solution, disc, tmap, x_flown, consistent))
@@ -849,7 +892,9 @@ class Planner:
         consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
         if not consistent:
             return self.plan(x0, initial_axis, k_start, reference=solution.a)
-        row = _history_row(1, self.formulation, solution, gap, self._violations(solution.a), True)
+        theta = self._include_angles(solution.a)
+        row = _history_row(1, self.formulation, solution, gap,
+                           int(np.nansum(theta > self.theta_max)), True)  # fmt: skip
         run = _Run(
             start, solution.solve_time_s, x0, d0, k_start, [{**row, "reused_linearization": True}]
         )

@@ -16,9 +16,10 @@ Formulation, scaling and solver choice are separate steps:
    * |P (G ã + h)| ≤ box, per axis: the condensed dynamics and terminal box  (Eq. 19–20)
    * ``wu2010``: |[(√3/2)(ã_k − ã_{k−1}); ½(ã_k + ã_{k−1})]| ≤ √(1 − κ/2)(σ̃_{k−1} + σ̃_k)/√2,
      κ = cos(ω_max Δt)                                                   (Eq. 29–41)
-   * ``exact``: every node within ω_max Δt of its neighbours' directions û in the previous
-     iterate, |(I − ûûᵀ) ã_k| ≤ tan(ω_max Δt) ûᵀ ã_k (successive convexification): at a fixed
-     point this is the include-angle limit itself, and the planner iterates to one;
+   * ``exact``: both nodes of a pair within ω_max Δt / 2 of the bisector b of their directions
+     in the previous iterate, |(I − bbᵀ) ã| ≤ tan(ω_max Δt / 2) bᵀ ã (successive
+     convexification from inside, :class:`ExactCones`): every answer meets the include-angle
+     limit itself, and the planner iterates until the fuel settles;
    * ``none``: no direction-rate limit (the fuel lower bound);
    * optionally (``respect_initial_attitude``) cos((k+½) ω_max Δt)|ã_k| ≤ d₀ᵀ ã_k for the first
      nodes (while the half-angle is at most 89°): node k lies in the cone the body can reach
@@ -215,7 +216,11 @@ class ProgramData:
     theta_max: float  #: include-angle limit ω_max Δt, rad
     dt: float
     directions: Array | None = None  #: (n, 3) exact: unit directions û_k of the previous iterate
+    #: (n,) exact: the nodes that burn in the previous iterate (None: all)
+    burning: Array | None = None
     penalty: float = 1e3  #: exact: price of the cone buffer per unit of ã, against Σ σ̃
+    #: exact: the cones have buffers (the restoration), or none (the descent: hard cones)
+    buffered: bool = True
     d0: Array | None = None  #: (3,) initial body −x axis in RM (respect_initial_attitude)
     k_start: int = 0  #: first live node (a re-plan mid-maneuver); earlier nodes are held at 0
     #: (n, 3) where each node's thrust was headed in the previous iterate (unit, RM; zero rows:
@@ -357,44 +362,73 @@ class Wu2010Pairs(TurnLimit):
 
 
 class ExactCones(TurnLimit):
-    """Successive convexification of the include angle itself: each burning node within θ of
-    its neighbours' directions in the previous iterate, |(I − u uᵀ) ã_k| ≤ tan θ · uᵀã_k with
-    u = û_{k−1}, and likewise ã_{k−1} about û_k. At a fixed point û = direction of ã this *is*
-    the include-angle limit; the cone is convex for θ < 90° and a coasting node (ã = 0)
-    satisfies it. (u, f, g) is an orthonormal frame, so the cone reads |[fᵀã, gᵀã]| ≤ tan θ uᵀã.
+    """Successive convexification of the include angle itself, from inside: both nodes of a
+    pair within θ/2 of the bisector b_k of their directions in the previous iterate,
+    |(I − b bᵀ) ã| ≤ tan(θ/2) · bᵀã for ã = ã_{k−1} and ã = ã_k, b = (û_{k−1} + û_k)/|·|.
+
+    Two vectors within θ/2 of one axis are within θ of each other (triangle inequality on
+    the sphere), so every iterate that meets these cones meets the include-angle limit
+    itself: the cones are an inner convex approximation of it, not a linearization that holds
+    only at a fixed point. And an iterate that meets the limit meets the next pass's cones
+    (a pair φ ≤ θ apart lies φ/2 from its bisector), so from the first such iterate on every
+    pass has a feasible start and keeps the limit. A coasting node (ã = 0) meets any cone;
+    one with a coast's nearest burn's direction (:func:`~formfly.guidance.planner.node_directions`)
+    and the burn beside it share their axis. (b, f, g) is an orthonormal frame, so the cone
+    reads |[fᵀã, gᵀã]| ≤ tan(θ/2) bᵀã; a pair whose previous directions are opposite (no
+    bisector) is held about each node's neighbour's direction at θ instead.
+
     A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the limit
-    feasible; its price grows every pass, so ν → 0 (an exact penalty)."""
+    feasible, at a price that grows every pass (an exact penalty, the *restoration*); once an
+    iterate meets the limit, the planner drops the buffers (``ProgramData.buffered``), and
+    the passes after it (the *descent*) lower the fuel at every pass, each plan flyable."""
 
     name = "exact"
     limits_turn = True
     successive = True
     start_from = "wu2010"  # the first pass (from no reference): the paper's relaxation, for axes
     # On a flat fuel optimum each pass may land anywhere on the optimal face, and the next
-    # pass's cones follow it. Clarabel's answers settle (ω_max = 0.1°/s, N = 150: no
-    # violation after 9 passes); formfly's banded solver's and QOCO's keep one pair 0.1 %
-    # over the limit through all 30 passes. The iteration stays with Clarabel (then ECOS).
+    # pass's cones follow it. formfly's banded solver's and QOCO's answers wander on it more
+    # than Clarabel's (ω_max = 0.1°/s, N = 150: one pair 0.1 % over the limit through all 30
+    # passes of the earlier linearized cones, where Clarabel's settled in 9). The iteration
+    # stays with Clarabel (then ECOS).
     avoid_solvers = ("BANDED", "QOCO")
 
     def numbers(self, v, n, data):
-        # node k about û_{k−1}; node k−1 about û_k; a pair without an axis is left free
         axes = np.asarray(data.directions, dtype=float)
-        t = math.tan(data.theta_max)
+        on = np.ones(n, bool) if data.burning is None else np.asarray(data.burning, bool)
+        before, after = axes[:-1], axes[1:]
+        # a pair's axis: its bisector where both nodes burn (or both coast, on their nearest
+        # burns' directions); where one burns, that node's own direction, so that the
+        # previous iterate lies inside the pair's cones whatever the coast borrowed
+        lone_before, lone_after = on[:-1] & ~on[1:], on[1:] & ~on[:-1]
+        total = np.where(lone_before[:, None], 2.0 * before, before + after)
+        total = np.where(lone_after[:, None], 2.0 * after, total)
+        length = np.linalg.norm(total, axis=1, keepdims=True)
+        # (a bisector from two unit vectors: |û + û'| = 2 cos(φ/2) ≥ 1e-6 for φ ≤ 180° − 1e-4°)
+        bisected = length[:, 0] > 1e-6
+        b = total / np.maximum(length, 1e-300)
+        radius = np.where(bisected, math.tan(0.5 * data.theta_max), math.tan(data.theta_max))
         frames = []
-        for u in (axes[:-1], axes[1:]):
-            f, g = _normals(u)  # zero rows (no axis) give 0 ≤ 0: the pair is free
-            frames.append((u * t, f, g))
+        # node k about b (no bisector: about û_{k−1}); node k−1 about b (or û_k); a pair with
+        # no axis at all is left free (zero rows give 0 ≤ 0)
+        for u in (before, after):
+            axis = np.where(bisected[:, None], b, u)
+            f, g = _normals(axis)
+            frames.append((axis * radius[:, None], f, g))
         v.frames, v.penalty = tuple(frames), data.penalty
+        v.buffer = 1.0 if data.buffered else 0.0
 
     def cvxpy_constraints(self, program, a, sigma):
         n = program.n
         program.penalty = cp.Parameter(nonneg=True, name="buffer_price")
+        program.buffer = cp.Parameter(nonneg=True, name="buffer_on")
         nu = program.nu = cp.Variable(n - 1, nonneg=True, name="cone_buffer")
         program.frames, cons = [], []
         for nodes in (a[1:], a[:-1]):
             U = cp.Parameter((n - 1, 3), name="axis_tan_theta")
             F = cp.Parameter((n - 1, 3), name="normal_1")
             H = cp.Parameter((n - 1, 3), name="normal_2")
-            along = cp.sum(cp.multiply(U, nodes), axis=1) + nu
+            along = cp.sum(cp.multiply(U, nodes), axis=1) + program.buffer * nu
             across = cp.vstack(
                 [cp.sum(cp.multiply(F, nodes), axis=1), cp.sum(cp.multiply(H, nodes), axis=1)]
             ).T
@@ -406,6 +440,7 @@ class ExactCones(TurnLimit):
         for (U, F, H), values in zip(program.frames, v.frames, strict=True):
             U.value, F.value, H.value = values
         program.penalty.value = v.penalty
+        program.buffer.value = v.buffer
 
     def conic_variables(self, program, nvar):
         n = program.n
@@ -417,7 +452,8 @@ class ExactCones(TurnLimit):
 
     def conic_cones(self, program):
         n = program.n
-        # along = U·node + ν; across = [F·node, H·node]: for node k+1, then for node k
+        # along = U·node + c ν (c = 1 with buffers, 0 without); across = [F·node, H·node]:
+        # for node k+1, then for node k
         base = 3 * np.arange(n - 1)[:, None]
         for name, nodes in (("exact_next", program.i_a[1:]), ("exact_prev", program.i_a[:-1])):
             rows = np.c_[np.repeat(base, 4, axis=1), np.repeat(base + 1, 3, axis=1),
@@ -431,7 +467,7 @@ class ExactCones(TurnLimit):
 
     def conic_fill(self, program, v):
         for name, (U, F, H) in zip(("exact_next", "exact_prev"), v.frames, strict=True):
-            program._fill(name, -np.c_[U, np.ones(program.n - 1), F, H])
+            program._fill(name, -np.c_[U, np.full(program.n - 1, v.buffer), F, H])
 
     def conic_objective(self, program, q, v):
         q[program.i_nu] = v.penalty
@@ -589,9 +625,11 @@ class ScaledNumbers:
     box: Array  #: (6,) scaled box half-widths
     c_pair: float = 0.0  #: wu2010: √(1 − κ/2)/√2
     w_pair: Array | None = None  #: wu2010: (n − 1,) 1 − c on pairs whose earlier node is flown
-    #: exact: for node k about û_{k−1}, then node k−1 about û_k: (U tan θ, F, H), each (n−1, 3)
+    #: exact: for node k, then node k−1, about their pair's bisector: (U tan(θ/2), F, H),
+    #: each (n−1, 3)
     frames: tuple[tuple[Array, Array, Array], ...] = ()
     penalty: float = 0.0  #: exact: the cone buffer's price
+    buffer: float = 1.0  #: exact: the buffers' coefficient in the cones (0: hard cones)
     D0: Array | None = None  #: initial-attitude cones: (n, 3) axes (zero rows: no cone)
     C0: Array | None = None  #: (n,) cosines of their radii (0: no cone)
     W0: Array | None = None  #: (n,) 1 where a node has no cone (then |ã_k| ≤ σ̃_k alone)
