@@ -139,6 +139,28 @@ def paper_run_block() -> str:
     return "Measured with " + cmds + ":\n\n" + "\n".join(lines)
 
 
+def formulations_block() -> str:
+    """The paper scenario planned in each formulation (``formfly plan --json``)."""
+    head = (
+        "| formulation | Δv, m/s | objective, m/s | max include angle | violations | iterations |\n"
+        "| --- | --- | --- | --- | --- | --- |\n"
+    )
+    rows = []
+    for form in ("wu2010", "none", "exact"):
+        out = OUT / f"plan-wu2010-{form}"
+        cmd = ["formfly", "plan", "--set", f'guidance.relaxation="{form}"', "--json"]
+        done = subprocess.run([*cmd, "--out", str(out)], capture_output=True, text=True, cwd=ROOT)
+        s = json.loads(done.stdout)
+        limit = f" (limit {s['include_angle_limit_deg']:g}°)" if form == "wu2010" else ""
+        rows.append(
+            f"| `{form}` | {s['delta_v_mps']:.5f} | {s['objective_mps']:.5f} | "
+            f"{s['include_angle_max_deg']:.3f}°{limit} | {s['include_angle_violations']} | "
+            f"{s['iterations']} |"
+        )
+    cmd = "`formfly plan --set 'guidance.relaxation=\"<formulation>\"' --json`"
+    return f"Paper scenario, as measured ({cmd}):\n\n" + head + "\n".join(rows)
+
+
 def horizon_block() -> str:
     """The closed loop's wall time against N (benchmarks/bench_horizon_scaling.py)."""
     cmd = [sys.executable, "benchmarks/bench_horizon_scaling.py"]
@@ -252,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     blocks = (
         "policy", "paper-run", "horizon", "robustness", "montecarlo", "random", "frame-rate",
+        "formulations",
     )  # fmt: skip
     parser.add_argument("--only", help="comma-separated blocks: " + ", ".join(blocks))
     args = parser.parse_args(argv)
@@ -295,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
         _replace("random", text)
     if "frame-rate" in only:
         _replace("frame-rate", frame_rate_block())
+    if "formulations" in only:
+        _replace("formulations", formulations_block())
     return 0
 
 

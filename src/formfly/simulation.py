@@ -123,8 +123,8 @@ MPC_GAP_TOLERANCE = 1e-4
 MPC_WARM_START = True
 #: The exact-formulation twin's passes at most (:meth:`MpcGuidance._flyable`), a chosen bound on
 #: a re-plan's cost: from its relaxed plan the iteration has its directions already, and a
-#: twin still short of a fixed point after this many is flown only if it has fewer unflyable
-#: turns than the relaxed plan.
+#: twin still in its restoration (buffers on, :class:`~formfly.guidance.program.ExactCones`)
+#: after this many is flown only if it has fewer unflyable turns than the relaxed plan.
 TWIN_PASSES = 10
 TRAJECTORY_COLUMNS = [
     "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "q1", "q2", "q3", "q4",
