@@ -271,9 +271,10 @@ def feasible(scn: Scenario, n: int, formation: Any = None) -> bool:
 #: The horizons a draw's N_min can be (draw_random_scenario's ``horizon``).
 HORIZONS = ("flyable", "relaxed")
 #: Passes of the exact formulation in a flyability probe (:func:`flyable`). A horizon the
-#: body can fly settles in a few (2 at N = 396 for run 1 of seed 1, from 14 turns out of
-#: reach to none); one it cannot keeps about as many turns out of reach at every pass (14 at
-#: the first, 14 at the 30th, N = 394), and a probe that is not flyable is the costly one.
+#: body can fly settles in a few (run 1 of seed 1 at N = 396: its relaxed plan has a turn out
+#: of reach, its exact plan none after 2 passes); one it cannot keeps about as many at every
+#: pass (N = 394: 13 out of reach in the relaxed plan, 11 after 30 exact passes, 14–15 pairs
+#: over the limit at each), and a probe that is not flyable is the costly one.
 #: The search's answer is the shortest horizon found flyable so: a horizon flyable only
 #: after more passes is counted as not flyable, and the drawn N is longer for it.
 FLYABLE_EXACT_PASSES = 10

@@ -371,26 +371,31 @@ class ExactCones(TurnLimit):
     itself: the cones are an inner convex approximation of it, not a linearization that holds
     only at a fixed point. And an iterate that meets the limit meets the next pass's cones
     (a pair φ ≤ θ apart lies φ/2 from its bisector), so from the first such iterate on every
-    pass has a feasible start and keeps the limit. A coasting node (ã = 0) meets any cone;
-    one with a coast's nearest burn's direction (:func:`~formfly.guidance.planner.node_directions`)
-    and the burn beside it share their axis. (b, f, g) is an orthonormal frame, so the cone
-    reads |[fᵀã, gᵀã]| ≤ tan(θ/2) bᵀã; a pair whose previous directions are opposite (no
-    bisector) is held about each node's neighbour's direction at θ instead.
+    pass has a start inside its pair cones and keeps the limit. A coasting node (ã = 0) meets
+    any cone. A pair of a burn and a coast takes the burn's own direction as its axis (the
+    coast's borrowed one, :func:`~formfly.guidance.planner.node_directions`, may be another
+    burn's); two coasts, the bisector of what they borrowed. (b, f, g) is an orthonormal
+    frame, so the cone reads |[fᵀã, gᵀã]| ≤ tan(θ/2) bᵀã; a pair whose previous directions are
+    opposite (no bisector) is held about each node's neighbour's direction at θ instead.
 
     A buffer ν_k ≥ 0 on each pair (virtual control) keeps a start that violates the limit
     feasible, at a price that grows every pass (an exact penalty, the *restoration*); once an
     iterate meets the limit, the planner drops the buffers (``ProgramData.buffered``), and
-    the passes after it (the *descent*) lower the fuel at every pass, each plan flyable."""
+    every pass after it (the *descent*) answers a plan within the limit. The rest of the
+    program moves with the iterate (the dynamics relinearized about it, the reachable cones
+    drawn from its burns), so the fuel need not fall at every pass, and a descent pass with
+    no answer is solved again with buffers."""
 
     name = "exact"
     limits_turn = True
     successive = True
     start_from = "wu2010"  # the first pass (from no reference): the paper's relaxation, for axes
     # On a flat fuel optimum each pass may land anywhere on the optimal face, and the next
-    # pass's cones follow it. formfly's banded solver's and QOCO's answers wander on it more
-    # than Clarabel's (ω_max = 0.1°/s, N = 150: one pair 0.1 % over the limit through all 30
-    # passes of the earlier linearized cones, where Clarabel's settled in 9). The iteration
-    # stays with Clarabel (then ECOS).
+    # pass's cones follow it. With the linearized cones this formulation had before, formfly's
+    # banded solver's and QOCO's answers kept one pair 0.1 % over the limit through all 30
+    # passes where Clarabel's settled in 9 (ω_max = 0.1°/s, N = 150); with the bisector cones
+    # all three meet the limit from pass 14 (docs/solver.md). A plan's passes stay with
+    # Clarabel (then ECOS); ``PlanOptions.exact_any_solver`` lifts it.
     avoid_solvers = ("BANDED", "QOCO")
 
     def numbers(self, v, n, data):
