@@ -476,3 +476,30 @@ def test_an_iterate_carries_over_to_the_live_program(paper):
             Iterate(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(6), 1.0),
             ConicProgram(12, "zoh", "exact", True),
         )
+
+
+def test_ctrl_c_during_an_ecos_solve_reaches_python():
+    """ECOS catches SIGINT itself during its iterations and returns exit flag -4 with no
+    exception, so that a Ctrl-C landing in a fallback solve was lost and the run went on to
+    the end (exit 0). The solver call raises it again. A random LP of 1000 variables takes
+    ECOS eight iterations of about 0.1 s each here; the signal comes 0.2 s in."""
+    import os
+    import signal
+    import threading
+
+    from formfly.guidance.program import CONIC_SOLVERS
+
+    rng = np.random.default_rng(0)
+    n, m = 1000, 2000
+    A = sp.random(m, n, density=0.01, random_state=1, format="csc")
+    b, q = rng.random(m) + 1.0, rng.standard_normal(n)
+    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            for _ in range(20):  # (a solve that ends before the signal: once more)
+                CONIC_SOLVERS["ECOS"](A, b, q, 0, m, [])
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)

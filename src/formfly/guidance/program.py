@@ -1031,6 +1031,9 @@ ECOS_STATUS = {
     12: cp.UNBOUNDED_INACCURATE,
     -1: cp.USER_LIMIT,
 }
+#: ECOS's exit flag for a solve it stopped on SIGINT: ECOS catches Ctrl-C itself during its
+#: iterations and returns, so that Python never sees it; :func:`_ecos` raises it again.
+ECOS_SIGINT = -4
 _ANSWERED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 #: QOCO's status words in CVXPY's. QOCO certifies no infeasibility: an infeasible program
 #: ends in a numerical error, and the next solver of the list has to say it.
@@ -1093,6 +1096,8 @@ def _ecos(A, b, q, zero, nonneg, soc_dims, tol_gap_rel=None):
     gap = {} if tol_gap_rel is None else {"reltol": tol_gap_rel}
     result = ecos.solve(q, cones, b[zero:], dims, equations, b[:zero], verbose=False, **gap)
     info = result["info"]
+    if int(info["exitFlag"]) == ECOS_SIGINT:
+        raise KeyboardInterrupt  # (a Ctrl-C during the solve: the user's, not a solver error)
     status = ECOS_STATUS.get(int(info["exitFlag"]), "solver_error")
     return status, result["x"], float(info.get("timing", {}).get("runtime", math.nan))
 
