@@ -24,7 +24,8 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 def pytest_configure(config: pytest.Config) -> None:
     """Spread the cores over the xdist workers: each worker's BLAS gets cores // workers
     threads, so that workers × threads ≤ cores (two workers of two threads each on two cores
-    queue for the cores: the suite took 223 s so on two cores, 201 s with one thread each).
+    queue for the cores: on two cores, warm, ``OPENBLAS_NUM_THREADS=2 pytest`` took 172 s and
+    ``pytest`` 156 s).
     Set in the controller, before it starts the workers, which inherit the environment; left
     alone if the user set any of the variables, or with ``-n 0`` (one process: all cores)."""
     workers = getattr(config.option, "numprocesses", None)
