@@ -361,8 +361,7 @@ def test_ctrl_c_in_a_run_says_nothing_was_written(tmp_path):
     out = tmp_path / "run"
     # (a run long enough, 10 000 s of relative GPS with J2 in 2000 nodes, to be still flying
     # when interrupted: its first progress line comes 2 s in, at the first tenth after that,
-    # and the flight takes several times that; with 600 nodes, whose flight took 3 s, a fresh
-    # clone's suite once saw it end before the signal, exit 0)
+    # 10 % of a 19 s flight on two cores)
     argv = ["run", "--set", 'navigation.sensor="relative-gps"', "--set", "dynamics.j2=true",
             "--set", "guidance.N=2000", "--out", str(out)]  # fmt: skip
     # (interrupted in flight: after its first progress line, whatever the machine's load)

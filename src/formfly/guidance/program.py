@@ -391,11 +391,10 @@ class ExactCones(TurnLimit):
     successive = True
     start_from = "wu2010"  # the first pass (from no reference): the paper's relaxation, for axes
     # On a flat fuel optimum each pass may land anywhere on the optimal face, and the next
-    # pass's cones follow it. With the linearized cones this formulation had before, formfly's
-    # banded solver's and QOCO's answers kept one pair 0.1 % over the limit through all 30
-    # passes where Clarabel's settled in 9 (ω_max = 0.1°/s, N = 150); with the bisector cones
-    # all three meet the limit from pass 14 (docs/solver.md). A plan's passes stay with
-    # Clarabel (then ECOS); ``PlanOptions.exact_any_solver`` lifts it.
+    # pass's cones follow it. A plan's passes stay with Clarabel (then ECOS);
+    # ``PlanOptions.exact_any_solver`` lifts it (the closed loop's twins, the random study's
+    # probes). docs/solver.md has what each solver's passes give (ω_max = 0.1°/s, N = 150:
+    # all three meet the limit from pass 14).
     avoid_solvers = ("BANDED", "QOCO")
 
     def numbers(self, v, n, data):
