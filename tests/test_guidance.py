@@ -298,15 +298,9 @@ def test_every_pass_of_the_exact_descent_meets_the_limit(paper, monkeypatch, see
         size = np.linalg.norm(a, axis=1) / g.a_max_mps2
         on = size > 1e-3  # (THRUST_ON_FRACTION: the pairs the summary counts)
         pair = on[1:] & on[:-1]
-        angles = _pair_angles(a)[pair]
+        angles = include_angles(a, 1e-3 * g.a_max_mps2)[pair]
         slack = tol / np.minimum(size[1:], size[:-1])[pair]
         assert np.all(angles <= theta * (1 - 0.5 * EXACT_MARGIN) + slack)
-
-
-def _pair_angles(a: np.ndarray) -> np.ndarray:
-    """The angle between each node's thrust and the one before it, rad (atan2: exact near 0)."""
-    cross = np.linalg.norm(np.cross(a[1:], a[:-1]), axis=1)
-    return np.arctan2(cross, np.einsum("ij,ij->i", a[1:], a[:-1]))
 
 
 def test_exact_fuel_within_one_percent_of_wu2010_without_violations(paper_plan, paper):

@@ -582,6 +582,7 @@ class Planner:
         previous: Array | None,
         exact_pass: int,
         chain: bool = False,
+        descent: bool = False,
     ) -> ProgramData:
         g = self.scenario.guidance
         successive = TURN_LIMITS[form].successive  # (exact: margins, and the last iterate's axes)
@@ -599,7 +600,11 @@ class Planner:
             offset=tmap.offset(x_start) - self.desired[-1],
             box=self.box * self.options.box_fraction,
             a_max=g.a_max_mps2,
-            theta_max=self.theta_max * (1.0 - EXACT_MARGIN) if successive else self.theta_max,
+            theta_max=(
+                (self._descent_limit() if descent else self.theta_max * (1.0 - EXACT_MARGIN))
+                if successive
+                else self.theta_max
+            ),
             dt=g.Ts_s,
             d0=d0,
             k_start=k_start,
@@ -614,6 +619,7 @@ class Planner:
             # reference's trim directions could make infeasible a program the next iterate
             # satisfies
             chain_from=self._chain_from if chain else None,
+            buffered=not descent,
         )
         if successive:
             data.directions = node_directions(previous, self.threshold)
@@ -722,6 +728,14 @@ class Planner:
         """Each burning node's angle to the burn before it, in the turn frame (NaN: none)."""
         return include_angles(self.to_turn_frame(a), self.threshold)
 
+    def _violations(self, theta: Array) -> int:
+        """How many of the include angles ``theta`` exceed the limit."""
+        return int(np.nansum(theta > self.theta_max))
+
+    def _descent_limit(self) -> float:
+        """The exact descent's pair limit: half of :data:`EXACT_MARGIN` inside θ."""
+        return self.theta_max * (1.0 - 0.5 * EXACT_MARGIN)
+
     # -- the successive linearization --------------------------------------------------------------
     def plan(
         self,
@@ -776,12 +790,9 @@ class Planner:
                 form = self.turn.start_from
             previous = solution.a if solution is not None else a_ref
             data = self._data(tmap, None, form, d0, k_start, previous, exact_pass,
-                              chain=solution is not None)  # fmt: skip
+                              chain=solution is not None, descent=descent)  # fmt: skip
             self._keep_out_data(data, disc, x0)
             exact_pass += TURN_LIMITS[form].successive
-            data.buffered = not descent
-            if descent:
-                data.theta_max = self.theta_max * (1.0 - 0.5 * EXACT_MARGIN)
             solution = self._solve(data, form)
             solve_time += solution.solve_time_s
             if descent and solution.status != "optimal":
@@ -811,11 +822,9 @@ class Planner:
             consistent = self._consistent(x_flown[-1], gap)
             consistent &= self.unreachable_nodes(solution.a, d0, k_start) == 0
             theta = self._include_angles(solution.a) if self.turn.limits_turn else None
-            violations = 0 if theta is None else int(np.nansum(theta > self.theta_max))
+            violations = 0 if theta is None else self._violations(theta)
             # (the descent starts from an iterate inside its cones: every pair within them)
-            inside = theta is not None and not np.any(
-                theta > self.theta_max * (1.0 - 0.5 * EXACT_MARGIN)
-            )
+            inside = theta is not None and not np.any(theta > self._descent_limit())
             descent = descent or (TURN_LIMITS[form].successive and inside)
             history.append(_history_row(iteration, form, solution, gap, violations, consistent))
             if TURN_LIMITS[form].successive:
@@ -893,8 +902,7 @@ class Planner:
         if not consistent:
             return self.plan(x0, initial_axis, k_start, reference=solution.a)
         theta = self._include_angles(solution.a)
-        row = _history_row(1, self.formulation, solution, gap,
-                           int(np.nansum(theta > self.theta_max)), True)  # fmt: skip
+        row = _history_row(1, self.formulation, solution, gap, self._violations(theta), True)
         run = _Run(
             start, solution.solve_time_s, x0, d0, k_start, [{**row, "reused_linearization": True}]
         )
