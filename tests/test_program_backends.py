@@ -481,11 +481,14 @@ def test_an_iterate_carries_over_to_the_live_program(paper):
 def test_ctrl_c_during_an_ecos_solve_reaches_python():
     """ECOS catches SIGINT itself during its iterations and returns exit flag -4 with no
     exception, so that a Ctrl-C landing in a fallback solve was lost and the run went on to
-    the end (exit 0). The solver call raises it again. A random LP of 1000 variables takes
-    ECOS eight iterations of about 0.1 s each here; the signal comes 0.2 s in."""
+    the end (exit 0). The solver call raises it again. The signal is sent halfway through a
+    solve of a random LP of 1000 variables, timed first on this machine: ECOS spends its
+    first part in setup before the iterations that check for it (on a loaded machine a
+    signal sent at a fixed 0.2 s landed there, and ECOS answered a status of its own)."""
     import os
     import signal
     import threading
+    import time
 
     from formfly.guidance.program import CONIC_SOLVERS
 
@@ -493,7 +496,10 @@ def test_ctrl_c_during_an_ecos_solve_reaches_python():
     n, m = 1000, 2000
     A = sp.random(m, n, density=0.01, random_state=1, format="csc")
     b, q = rng.random(m) + 1.0, rng.standard_normal(n)
-    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+    started = time.perf_counter()
+    CONIC_SOLVERS["ECOS"](A, b, q, 0, m, [])
+    solve_s = time.perf_counter() - started
+    timer = threading.Timer(0.5 * solve_s, os.kill, (os.getpid(), signal.SIGINT))
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         timer.start()
