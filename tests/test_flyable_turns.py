@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from formfly.guidance.program import count_unflyable
+from formfly.guidance.program import count_unflyable, project_flyable
 
 
 def _unflyable_reference(a, d0, k, growth, above, tol):
@@ -26,20 +26,29 @@ def _unflyable_reference(a, d0, k, growth, above, tol):
     return int(np.sum(angles > np.minimum(steps * growth, math.pi) + tol))
 
 
-@given(
+#: Random chains: plans of full burns, trickles below the pointing threshold and coasts, a
+#: turn per node, a pointing threshold.
+chains = given(
     seed=st.integers(0, 2**32 - 1),
     n=st.integers(1, 40),
     growth=st.floats(1e-3, 1.0),
     above=st.sampled_from([1e-3, 0.05, 0.5]),
 )
-def test_compiled_chain_counts_as_its_definition(seed, n, growth, above):
-    """The compiled pass counts what the chain's definition counts, over plans of full burns,
-    trickles below the pointing threshold and coasts, from any start node."""
+
+
+def _random_chain(seed, n):
+    """Node thrusts (n, 3), a unit axis and a start node, from ``seed``."""
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(n, 3)) * rng.choice([0.0, 1e-4, 1.0], size=(n, 1))
     d0 = rng.normal(size=3)
-    d0 /= np.linalg.norm(d0)
-    k = int(rng.integers(0, n))
+    return a, d0 / np.linalg.norm(d0), int(rng.integers(0, n))
+
+
+@chains
+def test_compiled_chain_counts_as_its_definition(seed, n, growth, above):
+    """The compiled pass counts what the chain's definition counts, over plans of full burns,
+    trickles below the pointing threshold and coasts, from any start node."""
+    a, d0, k = _random_chain(seed, n)
     tol = 1e-3
     assert count_unflyable(a, d0, k, growth, above, tol) == _unflyable_reference(
         a, d0, k, growth, above, tol
@@ -167,3 +176,36 @@ def test_a_margined_rung_whose_plan_the_body_cannot_fly_hands_over(paper):
         source = mpc.ladder[rung]
         assert mpc._rung_plan(rung, lambda *_: bad, source, x0, axis, 0) is None
     assert mpc._rung_plan(3, lambda *_: bad, mpc.ladder[3], x0, axis, 0) is bad
+
+
+@chains
+def test_a_plan_turned_onto_the_chain_is_flyable_and_keeps_what_was_flyable(seed, n, growth, above):
+    """project_flyable turns every burn out of reach onto the chain and nothing else: the
+    chain then counts no burn out of reach (with the slack a chain check adds, 1e-9 rad over
+    the 1e-3 of the projection: the rotation's rounding is ~1e-15), every magnitude is kept,
+    nodes below the pointing threshold or before the start are untouched, and the leading
+    burns that were in reach are unchanged, to rounding."""
+    a, d0, k = _random_chain(seed, n)
+    tol = 1e-3
+    turned = project_flyable(a, d0, k, growth, above, tol)
+    assert count_unflyable(turned, d0, k, growth, above, tol + 1e-9) == 0
+    assert np.allclose(np.linalg.norm(turned, axis=1), np.linalg.norm(a, axis=1), rtol=1e-12)
+    norms = np.linalg.norm(a, axis=1)
+    untouched = (norms <= above) | (np.arange(n) < k)
+    assert np.array_equal(turned[untouched], a[untouched])
+    if count_unflyable(a, d0, k, growth, above, tol) == 0:
+        assert np.allclose(turned, a, rtol=0.0, atol=1e-12)
+
+
+def test_a_burn_out_of_reach_is_turned_onto_the_bound_towards_its_origin():
+    """A single burn 90° from the axis two nodes ahead, with 10° a node: it is turned in the
+    plane of the axis and the burn to (2 + ½) × 10° from the axis (the chain's bound), its
+    magnitude kept."""
+    growth = math.radians(10.0)
+    a = np.zeros((4, 3))
+    a[2] = [0.0, 0.3, 0.0]
+    d0 = np.array([1.0, 0.0, 0.0])
+    turned = project_flyable(a, d0, 0, growth, 1e-3, 0.0)
+    bound = 2.5 * growth
+    assert np.allclose(turned[2], 0.3 * np.array([math.cos(bound), math.sin(bound), 0.0]))
+    assert np.array_equal(turned[[0, 1, 3]], a[[0, 1, 3]])

@@ -547,12 +547,13 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     assert miss(edge) > 0.99
     assert miss(closest) < 0.5  # so the aim is (1 + b*)/2 of the box, inside by a margin
     assert miss(halfway) <= 0.5 * (1.0 + miss(closest)) + 1e-3 and miss(halfway) < 0.8
-    # rung 2 is the halfway plan alone; rung 3 tries it before its own edge, then about the
-    # plan being flown, then afresh
+    # rung 2 is the halfway plan alone; rung 3 tries it (with the trim cap, then without)
+    # before its own edge, then about the plan being flown, then afresh
     mpc.rung = 2
     tried = [(r, fn) for r, fn, _ in mpc._rungs(k) if r in (2, 3)]
-    assert [r for r, _ in tried] == [2, 3, 3, 3, 3]
-    assert all(isinstance(fn, partial) for _, fn in tried[:2])
+    assert [r for r, _ in tried] == [2, 3, 3, 3, 3, 3]
+    assert all(isinstance(fn, partial) for _, fn in tried[:3])
+    assert tried[2][1].keywords == {"trimmed": False}
 
 
 def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the_plan(paper):
@@ -639,3 +640,43 @@ def test_a_plan_about_the_flown_plan_keeps_the_box_when_rung_3s_own_ones_fail(pa
     assert asked == [True]  # (asked about the flown plan once; the fresh plan not needed)
     assert new is not None and new.feasible
     assert mpc.counts["replan_box_given_up"] == 0 and mpc.rung == len(mpc.ladder) - 2
+
+
+def test_a_closest_approach_no_nearer_than_the_flown_plan_leaves_it_flown(paper, monkeypatch):
+    """Where no rung with the box answers, the closest approach replaces the plan being flown
+    only if it ends nearer the box. Every planner but the closest approach's is made to
+    refuse; the closest approach's own answer is then judged against the active plan's
+    predicted miss: a miss the active plan beats keeps the active plan (a failed re-plan,
+    counted in ``replans_kept_active``, the box not given up while that plan lands), and one
+    it does not beat is flown (the box given up)."""
+    from dataclasses import replace
+
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    first = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    closest = mpc.ladder[-1]
+    refused = replace(first, status="infeasible", a=None, x=None, x_flown=None, sigma=None)
+    real = type(closest).plan
+
+    def only_the_closest(self, x, axis=None, k_start=0, reference=None):
+        return real(self, x, axis, k_start, reference) if self is closest else refused
+
+    monkeypatch.setattr(type(closest), "plan", only_the_closest)
+    monkeypatch.setattr(
+        type(closest), "replan", lambda self, x, axis, k_start=0: self.plan(x, axis, k_start)
+    )
+    k = 40
+    axis = first.a[k] / np.linalg.norm(first.a[k])
+    x = first.x_flown[k]
+    ends = real(closest, x, axis, k, None)
+    reach = float(np.max(np.abs(ends.x_flown[-1] - mpc.desired_N) / mpc.box))
+    assert reach < 1.0  # (the paper's first plan, from its own state: the box is reachable)
+    # the active plan predicted nearer than the closest approach: kept
+    assert mpc._replan(k, x, axis, None, active_miss=0.5 * reach) is None
+    assert mpc.active is first
+    assert mpc.counts["replans_kept_active"] == 1 and mpc.counts["replan_box_given_up"] == 0
+    # predicted further: the closest approach is flown, and the box counted as given up
+    new = mpc._replan(k, x, axis, None, active_miss=2.0 * reach + 1.0)
+    assert new is not None and mpc.active is new and mpc.rung == len(mpc.ladder) - 1
+    assert mpc.counts["replan_box_given_up"] == 1

@@ -286,7 +286,7 @@ def turns_out_of_reach(planner: Any, plan: Any, d0: np.ndarray) -> int:
     burn to the next, at ω_max Ts per node, in the planner's turn frame
     (:meth:`~formfly.guidance.planner.Planner.unflyable_turns`). Burns are the nodes above the
     planner's own ``include_angle_threshold``; a turn within the program's narrowest cone
-    (:data:`~formfly.guidance.program.MIN_CONE`, 0.5°) of the limit is one the exact
+    (:data:`~formfly.guidance.program.MIN_CONE`, 1e-3 rad) of the limit is one the exact
     formulation's reachable cones themselves admit, so it counts as flown."""
     from formfly.guidance.program import MIN_CONE
 

@@ -552,13 +552,15 @@ class MpcGuidance:
     4. the closest approach (minimum terminal error in boxes): the box given up.
 
     Rung 2 is :meth:`_halfway_plan` (the closest approach's error b*, then the cheapest plan
-    to (1 + b*)/2 of the box), and rung 3 tries the same under the physical limits before
-    aiming at the whole box, re-planned about its own last plan, then about the plan being
-    flown (:meth:`_active_plan`), then afresh (:meth:`_fresh_plan`). The first plan is rung
-    0's. Where rung 0 has no plan but one exists at the physical limits, the loop flies with
-    the largest margins that have one (:meth:`first_plan`: every margin scaled by one factor,
-    ``margin_scale``), or, with ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`).
-    Later re-plans start from the rung last used (a margin given up is not retried).
+    to (1 + b*)/2 of the box), and rung 3 tries the same under the physical limits (with the
+    trim cap, then without it) before aiming at the whole box, re-planned about its own last
+    plan, then about the plan being flown (:meth:`_active_plan`), then afresh
+    (:meth:`_fresh_plan`). Rung 4 is weighed against the plan being flown, each as the body
+    can fly it (:meth:`_last_resort`). The first plan is rung 0's. Where rung 0 has no plan
+    but one exists at the physical limits, the loop flies with the largest margins that have
+    one (:meth:`first_plan`: every margin scaled by one factor, ``margin_scale``), or, with
+    ``guidance.require_margins``, refuses (:class:`InfeasiblePlan`). Later re-plans start
+    from the rung last used (a margin given up is not retried).
 
     Every plan of rungs 0–3 is checked against the chain of turns the pointing flies
     (:meth:`unflyable_turns`). The paper's relaxation bounds a turn through σ, not |a|, so a
@@ -617,6 +619,7 @@ class MpcGuidance:
             "replan_fallbacks": {},
             "replan_failed_nodes": [],
             "replans_exact": 0,
+            "replans_kept_active": 0,
         }
         self._twins: dict[int, Planner] = {}
         self._sticky: set[int] = set()
@@ -774,6 +777,15 @@ class MpcGuidance:
             )
             for rung, scn, cone in ((2, full_thrust, None), (3, self.scenario, physical))
         }
+        #: Rung 3's halfway plan without the trim cap, tried where the capped one's closest
+        #: approach cannot reach the box, before aiming at the edge (which has no cap either):
+        #: a plan that needs full thrust into its last nodes still keeps half its room to the
+        #: edge (random run 17 of seed 2: rung 3 re-planned to the edge at each of the last
+        #: 109 nodes and ended 1.06 position and 1.11 velocity boxes out).
+        self.untrimmed_halfway = (
+            self._planner(policy, self.scenario, physical, objective="miss"),
+            self._planner(policy, self.scenario, physical),
+        )
         self.rung = 0
         self.active_planner: Planner = self.ladder[0]  #: the planner whose plan is flown
         self.box = self.ladder[0].box
@@ -891,7 +903,8 @@ class MpcGuidance:
     @property
     def planners(self) -> list[Planner]:
         """Every planner of the ladder (a formation's half-spaces are set on all)."""
-        return [*self.ladder, *(p for pair in self.halfway_planners.values() for p in pair)]
+        pairs = [*self.halfway_planners.values(), self.untrimmed_halfway]
+        return [*self.ladder, *(p for pair in pairs for p in pair)]
 
     def _margin_refusal(self, plan: Plan, x0: Array, axis: Array) -> Plan:
         """Rung 0's infeasible plan, its message saying that a plan exists only without the
@@ -1000,15 +1013,41 @@ class MpcGuidance:
         self.counts["replans"] += 1
         started = time.perf_counter()
         try:
-            return self._replan(node, x, axis, apart)
+            return self._replan(node, x, axis, apart, float(np.max(np.abs(miss) / self.box)))
         finally:
             self.replan_times.append(time.perf_counter() - started)
 
-    def _replan(self, node: int, x: Array, axis: Array, apart: KeepApart | None) -> Plan | None:
-        """A re-plan from x at ``node``: the ladder's rungs from the one last used."""
+    def _replan(
+        self,
+        node: int,
+        x: Array,
+        axis: Array,
+        apart: KeepApart | None,
+        active_miss: float = math.inf,
+    ) -> Plan | None:
+        """A re-plan from x at ``node``: the ladder's rungs from the one last used.
+
+        ``active_miss`` is the active plan's predicted terminal error from x, in boxes (inf:
+        none given). Where no rung with the box answers, the closest approach (the last rung)
+        is weighed against the plan being flown, each as the body can fly it
+        (:meth:`_last_resort`)."""
         new = None
+        last = len(self.ladder) - 1
         for rung, planner, source in self._rungs(node):
             new = self._rung_plan(rung, planner, source, x, axis, node)
+            if rung == last:
+                new, kept, miss = self._last_resort(new, node, x, axis, active_miss)
+                if kept:
+                    # the plan being flown ends nearer the box: it is kept (turned onto the
+                    # body's reach where it had left it); a failure of the re-plan, counted,
+                    # and the box given up only if that plan misses it too
+                    self.counts["replans_kept_active"] += 1
+                    self.counts["replan_box_given_up"] += miss > 1.0
+                    self.counts["replan_failures"] += 1
+                    self.counts["replan_failed_nodes"].append(node)
+                    if new is not None:
+                        self.active = new
+                    return new
             for _ in range(MAX_RESOLVES - 1):
                 # (a node the answer entered without a half-space gets one, and it is re-solved)
                 if apart is None or new is None or new.a is None:
@@ -1028,13 +1067,66 @@ class MpcGuidance:
         if apart is not None and apart.violations(new.x_flown[:, :3], node + 1):
             # (a softened re-plan that enters the margin: counted; the flight is checked)
             self.counts["replans_keep_out_softened"] += 1
-        if self.rung == len(self.ladder) - 1:
+        if self.rung == last:
             # the closest approach: the box is given up on this re-plan (a failure, counted)
             self.counts["replan_box_given_up"] += 1
             self.counts["replan_failures"] += 1
             self.counts["replan_failed_nodes"].append(node)
         self.active = new
         return new
+
+    def _as_flown(self, plan: Plan, node: int, x: Array, axis: Array) -> tuple[Plan, float]:
+        """``plan`` as the body can fly it from x at ``node``, and its terminal error in boxes.
+
+        A burn the pointing cannot turn the body to in time (:meth:`unflyable_turns`) is
+        turned onto the body's reach (:meth:`~formfly.guidance.planner.Planner.
+        flyable_projection`, the same chain, rate and slack); the plan's thrusts are then
+        pushed from x through the dynamics. Unchanged, ``plan`` itself is returned."""
+        above, lag = self._pointed_above_and_lag()
+        growth = self.slew_rate * self.scenario.guidance.Ts_s
+        frame = self.ladder[0]
+        a = plan.a
+        if frame.unflyable_turns(a, axis, node, growth, above, MIN_CONE + lag):
+            a = frame.flyable_projection(a, axis, node, growth, above, MIN_CONE + lag)
+        grid = self.ladder[self.rung].grid
+        flown = push(grid, x, a, plan.hold, node)
+        miss = float(np.max(np.abs(flown[-1] - self.desired_N) / self.box))
+        if a is plan.a:
+            return plan, miss
+        return replace(plan, a=a, x=flown, x_flown=flown, sigma=None), miss
+
+    def _last_resort(
+        self, closest: Plan | None, node: int, x: Array, axis: Array, active_miss: float
+    ) -> tuple[Plan | None, bool, float]:
+        """The closest approach ``closest`` or the plan being flown, whichever the body can
+        fly nearer the box: (the plan to fly, None to keep the active one as it is; whether
+        it is the active one; its terminal error in boxes).
+
+        Each is taken as the body can fly it (:meth:`_as_flown`): the closest approach pays
+        σ above |a| (fuel is nearly free in it), so the paper's turn limit is slack and it can
+        turn between burns faster than the body; the plan being flown may have a burn that
+        the body, lagging, no longer reaches. Flown as planned, either can end far from the
+        box that the other still reaches:
+
+        * random run 9 of seed 2, node 824 of 1119: every rung infeasible, the closest
+          approach 225 boxes out, the plan flown predicted at 0.75 of the box;
+        * random run 93 of seed 1, node 565 of 602: the plan flown 0.5 boxes out but a burn
+          out of the body's reach, the closest approach 3.6 boxes out as planned and 32 as
+          the body can fly it.
+        """
+        best: tuple[Plan | None, bool, float] = (closest, False, math.inf)
+        if closest is not None and closest.a is not None:
+            plan, miss = self._as_flown(closest, node, x, axis)
+            best = (plan, False, miss)
+        if self.active is not None and self.active.a is not None:
+            reached = self.reachable(node, axis) and not self._unflyable(self.active, node, axis)
+            if reached and active_miss <= best[2]:
+                return None, True, active_miss
+            if not reached:
+                plan, miss = self._as_flown(self.active, node, x, axis)
+                if miss <= best[2]:
+                    return (None if plan is self.active else plan), True, miss
+        return best
 
     def unflyable_turns(self, plan: Plan, node: int, axis: Array) -> int:
         """How many burns of ``plan`` the pointing cannot turn the body to in time.
@@ -1155,6 +1247,9 @@ class MpcGuidance:
                 continue
             if r in self.halfway_planners:
                 rungs.append((r, partial(self._halfway_plan, r), self.halfway_planners[r][1]))
+            if r == len(self.ladder) - 2:
+                untrimmed = partial(self._halfway_plan, r, trimmed=False)
+                rungs.append((r, untrimmed, self.untrimmed_halfway[1]))
             # rung 2 is the halfway plan alone; rung 3 aims at its edge only after its halfway
             if r != 2:
                 rungs.append((r, p.replan, p))
@@ -1185,11 +1280,16 @@ class MpcGuidance:
         """Rung 3 planned anew from x at ``node``, about the natural motion."""
         return self.ladder[len(self.ladder) - 2].plan(x, axis, node)
 
-    def _halfway_plan(self, rung: int, x: Array, axis: Array, node: int) -> Plan | None:
+    def _halfway_plan(
+        self, rung: int, x: Array, axis: Array, node: int, trimmed: bool = True
+    ) -> Plan | None:
         """The margins' aim out of reach: aim halfway between the tightest reachable terminal
         error b* (in boxes, the closest approach) and the box's edge, under the limits of
-        ``rung`` (2: rung 1's; 3: the physical ones); None if even b* is out of the box."""
-        closest_planner, aim_planner = self.halfway_planners[rung]
+        ``rung`` (2: rung 1's; 3: the physical ones), with the trim phase's cap or (rung 3,
+        ``trimmed=False``) without it; None if even b* is out of the box."""
+        closest_planner, aim_planner = (
+            self.halfway_planners[rung] if trimmed else self.untrimmed_halfway
+        )
         closest = closest_planner.replan(x, axis, k_start=node)
         if closest.a is None or closest.x_flown is None:
             return None

@@ -56,6 +56,7 @@ from formfly.guidance.program import (
     count_unreachable,
     largest_fitting_n,
     program_memory_bytes,
+    project_flyable,
     solve,
 )
 from formfly.scenario import Scenario, ScenarioError
@@ -563,6 +564,17 @@ class Planner:
         at in time, within ``tolerance`` rad."""
         a_turn, axis = self.to_turn_frame(a), self.axis_to_turn_frame(d0, k_start)
         return count_unflyable(a_turn, axis, k_start, growth, pointed_above, tolerance)
+
+    def flyable_projection(
+        self, a: Array, d0: Array, k_start: int, growth: float, pointed_above: float,
+        tolerance: float,
+    ) -> Array:  # fmt: skip
+        """:func:`~formfly.guidance.program.project_flyable` of node thrusts ``a`` (RM) from
+        the axis ``d0`` (RM) at node ``k_start``, in this planner's turn frame: the thrusts
+        (RM) with every burn the body cannot point at in time turned onto its reach."""
+        a_turn, axis = self.to_turn_frame(a), self.axis_to_turn_frame(d0, k_start)
+        turned = project_flyable(a_turn, axis, k_start, growth, pointed_above, tolerance)
+        return self.from_turn_frame(turned)
 
     def _shape(self, n: int, form: str, data: ProgramData) -> tuple:
         shape = (n, self.hold, form, self.respect, self.options.objective)

@@ -68,9 +68,15 @@ OBJECTIVES = ("fuel", "miss")
 #: The initial-attitude cones stop at this half-angle: the set of directions within more than
 #: 90° of an axis is not convex.
 INITIAL_CONE_MAX = math.radians(89.0)
-#: The narrowest reachable cone, rad: the pointing tolerance of a node that must leave along
-#: the axis the body has now.
-MIN_CONE = math.radians(0.5)
+#: The narrowest reachable cone, rad: a numerical floor, not a pointing tolerance. The cone
+#: ‖a‖ cos r ≤ d·a has the interior t² − ‖x‖² = tan² r (d·a)² in its second-order form; at
+#: r = 1e-3 that is 1e-6 of the thrust squared, a hundred times Clarabel's feasibility
+#: tolerance (1e-8), so an interior-point solver still sees a cone and not a ray. Above it
+#: the cones are what the body reaches, ½ ω Ts by the middle of the first node: a floor in
+#: degrees (it was 0.5°) let a slow body's plan put its first node a whole node's turn from
+#: the axis (random run 17 of seed 2, 0.21°/s and 3 s nodes: 0.49° against the 0.30° the
+#: body turns by mid-node), and the body flew every burn half a node behind the plan.
+MIN_CONE = 1e-3
 #: Weight of the fuel (per node, in a_max Δt) against the miss (in boxes) in ``miss``.
 MISS_FUEL_WEIGHT = 1e-3
 #: An answer whose constraint residuals exceed this (program units: 1e-5 of the thrust unit,
@@ -1322,6 +1328,50 @@ def count_unflyable(
     d0 = np.asarray(d0, dtype=float)
     args = (int(k_start), float(growth), float(pointed_above), float(tolerance))
     return int(_count_unflyable(a, d0, *args))
+
+
+def project_flyable(
+    a: Array, d0: Array, k_start: int, growth: float, pointed_above: float, tolerance: float
+) -> Array:
+    """Node thrusts ``a`` with every pointed node turned onto the chain the body can fly.
+
+    The chain of :func:`count_unflyable`: the first pointed node j₁ within
+    (j₁ − k_start + ½) ``growth`` + ``tolerance`` of d₀, each next one within (j − i)
+    ``growth`` + ``tolerance`` of the one before it (as turned). A node further out is
+    rotated towards its origin, along the great circle between them, onto that bound; its
+    magnitude is kept. It is what a body turning at the pointing's peak rate can thrust when
+    it is pointed at a plan it cannot follow, so pushed through the dynamics it predicts what
+    flying such a plan achieves (the closed loop's last resort, when nothing reaches the box).
+    Nodes at or below ``pointed_above`` are left as they are.
+
+    Returns
+    -------
+    (n, 3) ndarray
+        A copy of ``a``; :func:`count_unflyable` of it is 0.
+    """
+    out = np.array(a, dtype=float)
+    origin = np.asarray(d0, dtype=float)
+    steps = 0.5
+    for j in range(int(k_start), out.shape[0]):
+        norm = float(np.linalg.norm(out[j]))
+        if norm <= pointed_above:
+            steps += 1.0
+            continue
+        d = out[j] / norm
+        bound = min(steps * growth, math.pi) + tolerance
+        angle = math.acos(min(max(float(d @ origin), -1.0), 1.0))
+        if angle > bound:
+            # along the great circle from the origin to d, stopped at the bound
+            perp = d - math.cos(angle) * origin
+            perp_norm = float(np.linalg.norm(perp))
+            if perp_norm < 1e-12:  # (d opposite the origin: any great circle)
+                perp = _normals(origin[None, :])[0][0]
+            else:
+                perp = perp / perp_norm
+            d = math.cos(bound) * origin + math.sin(bound) * perp
+            out[j] = norm * d
+        origin, steps = d, 1.0
+    return out
 
 
 @njit(cache=True, error_model="numpy")
