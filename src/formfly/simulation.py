@@ -965,6 +965,10 @@ class MpcGuidance:
         grid = self.ladder[self.rung].grid
         return push(grid, x, self.active.a, self.active.hold, node)[-1]
 
+    def _boxes_out(self, end: Array) -> float:
+        """The terminal error of a state at t_f, in boxes (its worst axis)."""
+        return float(np.max(np.abs(end - self.desired_N) / self.box))
+
     def predicted_miss(self, node: int, x: Array) -> Array:
         """The active plan's remaining thrust pushed from x at ``node``: terminal error (6,)."""
         return self._pushed_end(node, x) - self.desired_N
@@ -1013,7 +1017,7 @@ class MpcGuidance:
         self.counts["replans"] += 1
         started = time.perf_counter()
         try:
-            return self._replan(node, x, axis, apart, float(np.max(np.abs(miss) / self.box)))
+            return self._replan(node, x, axis, apart, self._boxes_out(end))
         finally:
             self.replan_times.append(time.perf_counter() - started)
 
@@ -1082,15 +1086,11 @@ class MpcGuidance:
         turned onto the body's reach (:meth:`~formfly.guidance.planner.Planner.
         flyable_projection`, the same chain, rate and slack); the plan's thrusts are then
         pushed from x through the dynamics. Unchanged, ``plan`` itself is returned."""
-        above, lag = self._pointed_above_and_lag()
-        growth = self.slew_rate * self.scenario.guidance.Ts_s
-        frame = self.ladder[0]
         a = plan.a
-        if frame.unflyable_turns(a, axis, node, growth, above, MIN_CONE + lag):
-            a = frame.flyable_projection(a, axis, node, growth, above, MIN_CONE + lag)
-        grid = self.ladder[self.rung].grid
-        flown = push(grid, x, a, plan.hold, node)
-        miss = float(np.max(np.abs(flown[-1] - self.desired_N) / self.box))
+        if self.unflyable_turns(plan, node, axis):
+            a = self.ladder[0].flyable_projection(a, axis, node, *self._chain())
+        flown = push(self.ladder[self.rung].grid, x, a, plan.hold, node)
+        miss = self._boxes_out(flown[-1])
         if a is plan.a:
             return plan, miss
         return replace(plan, a=a, x=flown, x_flown=flown, sigma=None), miss
@@ -1141,10 +1141,15 @@ class MpcGuidance:
         between two smaller burns, and the planner's cones about the axis (:meth:`reachable`)
         do not see it. Reported for the first plan (``first_plan_unflyable_turns``).
         """
+        return self.ladder[0].unflyable_turns(plan.a, axis, node, *self._chain())
+
+    def _chain(self) -> tuple[float, float, float]:
+        """The pointing's chain of turns (:meth:`unflyable_turns`, :meth:`_as_flown`): the
+        turn per node (rad), the thrust above which a node is pointed at (m/s²) and the slack
+        (rad): the program's narrowest cone and the body's tracking lag. (Every planner of the
+        ladder has the grid's turn frame; rung 0's measures it.)"""
         above, lag = self._pointed_above_and_lag()
-        growth = self.slew_rate * self.scenario.guidance.Ts_s
-        frame = self.ladder[0]  # (every planner of the ladder has the grid's turn frame)
-        return frame.unflyable_turns(plan.a, axis, node, growth, above, MIN_CONE + lag)
+        return self.slew_rate * self.scenario.guidance.Ts_s, above, MIN_CONE + lag
 
     def _pointed_above_and_lag(self) -> tuple[float, float]:
         """The thrust above which a node is pointed at (m/s²), and the body's tracking lag
@@ -1293,7 +1298,7 @@ class MpcGuidance:
         closest = closest_planner.replan(x, axis, k_start=node)
         if closest.a is None or closest.x_flown is None:
             return None
-        reach = float(np.max(np.abs(closest.x_flown[-1] - self.desired_N) / self.box))
+        reach = self._boxes_out(closest.x_flown[-1])
         if reach >= 1.0:
             return None
         aim_planner.aim_at(max(self.policy.box_fraction, 0.5 * (1.0 + reach)))
