@@ -2,6 +2,7 @@
 consistency against an independent ECI propagation, formulations, infeasibility."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,7 +18,12 @@ from formfly.core.thrust import include_angles
 from formfly.guidance import PlanOptions, plan
 from formfly.guidance.banded import TOL_GAP_REL
 from formfly.guidance.discretize import Grid, discretize, push
-from formfly.guidance.planner import REACH_TOLERANCE_RAD, Planner, into_turn_frame
+from formfly.guidance.planner import (
+    REACH_TOLERANCE_RAD,
+    THRUST_ON_FRACTION,
+    Planner,
+    into_turn_frame,
+)
 from formfly.guidance.program import MIN_CONE, OBJECTIVE_TOL_MPS, Scaling
 
 A_MAX = 0.002
@@ -170,6 +176,26 @@ def test_consistency_against_independent_eci_propagation(paper, hold):
     assert np.all(np.abs(xf - p.x[-1]) <= box / 10)
     # and the planner's own nonlinear push agrees with the independent flight far more closely
     assert np.max(np.abs(xf[:3] - p.x_flown[-1, :3])) < 1e-5
+
+
+@pytest.mark.parametrize(("trim_nodes", "reserve_nodes"), [(0, 30), (10, 25)])
+def test_a_time_reserve_coasts_on_the_target_orbit_into_the_box(paper, trim_nodes, reserve_nodes):
+    """PlanOptions.reserve_nodes: the nodes before the trim phase (before t_f without one)
+    coast by the planner's measure, no thrust above THRUST_ON_FRACTION of a_max beyond the
+    solver's tolerance on σ ≤ cap and |a| ≤ σ, and the plan, flown in ECI independently of
+    the relative dynamics, still ends in the box: the deputy coasts on the target's natural
+    orbit."""
+    opts = PlanOptions(trim_nodes=trim_nodes, trim_fraction=0.3)
+    p = Planner(paper, options=replace(opts, reserve_nodes=reserve_nodes)).plan()
+    assert p.status == "optimal"
+    N = paper.guidance.N
+    window = slice(N - trim_nodes - reserve_nodes, N - trim_nodes)
+    # (|a| ≤ σ + the cone's slack, σ ≤ cap + the row's)
+    held = THRUST_ON_FRACTION * A_MAX + (cone_slack(p, 4) + row_slack(p)) * A_MAX
+    assert np.all(np.linalg.norm(p.a[window], axis=1) <= held)
+    assert np.any(np.linalg.norm(p.a[: window.start], axis=1) > 0.5 * A_MAX)
+    xf = _eci_two_body_flight(paper, p)
+    assert np.all(np.abs(xf - p.desired[-1]) <= _box(paper)), (xf - p.desired[-1]) / _box(paper)
 
 
 def test_first_linearization_alone_is_not_enough(paper):

@@ -358,6 +358,13 @@ class PlanOptions:
     #: execution error in its last intervals is a fraction of one full-thrust interval's.
     trim_nodes: int = 0
     trim_fraction: float = 1.0
+    #: A time reserve: the ``reserve_nodes`` nodes before the trim phase (before t_f without
+    #: one) coast (at most THRUST_ON_FRACTION of a_max), so that the plan's burns end that
+    #: much earlier and the closed loop can give
+    #: the time back to a late correction (:attr:`formfly.policy.MpcPolicy.reserve_nodes`).
+    #: The target is a natural relative orbit, so a deputy on it at the reserve's start stays
+    #: on it to t_f.
+    reserve_nodes: int = 0
     #: With ``respect_initial_attitude`` and a trim phase: a re-plan that starts inside the
     #: trim phase keeps every node within this angle of the axis the body has now, rad (None:
     #: only the reachable cones). The trim's small thrust leaves the wu2010 turn limit slack
@@ -504,16 +511,40 @@ class Planner:
                                              g.turn_frame)  # fmt: skip
         self._sigma_cap = None
         self._chain_from = None  # the trim phase's first node: its burn followed node by node
-        if self.options.trim_nodes > 0:
-            self._sigma_cap = np.ones(self.n)
-            self._sigma_cap[max(0, self.n - self.options.trim_nodes) :] = self.options.trim_fraction
-            self._chain_from = max(0, self.n - self.options.trim_nodes)
+        self._caps()
         self._last: tuple[Array, int] | None = None  # (a, k_start) of the last plan
         self._warm: tuple[tuple, Any] | None = None  # (shape, iterate) of the last solve
         self._last_tmap = None
         #: A formation's keep-out half-spaces on this deputy's node positions
         #: (:mod:`formfly.guidance.keep_out`), set by the caller before a plan; None: none.
         self.keep_out: KeepOut | None = None
+
+    def _caps(self) -> None:
+        """Each node's thrust cap, a fraction of a_max: the trim phase's, and zero over the
+        time reserve before it (PlanOptions.trim_nodes, reserve_nodes)."""
+        o = self.options
+        self._sigma_cap = None
+        self._chain_from = None
+        if o.trim_nodes <= 0 and o.reserve_nodes <= 0:
+            return
+        self._sigma_cap = np.ones(self.n)
+        trim = max(0, self.n - o.trim_nodes)
+        if o.trim_nodes > 0:
+            self._sigma_cap[trim:] = o.trim_fraction
+            self._chain_from = trim
+        # (a coast by the planner's own measure, THRUST_ON_FRACTION of a_max, not a cap of
+        # zero: the banded interior point keeps its cones' interiors, and a cone of none
+        # left its duality gap no bound on the objective, 2.6e-4 above the optimum at 1e-4)
+        self._sigma_cap[max(0, trim - o.reserve_nodes) : trim] = THRUST_ON_FRACTION
+
+    def set_reserve(self, nodes: int) -> None:
+        """Coast the ``nodes`` nodes before the trim phase in the next solves
+        (PlanOptions.reserve_nodes; 0: give the reserve back to the plan)."""
+        nodes = max(0, int(nodes))
+        if nodes != self.options.reserve_nodes:
+            self.options = replace(self.options, reserve_nodes=nodes)
+            self._caps()
+            self._warm = None  # (the last iterate burns where the new caps forbid it)
 
     def _keep_out_data(self, data: ProgramData, disc: Discretization, x0: Array) -> None:
         """The keep-out half-spaces of the nodes still to fly, as rows of this linearization."""
