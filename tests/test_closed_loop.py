@@ -379,6 +379,7 @@ def test_a_plan_without_room_for_the_margins_is_flown_with_the_largest_that_fit(
     for n, feasible in ((n_min, True), (n_min - 1, False)):
         longer = scn.with_overrides({"guidance.N": n})
         mpc = MpcGuidance(longer, Formation.from_scenario(longer), frame_rate_max=1.2e-3)
+        mpc.ladder[0].set_reserve(0)  # (the time reserve is no margin a refusal asks for)
         assert (mpc.ladder[0].plan(x0, axis).a is not None) == feasible
 
 

@@ -92,6 +92,7 @@ def test_an_unflyable_relaxed_first_plan_is_flown_in_the_exact_formulation(paper
     mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
     x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
     axis = body_minus_x_axis(scn.deputy.q0)
+    mpc.ladder[0].set_reserve(0)  # (N = 150 has no room for the time reserve: given up)
     relaxed = mpc.ladder[0].plan(x0, axis)
     assert relaxed.summary["formulation"] == "wu2010"
     assert mpc.unflyable_turns(relaxed, 0, axis) > 0
@@ -111,6 +112,7 @@ def _paper_mpc(paper, **overrides):
 
     scn = paper.with_overrides(overrides) if overrides else paper
     mpc = MpcGuidance(scn, Formation.from_scenario(scn), frame_rate_max=1.2e-3)
+    mpc.ladder[0].set_reserve(0)  # (rung 0 as after a first plan without the time reserve)
     return scn, mpc, body_minus_x_axis(scn.deputy.q0)
 
 

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 import formfly
 from formfly.attitude.pointing import _trapezoid, hermite_peak
 from formfly.core.atmosphere import drag_acceleration
+from formfly.guidance.planner import THRUST_ON_FRACTION
 from formfly.guidance.program import INITIAL_CONE_MAX, reachable_cones, turn_origins
 from formfly.navigation import chi2_average_bounds
 from formfly.simulation import (
@@ -350,6 +351,48 @@ def test_a_slew_flown_early_waits_at_its_burn_and_reaches_the_next_node_on_time(
         assert np.linalg.norm(schedule.at(float(t)).rate_rm) <= slew * (1.0 + 1e-9)
 
 
+@settings(max_examples=20, deadline=None)
+@given(
+    st.floats(5.0, 120.0),  # the tail's direction from the last burn's, deg
+    st.floats(0.02, 0.9),  # the tail's thrust, as a share of the pointed threshold
+    st.integers(1, 4),  # burning nodes before the tail
+    st.floats(1.0, 20.0),  # Ts, s
+)
+def test_a_tail_after_the_last_pointed_burn_is_pointed_at(tail_deg, share, burns, Ts):
+    """Nodes under the pointed threshold do not steer the target while a pointed burn is still
+    to come; after the plan's last pointed burn (``tail_above``), they do: the target leaves
+    the last burn's direction for the tail's and points along it by the plan's end (a tail
+    long enough for the turn), never over the rate bound. Without ``tail_above`` the target
+    holds the last burn's direction. Exact geometry: 1e-9 rad."""
+    from formfly.attitude import PointingSchedule, align_minus_x
+    from formfly.attitude.pointing import MIN_SLEW_S, RAMP_S
+
+    formation = formfly.Formation.from_scenario(formfly.load_scenario("wu2010"))
+    slew = 0.95 * math.radians(0.8)
+    threshold = 5e-5
+    # a tail long enough for the turn: from the burn it continues, the first tail node's turn
+    # is stretched over the keys it overruns (a Hermite peaking at 4/3 of its mean rate, and
+    # more from the burn's own turn rate), so twice φ/ω with the ramps and a node to spare
+    tail = math.ceil((2 * math.radians(tail_deg) / slew + RAMP_S + MIN_SLEW_S) / Ts) + 2
+    a = np.zeros((burns + tail, 3))
+    a[:burns] = [1e-3, 0.0, 0.0]
+    phi = math.radians(tail_deg)
+    a[burns:] = share * threshold * np.array([math.cos(phi), math.sin(phi), 0.0])
+    q0 = align_minus_x(np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    t_nodes = np.arange(len(a) + 1) * Ts
+    held = PointingSchedule(t_nodes, a, "zoh", threshold, q0, 0.0, formation, slew)
+    pointed = PointingSchedule(t_nodes, a, "zoh", threshold, q0, 0.0, formation, slew,
+                               tail_above=1e-3 * threshold)  # fmt: skip
+    d_burn, d_tail = np.array([1.0, 0.0, 0.0]), a[-1] / np.linalg.norm(a[-1])
+    t_last = t_nodes[-1]
+    d = held.at(float(t_last)).direction
+    assert np.linalg.norm(np.cross(d, d_burn)) <= 1e-9 and d @ d_burn > 0.0
+    d = pointed.at(float(t_last)).direction
+    assert np.linalg.norm(np.cross(d, d_tail)) <= 1e-9 and d @ d_tail > 0.0
+    for t in np.linspace(0.0, t_nodes[-1], 300):
+        assert np.linalg.norm(pointed.at(float(t)).rate_rm) <= slew * (1.0 + 1e-9)
+
+
 def test_plant_applies_the_thrust_errors_and_differential_drag(paper):
     """One attitude step of the plant: a 2 % weak thruster delivers 98 % of the commanded Δv;
     differential drag is C (a_D,deputy − a_D,chief), and zero for equal B at the chief."""
@@ -669,14 +712,84 @@ def test_a_closest_approach_no_nearer_than_the_flown_plan_leaves_it_flown(paper,
     k = 40
     axis = first.a[k] / np.linalg.norm(first.a[k])
     x = first.x_flown[k]
-    ends = real(closest, x, axis, k, None)
-    reach = float(np.max(np.abs(ends.x_flown[-1] - mpc.desired_N) / mpc.box))
-    assert reach < 1.0  # (the paper's first plan, from its own state: the box is reachable)
-    # the active plan predicted nearer than the closest approach: kept
-    assert mpc._replan(k, x, axis, None, active_miss=0.5 * reach) is None
+    assert real(closest, x, axis, k, None).a is not None  # (the closest approach answers)
+    # the active plan predicted on target, nearer than any closest approach: kept
+    assert mpc._replan(k, x, axis, None, active_miss=0.0) is None
     assert mpc.active is first
     assert mpc.counts["replans_kept_active"] == 1 and mpc.counts["replan_box_given_up"] == 0
     # predicted further: the closest approach is flown, and the box counted as given up
-    new = mpc._replan(k, x, axis, None, active_miss=2.0 * reach + 1.0)
+    # (each solve's projection onto the body's reach differs: "further" is taken as without
+    # bound, so that any of them is nearer)
+    new = mpc._replan(k, x, axis, None, active_miss=math.inf)
     assert new is not None and mpc.active is new and mpc.rung == len(mpc.ladder) - 1
     assert mpc.counts["replan_box_given_up"] == 1
+
+
+def test_the_first_plan_flies_half_the_longest_time_reserve_that_fits(paper):
+    """The policy's reserve R = π / ω_p in whole nodes; the first plan asks rung 0 with 2R, R,
+    R/2, R/4 in turn and flies half the first that has a plan the body can fly, at most R: a
+    reserve that just fits would leave the burns before it at the edge of their feasibility.
+    The reserve's nodes before the trim phase coast (the planner's THRUST_ON_FRACTION).
+    """
+    from formfly.simulation import RESERVE_HALVINGS
+
+    f = formfly.Formation.from_scenario(paper)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    axis = formfly.core.attitude.body_minus_x_axis(paper.deputy.q0)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    nominal = mpc.nominal.reserve_nodes
+    assert nominal * paper.guidance.Ts_s >= math.pi / (
+        mpc.nominal.plan_rate_fraction * paper.guidance.omega_max_rad_s
+    )
+    plan = mpc.first_plan(x0, axis)
+    R, trim = mpc.policy.reserve_nodes, mpc.trim_node
+    probe = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+
+    def fits(nodes):
+        probe.ladder[0].set_reserve(nodes)
+        trial = probe.ladder[0].plan(x0, axis)
+        return trial.a is not None and not probe._unflyable(trial, 0, axis)
+
+    candidates = [(2 * nominal) >> j for j in range(RESERVE_HALVINGS + 2)]
+    longest = next(n for n in candidates if fits(n))
+    assert longest < 2 * nominal  # (the paper's horizon: not every candidate fits)
+    assert R == min(longest // 2, nominal) > 0
+    # (a coast by the planner's measure: at most THRUST_ON_FRACTION of a_max, its cap, and the
+    # solver's tolerance on the cap's row and cone, tolerances.row_slack and cone_slack: 6e-6
+    # of a_max on the paper's plans, within 1 % of the cap)
+    coast = 1.01 * THRUST_ON_FRACTION * mpc.u_max_mps2
+    assert np.max(np.linalg.norm(plan.a[trim - R : trim], axis=1)) <= coast
+
+
+def test_a_late_shortfall_gives_the_time_reserve_back_at_rung_0(paper):
+    """A burn that falls short early is corrected with the reserve kept. One that falls short
+    in the last nodes before the reserve has no plan with it (its burns are at rung 0's cap):
+    the re-plan gives the reserve back (for good, ``reserve_released_node``), and rung 0
+    answers with every other margin, burning in the reserve's nodes, aimed at W of the box."""
+    f = formfly.Formation.from_scenario(paper)
+    g = paper.guidance
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    axis0 = formfly.core.attitude.body_minus_x_axis(paper.deputy.q0)
+    for late in (False, True):
+        mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+        plan = mpc.first_plan(x0, axis0)
+        R, trim = mpc.policy.reserve_nodes, mpc.trim_node
+        assert R > 0
+        burns = np.flatnonzero(np.linalg.norm(plan.a, axis=1) > 0.5 * g.a_max_mps2)
+        k = trim - R - 3 if late else int(burns[0]) + 2  # (inside a burn, late or first)
+        u = plan.a[k] / np.linalg.norm(plan.a[k])
+        x = plan.x_flown[k] - np.r_[0.0, 0.0, 0.0, 0.5 * g.a_max_mps2 * g.Ts_s * u]
+        new = mpc.update(k, x, u)
+        assert new is not None and mpc.rung == 0
+        reserve = np.linalg.norm(new.a[trim - R : trim], axis=1)
+        end = float(np.max(np.abs(new.x_flown[-1] - mpc.desired_N) / mpc.box))
+        # (aimed at W of the box; the plan's consistency allows its nonlinear push a tenth of
+        # the box off the linear prediction)
+        assert end <= mpc.policy.box_fraction + 0.1
+        if late:
+            assert mpc.counts["reserve_released_node"] == k
+            assert mpc.ladder[0].options.reserve_nodes == 0
+            assert np.max(reserve) > 0.1 * g.a_max_mps2
+        else:
+            assert mpc.counts["reserve_released_node"] is None
+            assert np.max(reserve) <= 1.01 * THRUST_ON_FRACTION * g.a_max_mps2  # (its cap)

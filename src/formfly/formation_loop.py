@@ -248,6 +248,11 @@ def simulate_formation(
         q_est, _ = nav.attitude(s.deputy.initial_state.tolist())
         x0s.append(nav.guidance_state())
         axes.append(body_minus_x_axis(q_est))
+    if mode == "mpc":
+        # (a formation's loops fly without the time reserve: one deputy's first plan searches
+        # its length over four plans, and a joint plan is a sequence of programs for all)
+        for gd in guidances:
+            gd.give_up_reserve()
     joint = joint_plan(first_planners, names, keep, chief, margin, h, x0s=x0s, axes=axes)
     if joint.status == "infeasible" and mode == "mpc":
         # (the loop's first planner keeps margins and says nothing: its diagnosis, as alone)

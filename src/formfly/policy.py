@@ -139,6 +139,20 @@ def filter_time_constant_s(scenario: Scenario, formation: Any) -> float:
     return -dt / math.log(rho)
 
 
+def physical_rate(scenario: Scenario, formation: Any) -> float:
+    """The fastest the body turns a direction in the planners' turn frame, a share of ω_max.
+
+    Turns measured inertially (``guidance.turn_frame = "inertial"``): the pointing's share.
+    Measured in RM, the body turns a direction fixed in RM at its own rate less the frame's,
+    so the cones (in RM) grow no faster than the pointing's share less the frame's peak rate
+    over ω_max (at least :data:`MIN_BODY_RATE_FRACTION`)."""
+    g = scenario.guidance
+    if g.turn_frame != "rm":
+        return NOMINAL_POINTING_RATE
+    rate = NOMINAL_POINTING_RATE - peak_frame_rate(formation, g.t_f_s) / g.omega_max_rad_s
+    return max(rate, MIN_BODY_RATE_FRACTION)
+
+
 @dataclass(frozen=True)
 class MpcPolicy:
     """The MPC's margins, gates, band and trim, in the scenario's physical terms.
@@ -172,6 +186,11 @@ class MpcPolicy:
     pointing_threshold_fraction: float
     #: no re-plan at the last this many nodes
     final_nodes: int = FINAL_NODES
+    #: the time reserve, s, and in nodes: rung 0's plans coast that long before the trim
+    #: phase, and the re-plans give it back when rung 0 has no plan with it (the first plan
+    #: flies half the longest that fits, :meth:`formfly.simulation.MpcGuidance.first_plan`)
+    reserve_time_s: float = 0.0
+    reserve_nodes: int = 0
     #: the fastest the body can turn a direction relative to RM, as a fraction of ω_max: the
     #: pointing's share less the frame's peak rate (the plan's turn rate at margin scale 0)
     physical_rate_fraction: float = 1.0
@@ -219,6 +238,13 @@ class MpcPolicy:
         * **aim** W of the box; **band** 1 − W: the window adds at most W;
         * **pointed nodes**: above W a_t (a quarter of the trim's cap), so that every trim
           node that corrects steers the body;
+        * **time reserve** t_r = π / ω_p, ω_p = f_p ω the plan's turn rate: the longest turn
+          a correction can ask of the body (a burn's execution error may need thrust opposite
+          to it) at the rate rung 0 plans with. Fuel-optimal plans end their last burn at the
+          last node they may burn in, so an error of that burn leaves a re-plan no time to
+          turn; a reserve of t_r lets rung 0 make that correction with its margins (at most
+          the nodes before the trim phase less one; the first plan flies half the longest
+          reserve that fits, up to t_r);
         * **turn-rate reserves**: the plan turns at 0.8 ω (at most the body's rate in RM,
           0.95 ω less the frame's peak rate) and the target attitude at 0.95 ω:
           the body catches up on a plan it lags with the 15 % between them, and on the
@@ -252,18 +278,12 @@ class MpcPolicy:
         tau_nav = filter_time_constant_s(scenario, formation)
         t_trim = max(SETTLING_TIME_CONSTANTS * tau_att + tau_nav, t_u)
         trim_nodes = min(math.ceil(t_trim / Ts - 1e-9), g.N - 1)
+        # (the body's rate in the turn frame: physical_rate)
+        physical = physical_rate(scenario, formation)
+        reserve_time = math.pi / (min(plan_rate, physical) * w)
+        reserve_nodes = max(0, min(math.ceil(reserve_time / Ts - 1e-9), g.N - trim_nodes - 1))
         gate = math.radians(POINTING_GATE_DEG)
         reserve = min(3.0 * sigma_f + (1.0 - math.cos(gate)), 0.5)
-        # turns measured inertially (guidance.turn_frame = "inertial"): the plan's cones and
-        # the pointing's bound are both the body's own rate, so the body flies the pointing's
-        # share. Measured in RM, the body turns a direction fixed in RM at its own rate less
-        # the frame's: the cones (in RM) can grow no faster than the pointing's share of
-        # ω_max less the frame's peak rate (the pointing's floor, MIN_BODY_RATE_FRACTION)
-        physical = pointing_rate
-        if g.turn_frame == "rm":
-            physical = max(
-                pointing_rate - peak_frame_rate(formation, g.t_f_s) / w, MIN_BODY_RATE_FRACTION
-            )
         derivation = {
             "window": f"t_u = {FINAL_NODES + 1} Ts = {t_u:g} s after the last re-plan, "
             f"its error within W = {W:g} of the box",
@@ -285,6 +305,8 @@ class MpcPolicy:
             "pointing_rate_fraction": "chosen: 0.95 (5 % for the tracker's overshoot)",
             "pointing_gate_deg": f"chosen: {POINTING_GATE_DEG:g} (thrust beyond it wasted, "
             "made up by the re-plans)",
+            "reserve_time_s": f"π / ω_p = {reserve_time:.4g} s ({reserve_nodes} nodes before "
+            "the trim; the first plan flies half the longest that fits, up to it)",
         }
         inputs = {
             "a_max_mps2": a, "omega_max_rad_s": w, "Ts_s": Ts, "T_s": T,
@@ -305,6 +327,8 @@ class MpcPolicy:
             pointing_gate_deg=POINTING_GATE_DEG,
             trim_gate_deg=math.degrees(trim_gate),
             pointing_threshold_fraction=W * a_trim / a,
+            reserve_time_s=reserve_nodes * Ts,
+            reserve_nodes=reserve_nodes,
             derivation=derivation,
             inputs=inputs,
         )
@@ -318,7 +342,9 @@ class MpcPolicy:
         rate 1 − s (1 − f_p), aim 1 − s (1 − f_box), trim cap 1 − s (1 − f_trim), and the
         plan's turn rate ω_b − s (ω_b − f_ω), ω_b = ``physical_rate_fraction``: not towards
         ω_max, since the cones are drawn in RM, where the body turns at its rate less the
-        frame's. Gates, band and the trim's length are not margins of the plan and stay.
+        frame's. Gates, band and the trim's length are not margins of the plan and stay. A
+        scaled policy has no time reserve: the first plan gives the reserve up, halving it,
+        before it scales any margin (:meth:`formfly.simulation.MpcGuidance.first_plan`).
         """
         s = float(min(max(s, 0.0), 1.0))
         base = self.margin_scale
@@ -332,6 +358,8 @@ class MpcPolicy:
             return self
         return replace(
             self,
+            reserve_time_s=0.0,
+            reserve_nodes=0,
             thrust_fraction=shrink(self.thrust_fraction),
             plan_rate_fraction=self.physical_rate_fraction
             - s * (self.physical_rate_fraction - self.plan_rate_fraction),
@@ -347,6 +375,7 @@ class MpcPolicy:
             "thrust_fraction", "plan_rate_fraction", "pointing_rate_fraction", "box_fraction",
             "replan_band", "trim_time_s", "trim_nodes", "trim_fraction", "pointing_gate_deg",
             "trim_gate_deg", "pointing_threshold_fraction", "final_nodes", "margin_scale",
+            "reserve_time_s", "reserve_nodes",
         )  # fmt: skip
         return {k: getattr(self, k) for k in keys} | {
             "tracker_time_constant_s": self.inputs.get("tracker_time_constant_s"),

@@ -84,7 +84,7 @@ from formfly.core.dynamics import _coupled_rhs_one, j2_acceleration
 from formfly.geometry import Formation, frame_tuples
 from formfly.guidance.discretize import push
 from formfly.guidance.formation import MAX_RESOLVES, KeepApart
-from formfly.guidance.planner import Plan, Planner, PlanOptions, check_memory
+from formfly.guidance.planner import THRUST_ON_FRACTION, Plan, Planner, PlanOptions, check_memory
 from formfly.guidance.program import MIN_CONE
 from formfly.navigation import RelativeGPS, RelativeNavigationFilter
 from formfly.policy import (
@@ -104,6 +104,11 @@ MPC_FINAL_NODES = FINAL_NODES
 #: between the physical limits (0) and the nominal margins (1), a resolution of 1/64 of every
 #: reserve, at one plan each.
 MARGIN_SCALE_STEPS = 6
+#: The first plan asks rung 0 with twice the policy's time reserve R, then R, and halves it
+#: this many times more (to R/4) before it gives the reserve up, one plan each; it flies half
+#: the longest that fits, R to R/8 (:meth:`MpcGuidance.first_plan`). A chosen value: R/8 is
+#: the time of a 22.5° turn at the plan's rate; shorter reserves were not tried.
+RESERVE_HALVINGS = 2
 #: The MPC's solvers, in order: formfly's banded interior point answers the loop's re-plans,
 #: 2–3 times faster than QOCO or Clarabel on them with the same answers (docs/guide.md, "Speed");
 #: a program it does not solve goes to Clarabel, which solves it or says "infeasible".
@@ -620,6 +625,7 @@ class MpcGuidance:
             "replan_failed_nodes": [],
             "replans_exact": 0,
             "replans_kept_active": 0,
+            "reserve_released_node": None,
         }
         self._twins: dict[int, Planner] = {}
         self._sticky: set[int] = set()
@@ -683,6 +689,7 @@ class MpcGuidance:
         the next node)."""
         twin.keep_out = source.keep_out  # (a formation's half-spaces, as its sibling's)
         twin.aim_at(source.options.box_fraction)  # (a halfway planner's aim moves)
+        twin.set_reserve(source.options.reserve_nodes)  # (rung 0's reserve is given back)
         plan = twin.plan(x, axis, node, reference=reference)
         if plan.a is None or not self._within_reach(plan.a, node, axis, source):
             return None
@@ -730,7 +737,8 @@ class MpcGuidance:
 
     def _rung0(self, policy: MpcPolicy) -> Planner:
         margins, _, trim = self._limits(policy)
-        return self._planner(policy, margins, box_fraction=policy.box_fraction, **trim)
+        return self._planner(policy, margins, box_fraction=policy.box_fraction,
+                             reserve_nodes=policy.reserve_nodes, **trim)  # fmt: skip
 
     def _build(self, policy: MpcPolicy) -> None:
         """The ladder, the halfway planners, the gates and the trim phase of ``policy``."""
@@ -744,7 +752,7 @@ class MpcGuidance:
         if self.frame_rate is None:
             self.slew_rate = max(self.slew_rate - self.frame_rate_max,
                                  MIN_BODY_RATE_FRACTION * w_max)  # fmt: skip
-        margins, full_thrust, trim = self._limits(policy)
+        _, full_thrust, trim = self._limits(policy)
         aim = {"box_fraction": policy.box_fraction, **trim}
         # rungs 3 and 4, the physical limits, grow their reachable cones at the pointing's
         # rate: the target attitude turns that fast, and a plan reachable only there is still
@@ -754,7 +762,7 @@ class MpcGuidance:
         # (relative to RM, as the pointing turns them: the frame's own rate taken off)
         physical = min(policy.pointing_rate_fraction, self.slew_rate / w_max)
         self.ladder = [
-            self._planner(policy, margins, **aim),
+            self._rung0(policy),
             self._planner(policy, full_thrust, **aim),
             self._planner(policy, full_thrust, **trim),
             self._planner(policy, self.scenario, physical, diagnose=True, suggest_horizon=True),
@@ -818,7 +826,17 @@ class MpcGuidance:
         twin. If neither can be flown, the nominal plan is flown (no margin would help), or
         without one the largest scale that plans. Flyability is not monotone in the margins
         as feasibility is, so this bisection finds a flyable scale, not always the largest.
+
+        Before any of this, rung 0 plans with twice the policy's time reserve R
+        (``reserve_nodes``), then R, halved :data:`RESERVE_HALVINGS` times, until a plan the
+        body can fly fits, and flies half that reserve (at most R): a reserve that just fits
+        leaves the burns before it at the edge of their feasibility. A reserve that fits at
+        no length is given up (``policy.reserve_nodes`` in the summary is the one flown, 0 for
+        none) and the margins are kept: the reserve is the first thing a tight horizon gives
+        up.
         """
+        if self._reserved_first_plan(x0, axis):
+            return self.active
         plan = self.ladder[0].plan(x0, axis)
         nominal = None if plan.a is None else self._flyable(self.ladder[0], plan, x0, axis, 0)
         if nominal is not None and (self.require_margins or not self._unflyable(nominal, 0, axis)):
@@ -881,6 +899,57 @@ class MpcGuidance:
             self._sticky.add(id(self._twin(self.ladder[0])))
         self.active = self._flyable(self.ladder[0], plan, x0, axis, 0)
         return self.active
+
+    def _reserved_first_plan(self, x0: Array, axis: Array) -> bool:
+        """Rung 0's first plan with half the longest time reserve that fits (of twice the
+        policy's, the policy's, and that halved :data:`RESERVE_HALVINGS` times; at most the
+        policy's), one the body can fly; False, the reserve given up (rung 0 then without
+        one, and the state of the exact twins as before the trials), if none fits."""
+        rung0, Ts = self.ladder[0], self.scenario.guidance.Ts_s
+        kept = (set(self._sticky), set(self._unhelpful), self.counts["replans_exact"])
+
+        def flyable(reserve: int) -> Plan | None:
+            rung0.set_reserve(reserve)
+            plan = rung0.plan(x0, axis)
+            if plan.a is not None:
+                plan = self._flyable(rung0, plan, x0, axis, 0)
+                if not self._unflyable(plan, 0, axis):
+                    return plan
+            self._sticky, self._unhelpful = set(kept[0]), set(kept[1])
+            self.counts["replans_exact"] = kept[2]
+            return None
+
+        # the longest that fits, from twice the policy's down; flown: half of it, at most the
+        # policy's (a reserve that just fits leaves the burns before it at the edge of their
+        # feasibility, with no time to spare for a correction before the reserve)
+        longest = 2 * self.nominal.reserve_nodes
+        for _ in range(RESERVE_HALVINGS + 2):
+            if longest < 2:
+                break
+            if flyable(longest) is not None:
+                reserve = min(longest // 2, self.nominal.reserve_nodes)
+                plan = flyable(reserve)
+                if plan is not None:
+                    self.policy = replace(self.policy, reserve_nodes=reserve,
+                                          reserve_time_s=reserve * Ts)  # fmt: skip
+                    self.active = plan
+                    return True
+                break
+            longest //= 2
+        self.give_up_reserve()
+        return False
+
+    def give_up_reserve(self) -> None:
+        """Fly without the time reserve from the first plan on (``policy.reserve_nodes`` 0)."""
+        self.ladder[0].set_reserve(0)
+        self.policy = replace(self.policy, reserve_nodes=0, reserve_time_s=0.0)
+
+    def _give_back_reserve(self, x: Array, axis: Array, node: int) -> Plan | None:
+        """Rung 0 re-planned from x at ``node`` with its time reserve given back to the plan
+        (for good: a margin given up is not retried), where it has no plan with it."""
+        self.ladder[0].set_reserve(0)
+        self.counts["reserve_released_node"] = node
+        return self.ladder[0].replan(x, axis, k_start=node)
 
     def _flown_at(self, policy: MpcPolicy, plan: Plan, x0: Array, axis: Array) -> Plan | None:
         """``plan`` (from node 0), or its exact twin's, as the ladder of ``policy`` would fly
@@ -1250,6 +1319,10 @@ class MpcGuidance:
         for r, p in enumerate(self.ladder):
             if r < first:
                 continue
+            if r == 0 and p.options.reserve_nodes > 0:
+                # rung 0 with its time reserve, then with the reserve given back
+                rungs += [(r, p.replan, p), (r, self._give_back_reserve, p)]
+                continue
             if r in self.halfway_planners:
                 rungs.append((r, partial(self._halfway_plan, r), self.halfway_planners[r][1]))
             if r == len(self.ladder) - 2:
@@ -1336,7 +1409,9 @@ class Pointing:
     Rebuilt on every new plan from the target the body is tracking now (continuity), continuing
     a turn under way if the body is in a burn; nodes at or under ``point_above`` (m/s², the
     policy's ``pointing_threshold_fraction`` of a_max) do not steer it (a re-plan's trickle
-    must not turn the body from the real burn).
+    must not turn the body from the real burn), except after the plan's last node above it:
+    there the nodes above ``tail_above`` steer it (nothing after them needs the body, and a
+    tail flown wherever the body points is flown off its direction node after node).
     """
 
     def __init__(
@@ -1347,15 +1422,17 @@ class Pointing:
         point_above: float,
         slew_rate: float,
         frame_rate: tuple[float, float, float] | None = None,
+        tail_above: float | None = None,
     ) -> None:
         self.formation = formation
         self.point_above = point_above
+        self.tail_above = tail_above
         self.slew = slew_rate
         self.frame_rate = frame_rate
         self.plan = plan
         self.schedule = PointingSchedule(
             plan.t, plan.a, plan.hold, self.point_above, q0, 0.0, formation, slew_rate,
-            frame_rate=frame_rate,
+            frame_rate=frame_rate, tail_above=tail_above,
         )  # fmt: skip
         self._last: tuple[PointingSchedule | None, float, Any] = (None, math.nan, None)
 
@@ -1369,6 +1446,7 @@ class Pointing:
         self.schedule = PointingSchedule(
             plan.t, plan.a, plan.hold, self.point_above, now.q, t, self.formation, self.slew,
             rate_start=now.rate_rm, continue_turn=burning, frame_rate=self.frame_rate,
+            tail_above=self.tail_above,
         )  # fmt: skip
         self.plan = plan
 
@@ -1474,9 +1552,11 @@ class FlightSoftware:
             frame_rate = (
                 frame_rate_bounds(formation, g.t_f_s) if g.turn_frame == "inertial" else None
             )
+        # (the MPC points at its plan's tail after the last pointed node too, down to the
+        # planner's own threshold of a burning node)
         self.pointing = Pointing(
             first, dep.q0, formation, policy.pointing_threshold_fraction * g.a_max_mps2, slew,
-            frame_rate,
+            frame_rate, tail_above=THRUST_ON_FRACTION * g.a_max_mps2 if mode == "mpc" else None,
         )  # fmt: skip
         self.threshold = first.summary["include_angle_threshold_mps2"]
         self.rows: list[list] = []

@@ -215,6 +215,11 @@ class PointingSchedule:
         The target's rate relative to RM at ``t_start`` (RM components): a re-planned schedule
         continues the motion already under way instead of restarting from rest (its first turn
         is a cubic Hermite with that initial rate along its axis).
+    tail_above : float, optional
+        After the plan's last node above ``threshold`` (from ``t_start``; all its live nodes if
+        none is), the nodes above this burn too, m/s²: no burn after them needs the body, and
+        a tail of small thrust flown wherever the body points is flown off its direction by
+        as much as the gate lets through, the same way node after node.
     """
 
     def __init__(
@@ -230,6 +235,7 @@ class PointingSchedule:
         rate_start: ArrayLike | None = None,
         continue_turn: bool = False,
         frame_rate: tuple[float, float, float] | None = None,
+        tail_above: float | None = None,
     ) -> None:
         self.chief = chief
         self._frame_rate = frame_rate
@@ -238,6 +244,11 @@ class PointingSchedule:
         Ts = float(t_nodes[1] - t_nodes[0])
         norms = np.linalg.norm(a, axis=1)
         burning = norms > threshold
+        if tail_above is not None and tail_above < threshold:
+            live = t_nodes[: len(a)] >= t_start - 1e-9
+            pointed = np.flatnonzero(burning & live)
+            after = pointed[-1] if len(pointed) else np.argmax(live) - 1
+            burning |= (np.arange(len(a)) > after) & live & (norms > tail_above)
         # (time, direction, continues): ``continues`` marks a key reached from the previous
         # burning node's key, a turn of at most ω_max Ts flown at constant rate; other turns
         # (from rest, across coasts) follow a smoothstep
