@@ -360,10 +360,9 @@ class PlanOptions:
     trim_fraction: float = 1.0
     #: A time reserve: the ``reserve_nodes`` nodes before the trim phase (before t_f without
     #: one) coast (at most THRUST_ON_FRACTION of a_max), so that the plan's burns end that
-    #: much earlier and the closed loop can give
-    #: the time back to a late correction (:attr:`formfly.policy.MpcPolicy.reserve_nodes`).
-    #: The target is a natural relative orbit, so a deputy on it at the reserve's start stays
-    #: on it to t_f.
+    #: much earlier and the closed loop can give the time back to a late correction
+    #: (:attr:`formfly.policy.MpcPolicy.reserve_nodes`). The target is a natural relative
+    #: orbit, so a deputy on it at the reserve's start stays on it to t_f.
     reserve_nodes: int = 0
     #: With ``respect_initial_attitude`` and a trim phase: a re-plan that starts inside the
     #: trim phase keeps every node within this angle of the axis the body has now, rad (None:
@@ -520,8 +519,9 @@ class Planner:
         self.keep_out: KeepOut | None = None
 
     def _caps(self) -> None:
-        """Each node's thrust cap, a fraction of a_max: the trim phase's, and zero over the
-        time reserve before it (PlanOptions.trim_nodes, reserve_nodes)."""
+        """Each node's thrust cap, a fraction of a_max: the trim phase's, and the planner's
+        coast threshold (THRUST_ON_FRACTION) over the time reserve before it
+        (PlanOptions.trim_nodes, reserve_nodes)."""
         o = self.options
         self._sigma_cap = None
         self._chain_from = None
