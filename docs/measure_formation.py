@@ -11,23 +11,23 @@ The families (each deputy in closed loop, kept apart, on formfly's plant):
 * ``formation4`` with deputy i of seed s at the attitude ``random_attitude(100 s + i)``,
   seeds 0-5.
 
-Each flight's outcome is kept in ``out/measured/formation-families/flights.json`` as it is
-flown (an interrupted measurement goes on where it stopped). The table is written between
-``<!-- formation-families:begin -->`` and ``<!-- formation-families:end -->`` in
-docs/formation.md.
+The flights are a campaign of :mod:`formfly.campaign` in ``out/measured/formation-families``:
+each outcome is appended to its ``results.csv`` as it is flown, on two processes, and an
+interrupted measurement goes on where it stopped. The table and the ``formation4`` run are
+written between their markers in docs/formation.md by ``update_measured._replace``.
 """
 
 from __future__ import annotations
 
-import json
-import re
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+from update_measured import _replace
+
+from formfly.campaign import Campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "measured" / "formation-families"
-DOC = ROOT / "docs" / "formation.md"
 GPS = {"dynamics.j2": True, "navigation.sensor": "relative-gps"}
 FAMILIES = {
     "clusters": [("cluster", s, {}) for s in range(20)],
@@ -39,6 +39,8 @@ FAMILIES = {
     ],
     "formation4-attitudes": [("formation4-q0", s, {}) for s in range(6)],
 }
+#: results.csv: a flight's outcome (the deputies' as ";"-joined lists), or why it was refused
+HEADER = ["point", "family", "refused", "kept_apart", "min_separation_m", "landed", "boxes"]
 
 
 def _scenario(kind: str, seed: int, overrides: dict):
@@ -64,37 +66,46 @@ def _scenario(kind: str, seed: int, overrides: dict):
     return load_scenario("formation4", overrides)
 
 
-def fly(job: tuple[str, int, dict]) -> dict:
-    """One formation flown in closed loop: its outcome, or why it was refused."""
+def fly(context: dict, point: dict) -> dict:
+    """One formation flown in closed loop (a campaign point): its outcome, or why it was
+    refused."""
     from formfly.formation_loop import FormationInfeasible, simulate_formation
 
-    kind, seed, overrides = job
+    row = {"family": point["family"]}
     try:
-        s = simulate_formation(_scenario(kind, seed, overrides)).summary
+        s = simulate_formation(_scenario(*point["job"])).summary
     except FormationInfeasible as exc:
-        return {"refused": " ".join((exc.plan.message or exc.plan.status).split())}
+        return {**row, "refused": " ".join((exc.plan.message or exc.plan.status).split())}
     return {
+        **row,
         "kept_apart": s["keep_out_kept"],
         "min_separation_m": s["min_separation_m"],
-        "landed": [d["landed"] for d in s["deputies"]],
-        "boxes": [d["terminal_error_in_boxes"] for d in s["deputies"]],
+        "landed": ";".join(str(d["landed"]) for d in s["deputies"]),
+        "boxes": ";".join(repr(d["terminal_error_in_boxes"]) for d in s["deputies"]),
     }
 
 
-def _key(job: tuple[str, int, dict]) -> str:
-    return json.dumps(job, sort_keys=True)
+def _jobs() -> list[tuple[str, tuple[str, int, dict]]]:
+    return [(name, job) for name, jobs in FAMILIES.items() for job in jobs]
 
 
 def measure() -> dict[str, list[dict]]:
-    OUT.mkdir(parents=True, exist_ok=True)
-    path = OUT / "flights.json"
-    done = json.loads(path.read_text()) if path.exists() else {}
-    todo = [job for jobs in FAMILIES.values() for job in jobs if _key(job) not in done]
-    with ProcessPoolExecutor(2) as pool:
-        for job, result in zip(todo, pool.map(fly, todo), strict=True):
-            done[_key(job)] = result
-            path.write_text(json.dumps(done, indent=1))
-    return {name: [done[_key(job)] for job in jobs] for name, jobs in FAMILIES.items()}
+    """Every family's flights, in order (flown where not yet in results.csv)."""
+    points = [{"index": i, "family": n, "job": job} for i, (n, job) in enumerate(_jobs())]
+    identity = {"kind": "formation-families", "jobs": [[n, *job] for n, job in _jobs()]}
+    rows = Campaign(OUT, identity, points, HEADER, fly, {}).run(workers=2, desc="formations")
+    flights: dict[str, list[dict]] = {name: [] for name in FAMILIES}
+    for row in rows:
+        if row["refused"]:
+            flights[row["family"]].append({"refused": row["refused"]})
+            continue
+        flights[row["family"]].append({
+            "kept_apart": row["kept_apart"],
+            "min_separation_m": row["min_separation_m"],
+            "landed": [v == "True" for v in str(row["landed"]).split(";")],
+            "boxes": [float(v) for v in str(row["boxes"]).split(";")],
+        })  # fmt: skip
+    return flights
 
 
 def _name(job: tuple[str, int, dict]) -> str:
@@ -139,8 +150,8 @@ def table(results: dict[str, list[dict]]) -> str:
     }
     rows = [_row(labels[n], results[n], FAMILIES[n]) for n in FAMILIES]
     return (
-        "Measured with `python docs/measure_formation.py` (each deputy's outcome in "
-        "`out/measured/formation-families/flights.json`):\n\n| family | result |\n"
+        "Measured with `python docs/measure_formation.py` (each flight's outcome in "
+        "`out/measured/formation-families/results.csv`):\n\n| family | result |\n"
         "| --- | --- |\n" + "\n".join(rows)
     )
 
@@ -161,17 +172,13 @@ def run_paragraph() -> str:
     )
 
 
-def _write(name: str, text: str) -> None:
-    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
-    doc = DOC.read_text(encoding="utf-8")
-    pattern = re.compile(re.escape(begin) + ".*?" + re.escape(end), re.S)
-    DOC.write_text(pattern.sub(lambda _: f"{begin}\n{text}\n{end}", doc), encoding="utf-8")
-    print(text)
-
-
 def main() -> int:
-    _write("formation-run", run_paragraph())
-    _write("formation-families", table(measure()))
+    for name, text in (
+        ("formation-run", run_paragraph()),
+        ("formation-families", table(measure())),
+    ):
+        _replace(name, text)
+        print(text)
     return 0
 
 

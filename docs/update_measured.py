@@ -25,7 +25,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "measured"
-DOCS = [ROOT / "docs" / f"{name}.md" for name in ("closed_loop", "guide", "montecarlo", "studies")]
+DOCS = [
+    ROOT / "docs" / f"{name}.md"
+    for name in ("closed_loop", "formation", "guide", "montecarlo", "studies")
+]
 
 MPC = "--set 'montecarlo.modes=[\"mpc\"]'"
 GPS2 = "--set navigation.position_sigma_m=0.04 --set navigation.velocity_sigma_mps=0.001"
