@@ -479,6 +479,46 @@ def test_every_node_replanning_replans_a_plan_that_still_lands(paper):
     assert rest(new) == pytest.approx(rest(plan), rel=0.02)
 
 
+def test_the_noise_aware_band_holds_before_the_trim_phase_and_not_in_it(paper):
+    """A predicted terminal error 0.9 of the box, outside the band (three quarters) by less
+    than its own 1σ: before the trim phase the plan is kept (the estimate's noise is not
+    chased), and re-planned without the covariance; in the trim phase it is re-planned with
+    it too (there the filter reveals the last burns' real outcome, and a kept plan would
+    ride to the box's edge)."""
+    f = formfly.Formation.from_scenario(paper)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    axis0 = formfly.core.attitude.body_minus_x_axis(paper.deputy.q0)
+
+    def fresh():
+        mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+        return mpc, mpc.first_plan(x0, axis0)
+
+    mpc, plan = fresh()
+    assert 0.0 < mpc.policy.replan_band < 0.9
+    for k, kept in ((40, True), (mpc.trim_node + 1, False)):
+        # a velocity offset scaled (the push is affine in the state) so that the worst
+        # predicted component is 0.9 of the box; then a covariance whose 1σ carried to t_f is
+        # at least 0.3 of the box on every component, so that band + 1σ > 0.9 everywhere
+        base = mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box
+        dv = np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0]
+        per = mpc.predicted_miss(k, plan.x_flown[k] + dv) / mpc.box - base
+        with np.errstate(divide="ignore"):
+            roots = np.r_[(0.9 - base) / per, (-0.9 - base) / per]
+        scale = np.min(roots[roots > 0])  # (the first component to reach 0.9 of the box)
+        x = plan.x_flown[k] + scale * dv
+        assert np.max(np.abs(mpc.predicted_miss(k, x) / mpc.box)) == pytest.approx(0.9, abs=1e-6)
+        P = np.diag([1e-4] * 3 + [1e-8] * 3)
+        P *= (0.3 / np.min(mpc.predicted_sigma(k, x, P) / mpc.box)) ** 2
+        burning = np.flatnonzero(np.linalg.norm(plan.a[k:], axis=1) > 1e-6)
+        axis = plan.a[k + burning[0]] / np.linalg.norm(plan.a[k + burning[0]])
+        assert k >= mpc.trim_node or mpc.reachable(k, axis)
+        got = mpc.update(k, x, axis, P)
+        assert (got is None) == kept and mpc.counts["replans"] == (0 if kept else 1)
+        if kept:  # the same state without the covariance: the plain band re-plans
+            assert mpc.update(k, x, axis) is not None
+        mpc, plan = fresh()
+
+
 def test_mpc_replans_a_plan_whose_burns_the_body_cannot_reach(paper):
     """The reach trigger: on course, but with the body turned away from the plan's remaining
     burns further than it can turn by then, the MPC re-plans, and the new plan's burns all lie
@@ -597,6 +637,78 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     assert [r for r, _ in tried] == [2, 3, 3, 3, 3, 3]
     assert all(isinstance(fn, partial) for _, fn in tried[:3])
     assert tried[2][1].keywords == {"trimmed": False}
+
+
+def test_trim_phase_rungs_aim_at_the_tightest_reachable_error(paper):
+    """In the trim phase no large burn follows, so the halfway rungs aim at the closest
+    approach's error b* itself (plus the planner's edge slack), not halfway to the box's edge:
+    from a state 1.75 velocity boxes off, three nodes into the trim phase, the plan ends within
+    the slack of b*, and nearer the box's centre than the mid-flight rule's (1 + b*)/2."""
+    from formfly.simulation import TIGHT_AIM_SLACK
+
+    f = formfly.Formation.from_scenario(paper)
+    mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
+    k = mpc.trim_node + 3
+    burns = np.flatnonzero(np.linalg.norm(plan.a[: k + 1], axis=1) > 1e-6)
+    axis = plan.a[burns[-1]] / np.linalg.norm(plan.a[burns[-1]])  # (the last burn's)
+    x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 6e-4]
+
+    def miss(p):  # flown terminal error, in boxes
+        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
+
+    assert np.max(np.abs(mpc.predicted_miss(k, x)) / mpc.box) > 1.5
+    reach = miss(mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
+    assert mpc.policy.box_fraction < reach < 0.5
+    tight = mpc._halfway_plan(2, x, axis, k)
+    # (the aim is b* + slack on the program's model; its push through the dynamics differs
+    # by the solver's tolerance, 1e-7 in program units, far inside a second slack)
+    assert miss(tight) <= reach + 2.0 * TIGHT_AIM_SLACK
+    assert miss(tight) < 0.5 * (1.0 + reach) - 0.1
+
+
+def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(paper, monkeypatch):
+    """A re-plan off the band whose fallback rung answers with a plan ending nearer the box's
+    edge than the plan being flown (which the body reaches and can fly) keeps that plan, and
+    the rung is not taken; a fallback that ends nearer the centre is flown."""
+    f = formfly.Formation.from_scenario(paper)
+    x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
+    axis0 = formfly.core.attitude.body_minus_x_axis(paper.deputy.q0)
+    k = 120
+
+    def flown_from(aim):
+        mpc = MpcGuidance(paper, f, frame_rate_max=1.1e-3)
+        plan = mpc.first_plan(x0, axis0)
+        mpc.rung = 2  # (the halfway rung first)
+        burns = np.flatnonzero(np.linalg.norm(plan.a[k:], axis=1) > 1e-6)
+        axis = plan.a[k + burns[0]] / np.linalg.norm(plan.a[k + burns[0]])
+        assert mpc.reachable(k, axis)
+        # off the band (three quarters of the box), inside the box: a velocity offset scaled
+        # (the push is affine in the state) until the worst component is at 0.9
+        base = mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box
+        dv = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 1e-5]
+        per = mpc.predicted_miss(k, plan.x_flown[k] + dv) / mpc.box - base
+        with np.errstate(divide="ignore"):
+            roots = np.r_[(0.9 - base) / per, (-0.9 - base) / per]
+        x = plan.x_flown[k] + np.min(roots[roots > 0]) * dv
+        active = float(np.max(np.abs(mpc.predicted_miss(k, x)) / mpc.box))
+        assert mpc.policy.replan_band < active < 1.0
+
+        def answer(rung, x, axis, node, trimmed=True):  # rung 2 aims at `aim` of the box
+            planner = mpc.halfway_planners[2][1]
+            planner.aim_at(aim)
+            return planner.replan(x, axis, k_start=node)
+
+        monkeypatch.setattr(mpc, "_halfway_plan", answer)
+        return mpc, mpc.update(k, x, axis), active
+
+    mpc, new, active = flown_from(0.999)
+    assert new is None and mpc.counts["replans_kept_nearer"] == 1 and mpc.rung == 2
+    assert mpc.counts["replan_fallbacks"] == {}
+    mpc, new, active = flown_from(0.5)
+    assert new is not None and mpc.counts["replans_kept_nearer"] == 0
+    assert float(np.max(np.abs(new.x_flown[-1] - mpc.desired_N) / mpc.box)) < active
 
 
 def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the_plan(paper):

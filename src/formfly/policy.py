@@ -16,7 +16,7 @@ left (the last node is never re-planned, and the re-plan before it acts over the
 that follow), so the execution error of those intervals goes straight into the terminal state.
 The trim phase's thrust is capped so that this error stays within W of the box; the plans aim
 at W of the box; and a plan whose predicted terminal error stays within 1 − W of the box (plus
-its own 1σ) is kept.
+its own 1σ, before the trim phase) is kept.
 
 Inputs, with the scenario's keys:
 

@@ -212,8 +212,9 @@ class _Guidance(BaseModel):
     """
     replan: Literal["event", "every-node"] = "event"
     """mpc: "event" re-plans when the active plan's predicted terminal error leaves the policy's
-    band (three quarters of the box, plus the error's own 1σ from the estimate's covariance) or
-    a burn leaves the body's reach; "every-node" re-plans at every node (Ts).
+    band (three quarters of the box; before the trim phase, plus the error's own 1σ from the
+    estimate's covariance) or a burn leaves the body's reach; "every-node" re-plans at every
+    node (Ts).
     """
 
 

@@ -104,6 +104,11 @@ MPC_FINAL_NODES = FINAL_NODES
 #: between the physical limits (0) and the nominal margins (1), a resolution of 1/64 of every
 #: reserve, at one plan each.
 MARGIN_SCALE_STEPS = 6
+#: In the trim phase rung 2's halfway plan aims at the tightest reachable error b* plus this, in
+#: boxes (:meth:`MpcGuidance._halfway_plan`): the planner's own slack at the box's edge
+#: (``PlanOptions.box_fraction`` = 0.999), so that the two programs' solver tolerances
+#: cannot make the second infeasible where the first reached b*.
+TIGHT_AIM_SLACK = 1e-3
 #: The first plan asks rung 0 with twice the policy's time reserve R, then R, and halves it
 #: this many times more (to R/4) before it gives the reserve up, one plan each; it flies half
 #: the longest that fits, R to R/8 (:meth:`MpcGuidance.first_plan`). A chosen value: R/8 is
@@ -625,6 +630,7 @@ class MpcGuidance:
             "replan_failed_nodes": [],
             "replans_exact": 0,
             "replans_kept_active": 0,
+            "replans_kept_nearer": 0,
             "reserve_released_node": None,
         }
         self._twins: dict[int, Planner] = {}
@@ -1048,13 +1054,23 @@ class MpcGuidance:
         """At a node: keep the active plan (on course, its burns within the body's reach), or
         re-plan from x (estimate) and the body axis.
 
-        ``covariance`` is the estimate's (6, 6), if the navigation has one: a predicted
-        terminal error outside the band by less than its own 1σ, the estimate's error carried
-        to t_f (:meth:`predicted_sigma`), is not taken as one. A re-plan there would chase the
-        estimate's noise: each turns the body after a correction the next estimate takes
-        back, and in the trim phase a correction against the last burn is one the body cannot
-        turn for. (Measured at twice the default GPS noise, draws of seed 2: the runs that
-        missed with the plain band, 9 of 10 land, and 80 re-plans a run fall to 25.)"""
+        ``covariance`` is the estimate's (6, 6), if the navigation has one: before the trim
+        phase, a predicted terminal error outside the band by less than its own 1σ, the
+        estimate's error carried to t_f (:meth:`predicted_sigma`), is not taken as one. A
+        re-plan there would chase the estimate's noise: each turns the body after a
+        correction the next estimate takes back. (Measured at twice the default GPS noise,
+        draws of seed 2: the runs that missed with the plain band, 9 of 10 land, and 80
+        re-plans a run fall to 25.)
+
+        In the trim phase the band is the plain one. The trim phase lasts the filter's
+        settling time after the last large burn (:attr:`~formfly.policy.MpcPolicy.trim_time_s`),
+        so a predicted error that grows there is mostly the filter revealing that burn's real
+        outcome, not noise, and the trim's nodes are the last that can correct it; a chase
+        there costs trim-capped thrust only, and the time reserve before the trim has left
+        the body time to turn. With the 1σ added, a plan whose predicted error drifts to the
+        box's edge is kept until a re-plan is too late (500 draws of seed 3 at twice the
+        default GPS noise, this alone changed: 95.8 % land with the 1σ in the trim phase,
+        98.4 % without it)."""
         self.calibration.observe(node, x)
         if not 0 < node < self.N - self.policy.final_nodes:
             return None
@@ -1062,7 +1078,7 @@ class MpcGuidance:
         end = self._pushed_end(node, x)  # (one push serves the miss and its 1σ)
         miss = end - self.desired_N
         band = self.policy.replan_band * self.box
-        if covariance is not None and np.any(covariance):
+        if covariance is not None and np.any(covariance) and node < self.trim_node:
             band = band + self.predicted_sigma(node, x, covariance, end)
         on_course = np.all(np.abs(miss) <= band)
         # (in the trim phase its own cone keeps re-plans by the axis, and its gate holds off
@@ -1103,7 +1119,17 @@ class MpcGuidance:
         ``active_miss`` is the active plan's predicted terminal error from x, in boxes (inf:
         none given). Where no rung with the box answers, the closest approach (the last rung)
         is weighed against the plan being flown, each as the body can fly it
-        (:meth:`_last_resort`)."""
+        (:meth:`_last_resort`).
+
+        An answer of a fallback rung (1–3) that ends no nearer the box than the plan being
+        flown, which the body still reaches and can fly, is not flown: that plan is kept
+        (``replans_kept_nearer``; the rung is not taken either). Rungs 2 and 3 aim halfway
+        between the tightest reachable error and the box's edge, or at the edge, so a plan
+        that left the band but still ends inside the box could be replaced by one ending
+        nearer the edge (default Monte Carlo of seed 1, draws the plain band re-planned in the
+        trim phase: the kept plans predicted at 0.8 of the box, their replacements at 0.95,
+        flown to 1.0–1.14). Not in a formation, where the plan being flown may have come too
+        close to another's."""
         new = None
         last = len(self.ladder) - 1
         for rung, planner, source in self._rungs(node):
@@ -1129,6 +1155,9 @@ class MpcGuidance:
                     break
                 new = planner(x, axis, node)
             if new is not None and new.a is not None:
+                if 0 < rung < last and self._nearer_kept(new, node, axis, apart, active_miss):
+                    self.counts["replans_kept_nearer"] += 1
+                    return None
                 self.rung, self.active_planner = rung, source
                 self._count_rung(rung)
                 break
@@ -1147,6 +1176,18 @@ class MpcGuidance:
             self.counts["replan_failed_nodes"].append(node)
         self.active = new
         return new
+
+    def _nearer_kept(
+        self, new: Plan, node: int, axis: Array, apart: KeepApart | None, active_miss: float
+    ) -> bool:
+        """Whether the plan being flown, predicted ``active_miss`` boxes out, is kept rather
+        than ``new`` (:meth:`_replan`): it ends no farther from the box, the body reaches its
+        burns and can fly its turns, and no formation's half-spaces are in play."""
+        if apart is not None or self.active is None or self.active.a is None:
+            return False
+        if new.x_flown is None or active_miss > self._boxes_out(new.x_flown[-1]):
+            return False
+        return self.reachable(node, axis) and not self._unflyable(self.active, node, axis)
 
     def _as_flown(self, plan: Plan, node: int, x: Array, axis: Array) -> tuple[Plan, float]:
         """``plan`` as the body can fly it from x at ``node``, and its terminal error in boxes.
@@ -1364,7 +1405,16 @@ class MpcGuidance:
         """The margins' aim out of reach: aim halfway between the tightest reachable terminal
         error b* (in boxes, the closest approach) and the box's edge, under the limits of
         ``rung`` (2: rung 1's; 3: the physical ones), with the trim phase's cap or (rung 3,
-        ``trimmed=False``) without it; None if even b* is out of the box."""
+        ``trimmed=False``) without it; None if even b* is out of the box.
+
+        In the trim phase rung 2 aims at b* itself (plus :data:`TIGHT_AIM_SLACK`), and
+        halfway only if that has no plan: halfway keeps the fuel and the room that later burns
+        need, and no large burn follows the trim. (Default Monte Carlo of seed 1, draws
+        re-planned in the trim phase: the halfway plans ended at 0.95–0.98 of the velocity box
+        where the tightest aim was a half.) Rung 3 keeps the halfway aim: a plan with no room
+        left, at the physical limits, has no turn-rate reserve to be flown with either
+        (random run 9 of seed 1: its rung-3 re-plans of the trim phase, aimed at b*, were
+        flown further out at each node, 0.79 to 1.32 boxes; aimed halfway, it lands)."""
         closest_planner, aim_planner = (
             self.halfway_planners[rung] if trimmed else self.untrimmed_halfway
         )
@@ -1374,7 +1424,13 @@ class MpcGuidance:
         reach = self._boxes_out(closest.x_flown[-1])
         if reach >= 1.0:
             return None
-        aim_planner.aim_at(max(self.policy.box_fraction, 0.5 * (1.0 + reach)))
+        halfway = 0.5 * (1.0 + reach)
+        if rung == 2 and node >= self.trim_node and reach + TIGHT_AIM_SLACK < halfway:
+            aim_planner.aim_at(max(self.policy.box_fraction, reach + TIGHT_AIM_SLACK))
+            tight = aim_planner.replan(x, axis, k_start=node)
+            if tight.a is not None:
+                return tight
+        aim_planner.aim_at(max(self.policy.box_fraction, halfway))
         return aim_planner.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
