@@ -506,6 +506,8 @@ def test_the_noise_aware_band_holds_before_the_trim_phase_and_not_in_it(paper):
             roots = np.r_[(0.9 - base) / per, (-0.9 - base) / per]
         scale = np.min(roots[roots > 0])  # (the first component to reach 0.9 of the box)
         x = plan.x_flown[k] + scale * dv
+        # (affine to ~1e-8 of the box: the push's nonlinearity is the offset's drift over
+        # the orbit's radius, 0.1 m against 6900 km)
         assert np.max(np.abs(mpc.predicted_miss(k, x) / mpc.box)) == pytest.approx(0.9, abs=1e-6)
         P = np.diag([1e-4] * 3 + [1e-8] * 3)
         P *= (0.3 / np.min(mpc.predicted_sigma(k, x, P) / mpc.box)) ** 2
@@ -640,7 +642,7 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
 
 
 def test_trim_phase_rungs_aim_at_the_tightest_reachable_error(paper):
-    """In the trim phase no large burn follows, so the halfway rungs aim at the closest
+    """In the trim phase no large burn follows, so rung 2's halfway plan aims at the closest
     approach's error b* itself (plus the planner's edge slack), not halfway to the box's edge:
     from a state 1.75 velocity boxes off, three nodes into the trim phase, the plan ends within
     the slack of b*, and nearer the box's centre than the mid-flight rule's (1 + b*)/2."""
@@ -665,7 +667,8 @@ def test_trim_phase_rungs_aim_at_the_tightest_reachable_error(paper):
     # (the aim is b* + slack on the program's model; its push through the dynamics differs
     # by the solver's tolerance, 1e-7 in program units, far inside a second slack)
     assert miss(tight) <= reach + 2.0 * TIGHT_AIM_SLACK
-    assert miss(tight) < 0.5 * (1.0 + reach) - 0.1
+    # (with b* < 0.5 the halfway aim (1 + b*)/2 lies over 0.24 boxes beyond b* + 2 slack)
+    assert miss(tight) < 0.5 * (1.0 + reach) - 0.24
 
 
 def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(paper, monkeypatch):
