@@ -479,6 +479,17 @@ def test_every_node_replanning_replans_a_plan_that_still_lands(paper):
     assert rest(new) == pytest.approx(rest(plan), rel=0.02)
 
 
+def _offset_to(mpc, plan, k, dx, level):
+    """The plan's state at node ``k`` moved along ``dx`` until the worst component of the
+    predicted terminal error is ``level`` boxes: the push is affine in the state at these
+    offsets, so the scale is the smallest positive root over the components and signs."""
+    base = mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box
+    per = mpc.predicted_miss(k, plan.x_flown[k] + dx) / mpc.box - base
+    with np.errstate(divide="ignore"):
+        roots = np.r_[(level - base) / per, (-level - base) / per]
+    return plan.x_flown[k] + np.min(roots[roots > 0]) * dx
+
+
 def test_the_noise_aware_band_holds_before_the_trim_phase_and_not_in_it(paper):
     """A predicted terminal error 0.9 of the box, outside the band (three quarters) by less
     than its own 1σ: before the trim phase the plan is kept (the estimate's noise is not
@@ -496,16 +507,10 @@ def test_the_noise_aware_band_holds_before_the_trim_phase_and_not_in_it(paper):
     mpc, plan = fresh()
     assert 0.0 < mpc.policy.replan_band < 0.9
     for k, kept in ((40, True), (mpc.trim_node + 1, False)):
-        # a velocity offset scaled (the push is affine in the state) so that the worst
-        # predicted component is 0.9 of the box; then a covariance whose 1σ carried to t_f is
-        # at least 0.3 of the box on every component, so that band + 1σ > 0.9 everywhere
-        base = mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box
-        dv = np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0]
-        per = mpc.predicted_miss(k, plan.x_flown[k] + dv) / mpc.box - base
-        with np.errstate(divide="ignore"):
-            roots = np.r_[(0.9 - base) / per, (-0.9 - base) / per]
-        scale = np.min(roots[roots > 0])  # (the first component to reach 0.9 of the box)
-        x = plan.x_flown[k] + scale * dv
+        # a velocity offset that puts the worst predicted component at 0.9 of the box; then
+        # a covariance whose 1σ carried to t_f is at least 0.3 of the box on every component,
+        # so that band + 1σ > 0.9 everywhere
+        x = _offset_to(mpc, plan, k, np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0], 0.9)
         # (affine to ~1e-8 of the box: the push's nonlinearity is the offset's drift over
         # the orbit's radius, 0.1 m against 6900 km)
         assert np.max(np.abs(mpc.predicted_miss(k, x) / mpc.box)) == pytest.approx(0.9, abs=1e-6)
@@ -687,14 +692,9 @@ def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(p
         burns = np.flatnonzero(np.linalg.norm(plan.a[k:], axis=1) > 1e-6)
         axis = plan.a[k + burns[0]] / np.linalg.norm(plan.a[k + burns[0]])
         assert mpc.reachable(k, axis)
-        # off the band (three quarters of the box), inside the box: a velocity offset scaled
-        # (the push is affine in the state) until the worst component is at 0.9
-        base = mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box
-        dv = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 1e-5]
-        per = mpc.predicted_miss(k, plan.x_flown[k] + dv) / mpc.box - base
-        with np.errstate(divide="ignore"):
-            roots = np.r_[(0.9 - base) / per, (-0.9 - base) / per]
-        x = plan.x_flown[k] + np.min(roots[roots > 0]) * dv
+        # off the band (three quarters of the box), inside the box: a velocity offset that
+        # puts the worst component at 0.9
+        x = _offset_to(mpc, plan, k, np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 1e-5], 0.9)
         active = float(np.max(np.abs(mpc.predicted_miss(k, x)) / mpc.box))
         assert mpc.policy.replan_band < active < 1.0
 

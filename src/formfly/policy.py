@@ -357,9 +357,7 @@ class MpcPolicy:
         if s == 1.0:
             return self
         return replace(
-            self,
-            reserve_time_s=0.0,
-            reserve_nodes=0,
+            self.with_reserve(0),
             thrust_fraction=shrink(self.thrust_fraction),
             plan_rate_fraction=self.physical_rate_fraction
             - s * (self.physical_rate_fraction - self.plan_rate_fraction),
@@ -368,6 +366,11 @@ class MpcPolicy:
             trim_fraction=shrink(self.trim_fraction),
             margin_scale=s,
         )
+
+    def with_reserve(self, nodes: int) -> MpcPolicy:
+        """The same policy with a time reserve of ``nodes`` nodes (``reserve_time_s`` their
+        time, nodes · Ts; 0: none)."""
+        return replace(self, reserve_nodes=nodes, reserve_time_s=nodes * self.inputs["Ts_s"])
 
     def summary(self) -> dict[str, Any]:
         """The values, for the run summary (``policy``)."""

@@ -911,7 +911,7 @@ class MpcGuidance:
         policy's, the policy's, and that halved :data:`RESERVE_HALVINGS` times; at most the
         policy's), one the body can fly; False, the reserve given up (rung 0 then without
         one, and the state of the exact twins as before the trials), if none fits."""
-        rung0, Ts = self.ladder[0], self.scenario.guidance.Ts_s
+        rung0 = self.ladder[0]
         kept = (set(self._sticky), set(self._unhelpful), self.counts["replans_exact"])
 
         def flyable(reserve: int) -> Plan | None:
@@ -936,8 +936,7 @@ class MpcGuidance:
                 reserve = min(longest // 2, self.nominal.reserve_nodes)
                 plan = flyable(reserve)
                 if plan is not None:
-                    self.policy = replace(self.policy, reserve_nodes=reserve,
-                                          reserve_time_s=reserve * Ts)  # fmt: skip
+                    self.policy = self.policy.with_reserve(reserve)
                     self.active = plan
                     return True
                 break
@@ -948,7 +947,7 @@ class MpcGuidance:
     def give_up_reserve(self) -> None:
         """Fly without the time reserve from the first plan on (``policy.reserve_nodes`` 0)."""
         self.ladder[0].set_reserve(0)
-        self.policy = replace(self.policy, reserve_nodes=0, reserve_time_s=0.0)
+        self.policy = self.policy.with_reserve(0)
 
     def _give_back_reserve(self, x: Array, axis: Array, node: int) -> Plan | None:
         """Rung 0 re-planned from x at ``node`` with its time reserve given back to the plan
@@ -1187,6 +1186,11 @@ class MpcGuidance:
             return False
         if new.x_flown is None or active_miss > self._boxes_out(new.x_flown[-1]):
             return False
+        return self._active_flyable(node, axis)
+
+    def _active_flyable(self, node: int, axis: Array) -> bool:
+        """Whether the body, at ``axis`` at ``node``, reaches the plan being flown's burns and
+        can fly its turns (:meth:`reachable`, :meth:`unflyable_turns`)."""
         return self.reachable(node, axis) and not self._unflyable(self.active, node, axis)
 
     def _as_flown(self, plan: Plan, node: int, x: Array, axis: Array) -> tuple[Plan, float]:
@@ -1229,7 +1233,7 @@ class MpcGuidance:
             plan, miss = self._as_flown(closest, node, x, axis)
             best = (plan, False, miss)
         if self.active is not None and self.active.a is not None:
-            reached = self.reachable(node, axis) and not self._unflyable(self.active, node, axis)
+            reached = self._active_flyable(node, axis)
             if reached and active_miss <= best[2]:
                 return None, True, active_miss
             if not reached:
