@@ -526,6 +526,37 @@ def test_the_noise_aware_band_holds_before_the_trim_phase_and_not_in_it(paper):
         mpc, plan = fresh()
 
 
+def test_a_first_plan_flown_with_reduced_margins_is_kept_on_its_own_course(paper):
+    """Flown with reduced margins (``margin_scale`` s < 1), the first plan aims at
+    1 − s (1 − W) of the box, further out than the nominal band 1 − W for s < ⅔. The band is
+    scaled with the other margins (1 − s W), so the plan, flown on its own predicted states,
+    is kept; a state that puts its predicted error past that band is re-planned. (With the
+    band held at 1 − W, this plan was re-planned at node 1, every margin given up, and the
+    flight missed by 33 boxes.)"""
+    # (attitude seed 25 of the robustness study: at N = 175 the nominal margins have no plan)
+    scn = paper.with_overrides({"guidance.N": 175, "deputy.q0": random_attitude(25).tolist()})
+    f = formfly.Formation.from_scenario(scn)
+    mpc = MpcGuidance(scn, f, frame_rate_max=1.1e-3)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    s = mpc.policy.margin_scale
+    assert 0.0 < s < 2.0 / 3.0
+    assert mpc.policy.box_fraction < mpc.policy.replan_band
+    assert mpc.policy.replan_band == pytest.approx(1.0 - s * (1.0 - mpc.nominal.replan_band))
+    k = 1
+    axis = formfly.core.attitude.body_minus_x_axis(scn.deputy.q0)
+    assert mpc.reachable(k, axis)
+    # (the plan's own state at node 1 predicts its aim: above the nominal band, inside its own)
+    aimed = np.max(np.abs(mpc.predicted_miss(k, plan.x_flown[k]) / mpc.box))
+    assert mpc.nominal.replan_band < aimed < mpc.policy.replan_band
+    assert mpc.update(k, plan.x_flown[k], axis) is None and mpc.counts["replans"] == 0
+    # a state that predicts the error halfway between its band and the box's edge: re-planned
+    level = 0.5 * (1.0 + mpc.policy.replan_band)
+    x = _offset_to(mpc, plan, k + 1, np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0], level)
+    mpc.update(k + 1, x, axis)
+    assert mpc.counts["replans"] == 1
+
+
 def test_mpc_replans_a_plan_whose_burns_the_body_cannot_reach(paper):
     """The reach trigger: on course, but with the body turned away from the plan's remaining
     burns further than it can turn by then, the MPC re-plans, and the new plan's burns all lie
@@ -674,6 +705,34 @@ def test_trim_phase_rungs_aim_at_the_tightest_reachable_error(paper):
     assert miss(tight) <= reach + 2.0 * TIGHT_AIM_SLACK
     # (with b* < 0.5 the halfway aim (1 + b*)/2 lies over 0.24 boxes beyond b* + 2 slack)
     assert miss(tight) < 0.5 * (1.0 + reach) - 0.24
+
+
+def test_a_flight_with_reduced_margins_aims_its_halfway_rungs_as_the_nominal_policy(paper):
+    """The halfway rungs look for the tightest aim still reachable; flown with reduced margins,
+    the policy's aim 1 − s (1 − W) is what the first plan gave up to exist, not a floor for
+    them. At the trim phase's first node, from a state 1.2 boxes off, rung 2 ends within the
+    slack of b*, under the reduced aim (held at it, the plan ended at that aim, 0.906)."""
+    from formfly.simulation import TIGHT_AIM_SLACK
+
+    scn = paper.with_overrides({"guidance.N": 175, "deputy.q0": random_attitude(25).tolist()})
+    mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=1.1e-3)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    assert mpc.policy.margin_scale < 1.0
+    k = mpc.trim_node
+    burns = np.flatnonzero(np.linalg.norm(plan.a[: k + 1], axis=1) > 1e-6)
+    axis = plan.a[burns[-1]] / np.linalg.norm(plan.a[burns[-1]])  # (the last burn's)
+    x = _offset_to(mpc, plan, k, np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0], 1.2)
+
+    def miss(p):  # flown terminal error, in boxes
+        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
+
+    reach = miss(mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
+    assert reach + 2.0 * TIGHT_AIM_SLACK < mpc.policy.box_fraction
+    tight = mpc._halfway_plan(2, x, axis, k)
+    # (b* + slack on the program's model; the push through the dynamics differs by the
+    # solver's tolerance, far inside a second slack; or the nominal aim, if b* is inside it)
+    assert miss(tight) <= max(reach, mpc.nominal.box_fraction) + 2.0 * TIGHT_AIM_SLACK
 
 
 def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(paper, monkeypatch):

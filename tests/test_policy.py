@@ -59,9 +59,25 @@ def test_margin_scale_zero_is_the_physical_limits_and_one_the_nominal(paper):
     # the plan's turn rate at the limits is the body's in RM, not ω_max (the next test)
     assert z.plan_rate_fraction == p.physical_rate_fraction < 1.0
     assert z.box_fraction == pytest.approx(0.999)
+    assert z.replan_band == 1.0  # (no band left for the window at the physical limits)
     half = p.scaled(0.5)
-    for name in ("thrust_fraction", "plan_rate_fraction", "trim_fraction", "box_fraction"):
+    names = ("thrust_fraction", "plan_rate_fraction", "trim_fraction", "box_fraction",
+             "replan_band")  # fmt: skip
+    for name in names:
         assert getattr(p, name) <= getattr(half, name) <= getattr(z, name)
+
+
+@given(s=st.floats(0.01, 1.0))
+def test_a_scaled_plan_aims_inside_its_own_band(paper, s):
+    """At every margin scale the re-plan band lies above the aim, by s times the nominal room
+    between them: a plan is not re-planned for ending where it was aimed. (From s = 0.01 up:
+    below 4/3 · 10⁻³ the aim is held at the planner's edge, 0.999 of the box.)"""
+    nominal = MpcPolicy.from_scenario(paper)
+    p = nominal.scaled(s)
+    room = nominal.replan_band - nominal.box_fraction
+    assert p.box_fraction < p.replan_band <= 1.0
+    # (two affine maps of s: equal to rounding, a few ulps of 1)
+    assert p.replan_band - p.box_fraction == pytest.approx(s * room, abs=1e-12)
 
 
 @settings(max_examples=30, deadline=None)

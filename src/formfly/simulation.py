@@ -1418,7 +1418,13 @@ class MpcGuidance:
         where the tightest aim was a half.) Rung 3 keeps the halfway aim: a plan with no room
         left, at the physical limits, has no turn-rate reserve to be flown with either
         (random run 9 of seed 1: its rung-3 re-plans of the trim phase, aimed at b*, were
-        flown further out at each node, 0.79 to 1.32 boxes; aimed halfway, it lands)."""
+        flown further out at each node, 0.79 to 1.32 boxes; aimed halfway, it lands).
+
+        Neither aim is tighter than the nominal policy's (a quarter of the box: aiming nearer
+        the centre spends fuel for nothing). A flight with reduced margins aims its rungs 0
+        and 1 further out, at 1 − s (1 − ¼), but that is what its first plan gave up to
+        exist, not a floor here: held at it, these rungs could not tighten the end game
+        (the robustness study's families, 253 of 270 landing with that floor, 257 without)."""
         closest_planner, aim_planner = (
             self.halfway_planners[rung] if trimmed else self.untrimmed_halfway
         )
@@ -1430,11 +1436,11 @@ class MpcGuidance:
             return None
         halfway = 0.5 * (1.0 + reach)
         if rung == 2 and node >= self.trim_node and reach + TIGHT_AIM_SLACK < halfway:
-            aim_planner.aim_at(max(self.policy.box_fraction, reach + TIGHT_AIM_SLACK))
+            aim_planner.aim_at(max(self.nominal.box_fraction, reach + TIGHT_AIM_SLACK))
             tight = aim_planner.replan(x, axis, k_start=node)
             if tight.a is not None:
                 return tight
-        aim_planner.aim_at(max(self.policy.box_fraction, halfway))
+        aim_planner.aim_at(max(self.nominal.box_fraction, halfway))
         return aim_planner.replan(x, axis, k_start=node)
 
     def thrust(self, a_cmd: Array, axis: Array, mass: float, t: float = 0.0) -> float:
