@@ -1424,7 +1424,8 @@ class MpcGuidance:
         the centre spends fuel for nothing). A flight with reduced margins aims its rungs 0
         and 1 further out, at 1 − s (1 − ¼), but that is what its first plan gave up to
         exist, not a floor here: held at it, these rungs could not tighten the end game
-        (the robustness study's families, 253 of 270 landing with that floor, 257 without)."""
+        (the robustness study's families, the band scaled: 252 of 270 land with that floor,
+        257 without)."""
         closest_planner, aim_planner = (
             self.halfway_planners[rung] if trimmed else self.untrimmed_halfway
         )
