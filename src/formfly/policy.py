@@ -342,14 +342,14 @@ class MpcPolicy:
         rate 1 − s (1 − f_p), aim 1 − s (1 − f_box), trim cap 1 − s (1 − f_trim), and the
         plan's turn rate ω_b − s (ω_b − f_ω), ω_b = ``physical_rate_fraction``: not towards
         ω_max, since the cones are drawn in RM, where the body turns at its rate less the
-        frame's. The re-plan band is a margin too, the window's W left above it: it becomes
-        1 − s (1 − f_band), so that it stays above the aim by s (f_band − f_box) of the box.
-        Held at 1 − W, it lay under the aim of every scale below (1 − 2W)/(1 − W) = ⅔: the
-        first plan, aimed outside the band, was re-planned at the first node and the margins
-        given up for the physical limits' (the paper's scenario at N = 175 from
-        ``deputy.q0 = [-0.1497, 0.0021, 0.2248, 0.9628]``, flown at s = 0.125, re-planned at
-        every node from node 1 and missed by 33 boxes). Gates and the trim's length are not
-        margins of the plan and stay. A
+        frame's. The re-plan band is a margin too (the window's W kept between it and the
+        box's edge): it becomes 1 − s (1 − f_band), and stays above the aim by
+        s (f_band − f_box) of the box. Held at 1 − W, it lay under the aim of every scale
+        below (1 − 2W)/(1 − W) = ⅔, so the first plan, aimed outside the band, was re-planned
+        at the first node and its margins given up for the physical limits (the paper's
+        scenario at N = 175 from attitude seed 25 of the robustness study, flown at
+        s = 0.125, was re-planned at every node from node 1 and missed by 33 boxes). Gates
+        and the trim's length are not margins of the plan and stay. A
         scaled policy has no time reserve: the first plan gives the reserve up, halving it,
         before it scales any margin (:meth:`formfly.simulation.MpcGuidance.first_plan`).
         """
