@@ -542,7 +542,9 @@ def test_a_first_plan_flown_with_reduced_margins_is_kept_on_its_own_course(paper
     s = mpc.policy.margin_scale
     assert 0.0 < s < 2.0 / 3.0
     assert mpc.policy.box_fraction < mpc.policy.replan_band
-    assert mpc.policy.replan_band == pytest.approx(1.0 - s * (1.0 - mpc.nominal.replan_band))
+    # (the same affine map of s as the policy's: equal to rounding)
+    band = 1.0 - s * (1.0 - mpc.nominal.replan_band)
+    assert mpc.policy.replan_band == pytest.approx(band, abs=1e-12)
     k = 1
     axis = formfly.core.attitude.body_minus_x_axis(scn.deputy.q0)
     assert mpc.reachable(k, axis)
