@@ -68,7 +68,7 @@ MEASUREMENTS: dict[str, tuple[str, str]] = {
     "mc-seed2": (f"formfly montecarlo --runs 200 --seed 2 {MPC} --workers 2", "montecarlo"),
     "mc-gps2": (f"formfly montecarlo --runs 200 --seed 3 {MPC} {GPS2} --workers 2", "montecarlo"),
     "random-seed1": ("formfly study random --runs 500 --seed 1 --workers 2", "random"),
-    "random-seed2": ("formfly study random --runs 100 --seed 2 --workers 2", "random"),
+    "random-seed2": ("formfly study random --runs 500 --seed 2 --workers 2", "random"),
     "random-j2gps-seed3": (f"{RANDOM} --runs 20 --seed 3 {J2GPS} --workers 2", "random"),
 }
 
