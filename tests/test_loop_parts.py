@@ -479,6 +479,27 @@ def test_every_node_replanning_replans_a_plan_that_still_lands(paper):
     assert rest(new) == pytest.approx(rest(plan), rel=0.02)
 
 
+def _reduced_margins_flight(paper):
+    """The paper's scenario at N = 175 from attitude seed 25 of the robustness study, where the
+    nominal margins have no plan: its scenario, the MPC and its first plan (reduced margins)."""
+    scn = paper.with_overrides({"guidance.N": 175, "deputy.q0": random_attitude(25).tolist()})
+    mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=1.1e-3)
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    return scn, mpc, plan
+
+
+def _last_burn_axis(plan, k):
+    """The unit thrust direction of the plan's last burn at or before node ``k``."""
+    burns = np.flatnonzero(np.linalg.norm(plan.a[: k + 1], axis=1) > 1e-6)
+    return plan.a[burns[-1]] / np.linalg.norm(plan.a[burns[-1]])
+
+
+def _flown_miss(mpc, p):
+    """Plan ``p``'s flown terminal error, in boxes (its worst axis)."""
+    return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
+
+
 def _offset_to(mpc, plan, k, dx, level):
     """The plan's state at node ``k`` moved along ``dx`` until the worst component of the
     predicted terminal error is ``level`` boxes: the push is affine in the state at these
@@ -533,12 +554,7 @@ def test_a_first_plan_flown_with_reduced_margins_is_kept_on_its_own_course(paper
     is kept; a state that puts its predicted error past that band is re-planned. (With the
     band held at 1 − W, this plan was re-planned at node 1, every margin given up, and the
     flight missed by 33 boxes.)"""
-    # (attitude seed 25 of the robustness study: at N = 175 the nominal margins have no plan)
-    scn = paper.with_overrides({"guidance.N": 175, "deputy.q0": random_attitude(25).tolist()})
-    f = formfly.Formation.from_scenario(scn)
-    mpc = MpcGuidance(scn, f, frame_rate_max=1.1e-3)
-    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
-    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    scn, mpc, plan = _reduced_margins_flight(paper)
     s = mpc.policy.margin_scale
     assert 0.0 < s < 2.0 / 3.0
     assert mpc.policy.box_fraction < mpc.policy.replan_band
@@ -628,12 +644,9 @@ def test_trim_replan_aims_inside_the_box_within_the_bodys_reach(paper):
     new = mpc.update(k, x, axis)
     assert new is not None and mpc.rung == 2  # the margins' aim is out of reach
 
-    def miss(p):  # flown terminal error, in boxes
-        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
-
     edge = mpc.ladder[2].replan(x, axis, k_start=k)  # fuel-optimal to the whole box
-    assert miss(edge) > 0.99
-    assert miss(new) < 0.9
+    assert _flown_miss(mpc, edge) > 0.99
+    assert _flown_miss(mpc, new) < 0.9
     # the margin costs fuel (10 % here), up to the re-plans' own gap to their optima
     gap = mpc.ladder[2].options.gap_tolerance
     assert new.summary["delta_v_mps"] >= edge.summary["delta_v_mps"] * (1 - gap)
@@ -661,15 +674,13 @@ def test_whole_box_rungs_aim_halfway_inside_the_box_throughout(paper):
     axis = plan.a[burning] / np.linalg.norm(plan.a[burning])
     x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 0.02, 0.0]
 
-    def miss(p):  # flown terminal error, in boxes
-        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
-
     edge = mpc.ladder[2].replan(x, axis, k_start=k)  # fuel-optimal to the whole box
     halfway = mpc._halfway_plan(2, x, axis, k)
     closest = mpc.halfway_planners[2][0].replan(x, axis, k_start=k)
-    assert miss(edge) > 0.99
-    assert miss(closest) < 0.5  # so the aim is (1 + b*)/2 of the box, inside by a margin
-    assert miss(halfway) <= 0.5 * (1.0 + miss(closest)) + 1e-3 and miss(halfway) < 0.8
+    assert _flown_miss(mpc, edge) > 0.99
+    b_star, ended = _flown_miss(mpc, closest), _flown_miss(mpc, halfway)
+    assert b_star < 0.5  # so the aim is (1 + b*)/2 of the box, inside by a margin
+    assert ended <= 0.5 * (1.0 + b_star) + 1e-3 and ended < 0.8
     # rung 2 is the halfway plan alone; rung 3 tries it (with the trim cap, then without)
     # before its own edge, then about the plan being flown, then afresh
     mpc.rung = 2
@@ -691,22 +702,18 @@ def test_trim_phase_rungs_aim_at_the_tightest_reachable_error(paper):
     x0 = np.r_[paper.deputy.r0_m, paper.deputy.v0_mps]
     plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(paper.deputy.q0))
     k = mpc.trim_node + 3
-    burns = np.flatnonzero(np.linalg.norm(plan.a[: k + 1], axis=1) > 1e-6)
-    axis = plan.a[burns[-1]] / np.linalg.norm(plan.a[burns[-1]])  # (the last burn's)
+    axis = _last_burn_axis(plan, k)
     x = plan.x_flown[k] + np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 6e-4]
 
-    def miss(p):  # flown terminal error, in boxes
-        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
-
     assert np.max(np.abs(mpc.predicted_miss(k, x)) / mpc.box) > 1.5
-    reach = miss(mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
+    reach = _flown_miss(mpc, mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
     assert mpc.policy.box_fraction < reach < 0.5
     tight = mpc._halfway_plan(2, x, axis, k)
     # (the aim is b* + slack on the program's model; its push through the dynamics differs
     # by the solver's tolerance, 1e-7 in program units, far inside a second slack)
-    assert miss(tight) <= reach + 2.0 * TIGHT_AIM_SLACK
+    assert _flown_miss(mpc, tight) <= reach + 2.0 * TIGHT_AIM_SLACK
     # (with b* < 0.5 the halfway aim (1 + b*)/2 lies over 0.24 boxes beyond b* + 2 slack)
-    assert miss(tight) < 0.5 * (1.0 + reach) - 0.24
+    assert _flown_miss(mpc, tight) < 0.5 * (1.0 + reach) - 0.24
 
 
 def test_a_flight_with_reduced_margins_aims_its_halfway_rungs_as_the_nominal_policy(paper):
@@ -716,25 +723,18 @@ def test_a_flight_with_reduced_margins_aims_its_halfway_rungs_as_the_nominal_pol
     slack of b*, under the reduced aim (held at it, the plan ended at that aim, 0.906)."""
     from formfly.simulation import TIGHT_AIM_SLACK
 
-    scn = paper.with_overrides({"guidance.N": 175, "deputy.q0": random_attitude(25).tolist()})
-    mpc = MpcGuidance(scn, formfly.Formation.from_scenario(scn), frame_rate_max=1.1e-3)
-    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
-    plan = mpc.first_plan(x0, formfly.core.attitude.body_minus_x_axis(scn.deputy.q0))
+    _, mpc, plan = _reduced_margins_flight(paper)
     assert mpc.policy.margin_scale < 1.0
     k = mpc.trim_node
-    burns = np.flatnonzero(np.linalg.norm(plan.a[: k + 1], axis=1) > 1e-6)
-    axis = plan.a[burns[-1]] / np.linalg.norm(plan.a[burns[-1]])  # (the last burn's)
+    axis = _last_burn_axis(plan, k)
     x = _offset_to(mpc, plan, k, np.r_[0.0, 0.0, 0.0, 1e-4, 0.0, 0.0], 1.2)
 
-    def miss(p):  # flown terminal error, in boxes
-        return float(np.max(np.abs(p.x_flown[-1] - mpc.desired_N) / mpc.box))
-
-    reach = miss(mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
+    reach = _flown_miss(mpc, mpc.halfway_planners[2][0].replan(x, axis, k_start=k))
     assert reach + 2.0 * TIGHT_AIM_SLACK < mpc.policy.box_fraction
     tight = mpc._halfway_plan(2, x, axis, k)
     # (b* + slack on the program's model; the push through the dynamics differs by the
     # solver's tolerance, far inside a second slack; or the nominal aim, if b* is inside it)
-    assert miss(tight) <= max(reach, mpc.nominal.box_fraction) + 2.0 * TIGHT_AIM_SLACK
+    assert _flown_miss(mpc, tight) <= max(reach, mpc.nominal.box_fraction) + 2.0 * TIGHT_AIM_SLACK
 
 
 def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(paper, monkeypatch):
@@ -772,7 +772,7 @@ def test_a_fallback_ending_nearer_the_edge_than_the_plan_flown_keeps_that_plan(p
     assert mpc.counts["replan_fallbacks"] == {}
     mpc, new, active = flown_from(0.5)
     assert new is not None and mpc.counts["replans_kept_nearer"] == 0
-    assert float(np.max(np.abs(new.x_flown[-1] - mpc.desired_N) / mpc.box)) < active
+    assert _flown_miss(mpc, new) < active
 
 
 def test_the_predicted_terminal_sigma_is_the_estimates_covariance_carried_by_the_plan(paper):
