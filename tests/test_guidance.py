@@ -530,6 +530,88 @@ def test_any_thrust_level_and_node_spacing_plans_or_is_infeasible(paper, log_a, 
         _check_optimal_plan(scn, p)
 
 
+#: Run 296 of ``formfly study random --seed 2 --runs 500``: an e = 0.09 chief at 7394 km, the
+#: deputy 2 km off and 0.24 m/s from the target, a_max = 0.66 mm/s², Ts = 18 s. Its natural
+#: motion drifts 164 km from the target by N = 1000 and 188 km by N = 1100.
+RUN_296 = {
+    "chief.a_km": 7393.524395186568, "chief.e": 0.09188947287790424,
+    "chief.i_deg": 151.4906018960424, "chief.raan_deg": 335.5219935756066,
+    "chief.argp_deg": 187.9374306139598, "chief.mean_anomaly_deg": 251.90810683866314,
+    "target.a_km": 7393.524395186568, "target.e": 0.09189183140696856,
+    "target.i_deg": 151.4918585537377, "target.raan_deg": 335.52221032970834,
+    "target.argp_deg": 187.9368566337116, "target.mean_anomaly_deg": 251.90788290269543,
+    "deputy.mass_kg": 49.26811612304222,
+    "deputy.inertia_kgm2": [3.7398643381740926, 2.4621488487996515, 2.527177471574939],
+    "deputy.r0_m": [1802.191117305326, 203.23901970802854, 768.5957291692489],
+    "deputy.v0_mps": [-0.06549307005570218, -0.106805593615633, -0.20393429719242642],
+    "deputy.q0": [-0.5369326447262712, -0.4213073158975847, 0.23869240645654488,
+                  0.690817932380456],
+    "deputy.w0_radps": [-0.002279757738523775, -0.00012435487810449216,
+                        -0.004197982231964596],
+    "guidance.a_max_mps2": 0.00065642753056321, "guidance.omega_max_deg_s": 2.7301484678271497,
+    "guidance.Ts_s": 18.0, "guidance.box_position_m": 0.11800598692762454,
+    "guidance.box_velocity_mps": 0.00021957101779187944, "attitude.T_s": 0.5,
+}  # fmt: skip
+
+
+def test_a_horizon_longer_than_a_feasible_one_is_feasible_however_far_the_drift(paper):
+    """The target is a natural orbit, so a plan that reaches it at N nodes coasts on it to any
+    later t_f: every longer horizon at the same Ts has a plan. On run 296 the program
+    linearized about the natural motion alone, 188 km from the target at N = 1100, asked 3.7 %
+    more than a_max (its second-order error) and was called infeasible up to N = 4000, though
+    N = 732 plans. Linearized about a flight that reaches the target, it plans, and the plan
+    flown through the nonlinear dynamics ends in the box."""
+    from formfly.random_study import feasible
+
+    quiet = PlanOptions(diagnose=False, suggest_horizon=False)
+    scn = paper.with_overrides(RUN_296)
+    assert plan(scn.with_overrides({"guidance.N": 732}), options=quiet).status == "optimal"
+    longer = scn.with_overrides({"guidance.N": 1100})
+    p = plan(longer, options=quiet)
+    assert p.status == "optimal", p.summary["solver_attempts"]
+    assert p.summary["first_reference"] == "reaching"
+    _check_optimal_plan(longer, p)
+    assert np.all(np.abs(p.x_flown[-1] - p.desired[-1]) <= _box(longer))
+    # the random study's horizon probe (first thrust in reach of q̄₀) agrees: run 296 was drawn
+    # at N = 1208 and refused
+    assert feasible(scn, 1208)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.floats(6778.0, 42164.0),  # chief a, km: LEO to GEO
+    st.floats(0.0, 0.3),  # chief e
+    st.floats(0.0, 360.0),  # mean anomaly at t = 0, deg
+    st.floats(100.0, 3000.0),  # initial range, m
+    st.floats(0.0, 0.3),  # initial relative speed, m/s
+    st.integers(0, 2**32 - 1),  # directions
+    st.sampled_from([1.0, 5.0, 20.0]),  # Ts, s
+    st.floats(0.05, 3.0),  # horizon, orbits
+)
+def test_the_reaching_reference_flies_into_the_box(paper, a_km, e, m_deg, r, v, seed, Ts, orbits):
+    """Gauss–Newton shooting through the nonlinear dynamics (Planner.reaching_reference) ends
+    inside the terminal box within its REACH_STEPS, over orbits from LEO to GEO, e to 0.3,
+    ranges to 3 km, speeds to 0.3 m/s and horizons of 0.05–3 orbits; an unbounded thrust,
+    so nothing but the shooting itself can fail."""
+    e = min(e, 1.0 - 6578.0 / a_km)  # (perigee above 200 km)
+    rng = np.random.default_rng(seed)
+    u, w = rng.normal(size=(2, 3))
+    period = 2.0 * math.pi * math.sqrt((a_km * 1e3) ** 3 / 3.986004418e14)
+    N = int(np.clip(orbits * period / Ts, 10, 1500))
+    orbit = {"a_km": a_km, "e": e, "mean_anomaly_deg": m_deg}
+    scn = paper.with_overrides(
+        {f"{body}.{k}": x for body in ("chief", "target") for k, x in orbit.items()}
+        | {"deputy.r0_m": list(r * u / np.linalg.norm(u)),
+           "deputy.v0_mps": list(v * w / np.linalg.norm(w)),
+           "guidance.Ts_s": Ts, "guidance.N": N}
+    )  # fmt: skip
+    planner = Planner(scn, options=PlanOptions(diagnose=False, suggest_horizon=False))
+    x0 = np.r_[scn.deputy.r0_m, scn.deputy.v0_mps]
+    a = planner.reaching_reference(x0)
+    x_N = push(planner.grid, x0, np.zeros((planner.n, 3)) if a is None else a, planner.hold)[-1]
+    assert np.all(np.abs(x_N - planner.desired[-1]) <= _box(scn))
+
+
 def test_a_solver_answer_that_breaks_its_constraints_is_a_numerical_failure(
     paper, monkeypatch, capsys, tmp_path
 ):
@@ -569,7 +651,7 @@ def test_an_infeasible_later_linearization_is_not_diagnosed_as_a_short_horizon(p
     monkeypatch.setattr(Planner, "_solve", second_fails)
     p = plan(paper)
     assert p.status == "infeasible" and len(calls) == 2
-    assert "feasible linearized about the natural motion" in p.message
+    assert "feasible linearized once" in p.message
     assert "shortest feasible horizon" not in p.message
 
 
@@ -605,4 +687,4 @@ def test_an_infeasible_pass_is_blamed_on_its_moved_cones_only_when_freeing_them_
     assert calls[:2] == [False, True] and len(calls) >= 3
     blamed = "reachable cones drawn from the first pass's thrust directions" in p.message
     assert blamed == cones_to_blame, p.message
-    assert ("linearized about the natural motion" in p.message) != cones_to_blame
+    assert ("linearized once" in p.message) != cones_to_blame

@@ -239,7 +239,8 @@ def _horizon_estimate_s(scn: Scenario) -> float:
 def feasible(scn: Scenario, n: int, formation: Any = None) -> bool:
     """Whether a plan of ``n`` steps exists at the physical limits from the initial attitude.
 
-    One linearization about the natural motion (``Planner.feasible_once``), the first thrust
+    One linearization (``Planner.feasible_once``: about the natural motion, or where that is
+    infeasible, about a flight that reaches the target), the first thrust
     within reach of q̄₀ (``respect_initial_attitude``), zero-order hold (the MPC's).
 
     Parameters
@@ -610,7 +611,7 @@ def random_scenario(
       the drawn Ts with a plan at the physical limits that a body turning at ω_max can fly
       (:func:`shortest_flyable_horizon`, :func:`flyable`), searched up from the shortest with
       a plan of the paper's relaxation (:func:`shortest_horizon`: first thrust within reach
-      of q̄₀, zero-order hold, one linearization about the natural motion). The relaxation
+      of q̄₀, zero-order hold, one linearization: :func:`feasible`). The relaxation
       bounds a turn through σ, not |a|, and its N_min alone put slow bodies below any horizon
       they can fly: the eight runs of seeds 1 and 2 drawn so that missed by 80–6000 boxes and
       were probed were each drawn under their flyable N_min (e.g. N = 258 against 433 at

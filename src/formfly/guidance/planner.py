@@ -2,7 +2,9 @@
 nonlinear dynamics.
 
 :class:`Planner` (and the one-call :func:`plan`) runs successive linearization: linearize the
-relative dynamics about a reference (first the natural motion from the initial state),
+relative dynamics about a reference (first the natural motion from the initial state, or,
+where the program is infeasible about it, a flight that reaches the target:
+:meth:`Planner.reaching_reference`),
 discretize exactly, solve the condensed SOCP
 (:mod:`formfly.guidance.program`), fly the planned thrust through the *nonlinear* dynamics with
 perfect pointing, and repeat about that flown trajectory until the plan is **consistent**:
@@ -87,6 +89,11 @@ EXACT_PENALTY = (1e2, 3.0, 1e4)
 EXACT_OBJECTIVE_TOL = 1e-4
 #: Slack of the a-posteriori reachability check of :meth:`Planner.unreachable_nodes`, rad.
 REACH_TOLERANCE_RAD = 1e-3
+#: Gauss–Newton steps of :meth:`Planner.reaching_reference` at most: a cap, not a tuning.
+#: Newton's step converges quadratically once inside the linearization's reach (a 216 km
+#: drift reached the box in 3 steps: run 296 of the random study's seed 2 at N = 1208), so
+#: a shooting still outside the box after 10 has not entered that reach.
+REACH_STEPS = 10
 #: Longest horizon the infeasibility diagnosis searches, steps.
 HORIZON_SEARCH_MAX = 4000
 #: The columns of :meth:`Plan.node_table` (``plan.csv``).
@@ -431,6 +438,10 @@ class _Run:
     #: a pass after the first was infeasible with its reachable cones moved towards the
     #: previous pass's directions, and feasible with those nodes left free (the diagnosis)
     moved_cones_infeasible: bool = False
+    #: what the first pass linearized about: ``natural-motion`` (zero thrust),
+    #: ``reaching`` (:meth:`Planner.reaching_reference`, after an infeasible pass about the
+    #: natural motion) or ``previous-plan`` (the caller's reference)
+    first_reference: str = "natural-motion"
 
     def times(self) -> dict[str, float]:
         return {"solve_time_s": self.solve_time, "plan_time_s": time.perf_counter() - self.start}
@@ -798,8 +809,9 @@ class Planner:
         k_start : int
             First node still to fly; earlier node thrusts are held at zero.
         reference : (n, 3) array_like, optional
-            Node thrusts to linearize about first (a previous plan); default none (natural
-            motion).
+            Node thrusts to linearize about first (a previous plan); default none: the natural
+            motion, and if the program is infeasible about it, :meth:`reaching_reference`
+            (the summary's ``first_reference`` says which).
 
         Returns
         -------
@@ -811,11 +823,94 @@ class Planner:
             np.r_[scn.deputy.r0_m, scn.deputy.v0_mps] if x0 is None else np.asarray(x0, dtype=float)
         )
         d0 = self._initial_axis(initial_axis)
+        if reference is not None:
+            return self._finish(*self._successive(start, x0, d0, k_start, reference, True))
+        run, chosen = self._successive(start, x0, d0, k_start, np.zeros((self.n, 3)), False)
+        if not run.history and chosen.solution is not None:
+            if chosen.solution.status == "infeasible":
+                # an infeasible first pass about the natural motion is no proof: that motion may
+                # drift hundreds of km from the target (run 296 of the random study's seed 2
+                # at N = 1100: 188 km in 5.5 h on an e = 0.09 orbit), and the model's
+                # second-order error there alone put the least peak thrust that reaches the box
+                # 3.7 % above a_max. The verdict is the one about a trajectory that ends at the
+                # target.
+                reach = self.reaching_reference(x0, k_start)
+                if reach is not None:
+                    again, chosen = self._successive(start, x0, d0, k_start, reach, False)
+                    again.solve_time += run.solve_time
+                    again.first_reference = "reaching"
+                    run = again
+        return self._finish(run, chosen)
+
+    def reaching_reference(self, x0: ArrayLike, k_start: int = 0) -> Array | None:
+        """Node thrusts whose flight through the nonlinear dynamics ends at the target.
+
+        Gauss–Newton shooting: from no thrust, each step adds the least-norm thrust that
+        cancels the flown terminal miss under the dynamics linearized about the last flight
+        (the 6 × 6 normal matrix of the terminal map, in the program's units: the
+        :class:`~formfly.guidance.program.Scaling` weights), until the miss is inside the
+        terminal box. The thrust bound is ignored: the reference is only where the program
+        linearizes, and the program bounds the thrust. Newton converges quadratically once its
+        step is inside the linearization's reach, so a reference that is not in the box after
+        :data:`REACH_STEPS` steps will not be; the nearest flight found is returned.
+
+        Parameters
+        ----------
+        x0 : (6,) array_like
+            State at node ``k_start`` (RM, m, m/s).
+        k_start : int
+            First node still to fly; earlier nodes stay at zero thrust.
+
+        Returns
+        -------
+        (n, 3) ndarray or None
+            RM, m/s²; None when the natural motion already ends inside the box (it is the
+            reference then).
+        """
+        x0 = np.asarray(x0, dtype=float)
+        P = self.options.scaling.state_weights()
+        box = P * self.box
+        a = np.zeros((self.n, 3))
+        best: tuple[float, Array] | None = None
+        for step in range(REACH_STEPS + 1):
+            x = push(self.grid, x0, a, self.hold, k_start)
+            miss = P * (x[-1] - self.desired[-1])
+            size = float(np.max(np.abs(miss) / box))  # (in boxes)
+            if step == 0 and size <= 1.0:
+                return None
+            if not np.isfinite(size):
+                break
+            if best is None or size < best[0]:
+                best = (size, a.copy())
+            if size <= 1.0:
+                break
+            tmap = condense(discretize(self.grid, x, a, self.hold, k_start))
+            G = P[:, None] * tmap.G[:, 3 * k_start :]
+            try:
+                correction = G.T @ np.linalg.solve(G @ G.T, -miss)
+            except np.linalg.LinAlgError:  # (fewer than six independent directions left)
+                correction = np.linalg.lstsq(G, -miss, rcond=None)[0]
+            a[k_start:] += correction.reshape(-1, 3)
+        return None if best is None else best[1]
+
+    def _successive(
+        self,
+        start: float,
+        x0: Array,
+        d0: Array,
+        k_start: int,
+        reference: ArrayLike,
+        from_plan: bool,
+    ) -> tuple[_Run, _Solve]:
+        """The successive linearization from ``reference`` (node thrusts): a previous plan's
+        (``from_plan``: its directions draw the first pass's cones and its turn limit starts
+        the exact formulation's passes) or one only to linearize about (the natural motion's
+        zero thrust, :meth:`reaching_reference`'s): the first pass is then drawn as from no
+        thrust at all."""
         grid, hold = self.grid, self.hold
-        a_ref = np.zeros((self.n, 3)) if reference is None else np.array(reference, dtype=float)
+        a_ref = np.array(reference, dtype=float)
         a_ref[:k_start] = 0.0
         x_ref = push(grid, x0, a_ref, hold, k_start)
-
         solve_time = 0.0
         solution: ProgramSolution | None = None
         history: list[dict[str, Any]] = []
@@ -829,9 +924,13 @@ class Planner:
             tmap = condense(disc)
             # exact: the first pass (from no reference) is the paper's relaxation, for the axes
             form = self.formulation
-            if self.turn.successive and solution is None and reference is None:
+            if self.turn.successive and solution is None and not from_plan:
                 form = self.turn.start_from
-            previous = solution.a if solution is not None else a_ref
+            previous = (
+                solution.a
+                if solution is not None
+                else (a_ref if from_plan else np.zeros_like(a_ref))
+            )
             data = self._data(tmap, None, form, d0, k_start, previous, exact_pass,
                               chain=solution is not None, descent=descent)  # fmt: skip
             self._keep_out_data(data, disc, x0)
@@ -882,8 +981,9 @@ class Planner:
             chosen = best[1]
         else:  # the last solve failed: report it (no thrust)
             chosen = _Solve(solution, None, None, None, False)
-        run = _Run(start, solve_time, x0, d0, k_start, history, moved_cones)
-        return self._finish(run, chosen)
+        first = "previous-plan" if from_plan else "natural-motion"
+        run = _Run(start, solve_time, x0, d0, k_start, history, moved_cones, first)
+        return run, chosen
 
     def _moved_cones_infeasible(self, data: ProgramData, form: str) -> bool:
         """Whether an infeasible pass is feasible with its reachable cones drawn as the first
@@ -993,6 +1093,7 @@ class Planner:
             "solver_attempts": [list(x) for x in solution.attempts] if solution else [],
             "warm_started": bool(solution.warm_started) if solution else False,
             "history": run.history,
+            "first_reference": run.first_reference,
         }
         if solution is None or solution.status != "optimal":
             return self._failed_plan(run, solution, base)
@@ -1077,25 +1178,29 @@ class Planner:
         respect: bool | None = None,
         cached: bool = True,
     ) -> bool:
-        """Whether one linearization about the natural motion is feasible (no iterations).
+        """Whether one linearization is feasible (no iterations): about the natural motion, and
+        if not, about :meth:`reaching_reference` (as :meth:`plan`'s first pass).
 
         ``cached=False`` compiles a program used once and dropped (the horizon search's
         probes, of other sizes: kept, they would add up in memory)."""
         form = formulation or self.formulation
         form = TURN_LIMITS[form].start_from or form
         respect = self.respect if respect is None else respect
-        a_ref = np.zeros((self.n, 3))
-        tmap = condense(
-            discretize(
-                self.grid, push(self.grid, x0, a_ref, self.hold, k_start), a_ref, self.hold, k_start
-            )
-        )
-        data = self._data(tmap, None, form, d0, k_start, None, 0)
         shape = (self.n, self.hold, form, respect, "fuel")
         o = self.options
-        answer = solve(shape, data, o.scaling, o.solvers, cached=cached, backend=o.backend,
-                       gap_tolerance=o.gap_tolerance)  # fmt: skip
-        return answer.status == "optimal"
+
+        def feasible_about(a_ref: Array) -> bool:
+            x_ref = push(self.grid, x0, a_ref, self.hold, k_start)
+            tmap = condense(discretize(self.grid, x_ref, a_ref, self.hold, k_start))
+            data = self._data(tmap, None, form, d0, k_start, None, 0)
+            answer = solve(shape, data, o.scaling, o.solvers, cached=cached, backend=o.backend,
+                           gap_tolerance=o.gap_tolerance)  # fmt: skip
+            return answer.status == "optimal"
+
+        if feasible_about(np.zeros((self.n, 3))):
+            return True
+        reach = self.reaching_reference(x0, k_start)
+        return reach is not None and feasible_about(reach)
 
     def diagnose_infeasible(
         self, x0: Array, d0: Array, k_start: int = 0, moved_cones: bool = False
@@ -1116,11 +1221,12 @@ class Planner:
                 "plan"
             )
         if self.feasible_once(x0, d0, k_start):
-            # every diagnosis below linearizes about the natural motion: here that program is
+            # every diagnosis below is one linearization (feasible_once): here that program is
             # feasible, and only the plan's own (successive) linearization lost the box
             return (
                 f"no feasible plan for N = {g.N}, Ts = {g.Ts_s:g} s: the program is feasible "
-                "linearized about the natural motion, but not about the plan's own trajectory "
+                "linearized once (about the natural motion, or a flight that reaches the "
+                "target), but not about the plan's own trajectory "
                 "(the successive linearization moved the box out of reach); a longer horizon "
                 "or a smaller maneuver may plan"
             )
@@ -1224,8 +1330,8 @@ def horizon_search_limit() -> int:
 def shortest_feasible_horizon(planner: Planner, x0: Array, d0: Array) -> int | None:
     """Smallest N at the scenario's Ts whose program is feasible: doubling, then bisection.
 
-    Each probe is one linearization about the natural motion (feasibility barely depends on the
-    linearization point at these scales).
+    Each probe is one linearization (:meth:`Planner.feasible_once`): about the natural motion,
+    and where that is infeasible, about a trajectory that reaches the target.
     """
     scn = planner.scenario
 
