@@ -142,7 +142,7 @@ def format_describe(summary: dict[str, Any]) -> str:
             + (
                 f"the {len(p['taper_fractions'])} nodes before the trim at most "
                 + ", ".join(f"{c:.3g}" for c in p["taper_fractions"])
-                + " a_max (the last first)"
+                + " a_max (the node before the trim first)"
                 if p["taper_fractions"]
                 else "none (the trim cancels a full-thrust node's execution error)"
             ),
