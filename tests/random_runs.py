@@ -23,25 +23,3 @@ RUN_296 = {
     "guidance.Ts_s": 18.0, "guidance.box_position_m": 0.11800598692762454,
     "guidance.box_velocity_mps": 0.00021957101779187944, "attitude.T_s": 0.5,
 }  # fmt: skip
-
-
-#: Run 128 of ``formfly study random --seed 1 --runs 500``: 1522 kg at 14 mm/s² on 19.5 s nodes
-#: (a full-thrust node is 0.28 m/s; the velocity box 1.6 mm/s), a body at 0.48°/s, N = 50.
-RUN_128 = {
-    "chief.a_km": 8070.325883689907, "chief.e": 0.056774097162262095,
-    "chief.i_deg": 68.20071232022097, "chief.raan_deg": 132.13907416036014,
-    "chief.argp_deg": 224.9226002715373, "chief.mean_anomaly_deg": 252.2779855066123,
-    "target.a_km": 8070.325883689907, "target.e": 0.05673948220866352,
-    "target.i_deg": 68.20840406588339, "target.raan_deg": 132.13697407723706,
-    "target.argp_deg": 224.9620266357268, "target.mean_anomaly_deg": 252.24470566792976,
-    "deputy.mass_kg": 1522.4156764050729,
-    "deputy.inertia_kgm2": [1109.7209802029324, 540.973733583277, 1113.1721972067623],
-    "deputy.r0_m": [-485.2382279745577, 1182.9963088105821, 611.4764506051297],
-    "deputy.v0_mps": [-0.0009061636313350563, 0.0012243329428616465, -0.004029465408102577],
-    "deputy.q0": [0.6103101230313144, 0.7883820261625927, 0.07716851176457268,
-                  0.004511689407310264],
-    "deputy.w0_radps": [0.0016548384823193648, 0.0034099651782058507, 0.00489605907625612],
-    "guidance.a_max_mps2": 0.014108707098740217, "guidance.omega_max_deg_s": 0.48048907258843077,
-    "guidance.Ts_s": 19.5, "guidance.N": 50, "guidance.box_position_m": 0.02568719678507476,
-    "guidance.box_velocity_mps": 0.0015982700562840305, "attitude.T_s": 0.5,
-}  # fmt: skip

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from random_runs import RUN_128
-from tolerances import row_slack
 
 from formfly import Formation, load_scenario
 from formfly.attitude import PointingSchedule, SlidingModeController, align_minus_x
@@ -316,27 +314,6 @@ def test_mpc_lands_off_the_paper_numbers(paper, overrides):
     assert s["replan_box_given_up"] == 0
     # (the target turns at 0.95 omega_max at most: the tracker's overshoot fits in the rest)
     assert s["max_body_rate_deg_s"] <= math.degrees(scn.guidance.omega_max_rad_s)
-
-
-def test_a_strong_thruster_on_long_nodes_tapers_into_its_trim_and_lands(paper):
-    """Run 128 planned its last 0.91 a_max burn over the four nodes just before its two-node
-    trim; one such node's execution error is 14 velocity boxes, which the trim (0.74 % of a_max)
-    cannot cancel, and the flight ended 2.6 position boxes out. With the taper the nodes before
-    the trim are capped so that the nodes after each cancel its error: it lands, the flown
-    first plan's thrust on each taper node within its cap (the policy flown: a plan with
-    reduced margins scales the caps towards a_max as it does the trim's)."""
-    scn = paper.with_overrides(RUN_128)
-    run = simulate(scn)
-    s = run.summary
-    caps = s["policy"]["taper_fractions"]
-    assert len(caps) >= 1
-    assert s["landed"], s["notes"]
-    g = scn.guidance
-    trim = g.N - s["policy"]["trim_nodes"]
-    first = run.first_plan
-    slack = row_slack(first)  # (program units, thrust in units ≤ a_max)
-    for j, cap in enumerate(caps):
-        assert np.linalg.norm(first.a[trim - 1 - j]) <= (cap + slack) * g.a_max_mps2
 
 
 def test_run_exit_status_tells_a_miss_and_an_infeasible_plan(tmp_path, capsys):

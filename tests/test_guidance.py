@@ -199,26 +199,6 @@ def test_a_time_reserve_coasts_on_the_target_orbit_into_the_box(paper, trim_node
     assert np.all(np.abs(xf - p.desired[-1]) <= _box(paper)), (xf - p.desired[-1]) / _box(paper)
 
 
-def test_the_taper_caps_the_nodes_before_the_trim_and_the_reserve_coasts_before_it(paper):
-    """PlanOptions.taper_fractions caps the nodes just before the trim phase (the node before
-    it first); the time reserve coasts before the taper, not before the trim; the plan stays
-    optimal and in the box. Each cap holds to the solver's feasibility tolerance (row_slack,
-    program units, thrust in units of at most a_max)."""
-    trim, taper, reserve = 7, (0.2, 0.5), 10
-    options = PlanOptions(trim_nodes=trim, trim_fraction=0.111, taper_fractions=taper,
-                          reserve_nodes=reserve, suggest_horizon=False)  # fmt: skip
-    p = plan(paper, options=options)
-    assert p.status == "optimal" and all(p.summary["in_box"])
-    N, a_max = paper.guidance.N, paper.guidance.a_max_mps2
-    norms = np.linalg.norm(p.a, axis=1) / a_max
-    slack = row_slack(p)
-    assert np.all(norms[N - trim :] <= 0.111 + slack)
-    for j, cap in enumerate(taper):
-        assert norms[N - trim - 1 - j] <= cap + slack
-    coast = slice(N - trim - len(taper) - reserve, N - trim - len(taper))
-    assert np.all(norms[coast] <= THRUST_ON_FRACTION + slack)
-
-
 def test_first_linearization_alone_is_not_enough(paper):
     """Linearized once (about the natural motion), the plan misses its own prediction by
     millimetres — the reason for the successive linearization (Wu et al. 2010, §3.1)."""

@@ -143,62 +143,6 @@ def test_the_trims_worst_window_stays_within_the_budget_in_the_dynamics(paper):
         assert np.max(err[:3]) <= 1.01 * WINDOW_BUDGET * g.box_position_m
 
 
-def test_a_double_integrator_nulls_a_velocity_error_with_its_position_in_1_plus_root_2():
-    """The taper's constant: from (x, v) = (0, e), |u| ≤ 1, the least time to the origin is
-    (1 + √2) e (Pontryagin: one switch). Checked against a linear program over a fine grid,
-    scipy's HiGHS, not the formula: the origin is reachable at 1.01 of that time and not at
-    0.99 (the grid's 1000 steps of (1 + √2) e / 1000 resolve a 1 % difference)."""
-    from scipy.optimize import linprog
-
-    e = 1.0
-
-    def reachable(T: float, n: int = 1000) -> bool:
-        h = T / n
-        # x(T) = e T + Σ u_k h (T − (k + ½) h) = 0, v(T) = e + Σ u_k h = 0, |u_k| ≤ 1
-        lever = h * (T - (np.arange(n) + 0.5) * h)
-        A = np.vstack([lever, np.full(n, h)])
-        res = linprog(np.zeros(n), A_eq=A, b_eq=[-e * T, -e], bounds=(-1, 1), method="highs")
-        return res.status == 0
-
-    t_min = (1.0 + math.sqrt(2.0)) * e
-    assert reachable(1.01 * t_min) and not reachable(0.99 * t_min)
-
-
-@settings(max_examples=40, deadline=None)
-@given(
-    a_max=st.floats(3e-4, 3e-2),
-    per_node=st.integers(1, 40),
-    xi=st.floats(1e-4, 5e-3),
-    delta=st.floats(0.01, 0.5),
-)
-def test_each_taper_node_errs_by_no_more_than_the_nodes_after_it_cancel(
-    paper, a_max, per_node, xi, delta
-):
-    """For every drawn thrust, node period and box: node j before the trim, at its cap c_j,
-    errs by ε c_j Ts, and (1 + √2) times that is at most the velocity authority after it (the
-    trim's a_t t_trim and the taper's nodes between), where a full-thrust node's would not be
-    (no node is capped that need not be); the first node not capped, at a_max, is cancelled,
-    or the taper ran out of nodes. Caps grow away from the trim and stay under a_max."""
-    scn = paper.with_overrides({
-        "guidance.a_max_mps2": a_max, "guidance.Ts_s": 0.5 * per_node, "guidance.N": 400,
-        "guidance.box_velocity_mps": xi, "guidance.box_position_m": delta,
-    })  # fmt: skip
-    p = MpcPolicy.from_scenario(scn)
-    g, Ts = scn.guidance, scn.guidance.Ts_s
-    eps = 3.0 * scn.navigation.thrust_sigma_fraction + math.sin(math.radians(p.trim_gate_deg))
-    k = (1.0 + math.sqrt(2.0)) * eps * Ts
-    authority = p.trim_fraction * a_max * p.trim_nodes * Ts
-    caps = np.asarray(p.taper_fractions) * a_max
-    for c in caps:
-        # (rounding of one product and a sum, 1e-12 relative)
-        assert k * c <= authority * (1.0 + 1e-12)  # its error is cancelled ...
-        assert k * a_max > authority * (1.0 - 1e-12)  # ... and a full-thrust node's is not
-        authority += c * Ts
-    room = g.N - p.trim_nodes - 1
-    assert len(caps) == room or k * a_max <= authority * (1.0 + 1e-12)
-    assert np.all(np.diff(caps) > 0) and np.all(caps < a_max)
-
-
 def test_the_filters_time_constant_is_that_of_its_own_steady_state(paper):
     """The Riccati solution's decay time against the filter run fix by fix: from P₀ = R to its
     steady prior (3000 fixes, far past its time constant), the error's slowest mode shrinking

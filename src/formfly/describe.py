@@ -138,17 +138,8 @@ def format_describe(summary: dict[str, Any]) -> str:
             f"  trim: the last {p['trim_time_s']:.4g} s ({p['trim_nodes']} nodes) at most "
             f"{p['trim_fraction']:.3g} a_max, gate {p['trim_gate_deg']:.3g} deg (elsewhere "
             f"{p['pointing_gate_deg']:.3g} deg)",
-            "  taper: "
-            + (
-                f"the {len(p['taper_fractions'])} nodes before the trim at most "
-                + ", ".join(f"{c:.3g}" for c in p["taper_fractions"])
-                + " a_max (the node before the trim first)"
-                if p["taper_fractions"]
-                else "none (the trim cancels a full-thrust node's execution error)"
-            ),
             f"  time reserve: {p['reserve_time_s']:.4g} s ({p['reserve_nodes']} nodes) of coast "
-            "before the trim and taper (the first plan flies half the longest that fits, up "
-            "to it)",
+            "before the trim (the first plan flies half the longest that fits, up to it)",
             f"  tracker time constant 2/k = {p['tracker_time_constant_s']:.4g} s "
             f"({p['tracker_time_constant_s'] / g['Ts_s']:.3g} node periods); navigation filter "
             f"{p['filter_time_constant_s']:.4g} s",

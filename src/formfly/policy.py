@@ -139,34 +139,6 @@ def filter_time_constant_s(scenario: Scenario, formation: Any) -> float:
     return -dt / math.log(rho)
 
 
-def _taper(
-    a: float, a_trim: float, t_trim: float, Ts: float, eps: float, room: int
-) -> tuple[float, ...]:
-    """Caps on the nodes before the trim phase, fractions of a (the node before the trim
-    first): :meth:`MpcPolicy.from_scenario`, "taper".
-
-    Parameters
-    ----------
-    a, a_trim : float
-        a_max and the trim's cap a_t, m/s².
-    t_trim, Ts : float
-        The trim phase's length (its whole nodes) and the node period, s.
-    eps : float
-        Execution error per unit thrust, ε.
-    room : int
-        Nodes before the trim phase that may be capped (the first is never).
-    """
-    caps: list[float] = []
-    authority = a_trim * t_trim  # (m/s: what the nodes after the next one can cancel)
-    while len(caps) < room:
-        c = authority / ((1.0 + math.sqrt(2.0)) * eps * Ts)
-        if c >= a:
-            break
-        caps.append(c / a)
-        authority += c * Ts
-    return tuple(caps)
-
-
 def physical_rate(scenario: Scenario, formation: Any) -> float:
     """The fastest the body turns a direction in the planners' turn frame, a share of ω_max.
 
@@ -214,9 +186,6 @@ class MpcPolicy:
     pointing_threshold_fraction: float
     #: no re-plan at the last this many nodes
     final_nodes: int = FINAL_NODES
-    #: caps on the nodes just before the trim phase, fractions of a_max, the node before the
-    #: trim first (empty: none needed)
-    taper_fractions: tuple[float, ...] = ()
     #: the time reserve, s, and in nodes: rung 0's plans coast that long before the trim
     #: phase, and the re-plans give it back when rung 0 has no plan with it (the first plan
     #: flies half the longest that fits, :meth:`formfly.simulation.MpcGuidance.first_plan`)
@@ -264,19 +233,6 @@ class MpcPolicy:
           body settles on the trim's direction (the tracker's time constant), and the filter
           sees the outcome of the last large burn (its velocity time constant,
           :func:`filter_time_constant_s`; 0 with perfect navigation);
-        * **taper** c_1, c_2, … on the nodes before the trim phase (c_1 the node before it):
-          a node flown at c misses its Δv by up to ε c Ts, and the nodes after it must cancel
-          that error with their own caps. A double integrator with acceleration bound u
-          nulls a velocity error e, and the position error it runs up, in (1 + √2) e / u;
-          over a span whose caps sum to a velocity authority A, so e ≤ A / (1 + √2). The trim
-          has A = a_t t_trim, so c_1 = a_t t_trim / ((1 + √2) ε Ts), and each node before
-          adds its own: c_j = (a_t t_trim + Ts Σ_{i<j} c_i) / ((1 + √2) ε Ts), until c_j
-          reaches a (no cap from there back). It is empty where the trim can already cancel
-          a full-thrust node's error, a_t t_trim ≥ (1 + √2) ε a Ts (the paper's scenario:
-          7.2 times over); strong thrust, long nodes or a short trim need it (random run 128
-          of seed 1: a full-thrust node, 19.5 s at 14 mm/s², misses by ε a Ts = 22 mm/s, 14
-          velocity boxes, and its 2-node trim at 0.74 % of a_max cancels 4.1 mm/s; its taper
-          caps the two nodes before the trim at 7.5 % and 46 % of a_max);
         * **thrust reserve** 1 − thrust_fraction = 3σ_f + (1 − cos θ_g): what a thruster 3σ
           weak, flown at the edge of the main gate θ_g, falls short by;
         * **aim** W of the box; **band** 1 − W: the window adds at most W;
@@ -322,13 +278,10 @@ class MpcPolicy:
         tau_nav = filter_time_constant_s(scenario, formation)
         t_trim = max(SETTLING_TIME_CONSTANTS * tau_att + tau_nav, t_u)
         trim_nodes = min(math.ceil(t_trim / Ts - 1e-9), g.N - 1)
-        taper = _taper(a, a_trim, trim_nodes * Ts, Ts, eps, max(0, g.N - trim_nodes - 1))
         # (the body's rate in the turn frame: physical_rate)
         physical = physical_rate(scenario, formation)
         reserve_time = math.pi / (min(plan_rate, physical) * w)
-        reserve_nodes = max(
-            0, min(math.ceil(reserve_time / Ts - 1e-9), g.N - trim_nodes - len(taper) - 1)
-        )
+        reserve_nodes = max(0, min(math.ceil(reserve_time / Ts - 1e-9), g.N - trim_nodes - 1))
         gate = math.radians(POINTING_GATE_DEG)
         reserve = min(3.0 * sigma_f + (1.0 - math.cos(gate)), 0.5)
         derivation = {
@@ -352,13 +305,6 @@ class MpcPolicy:
             "pointing_rate_fraction": "chosen: 0.95 (5 % for the tracker's overshoot)",
             "pointing_gate_deg": f"chosen: {POINTING_GATE_DEG:g} (thrust beyond it wasted, "
             "made up by the re-plans)",
-            "taper_fractions": (
-                f"c_j = (a_t t_trim + Ts Σ_(i<j) c_i) / ((1 + √2) ε Ts) below a: {len(taper)} "
-                "node(s)"
-                if taper
-                else f"none: a t_trim ≥ (1 + √2) ε a Ts (the trim cancels a full-thrust node's "
-                f"error {a_trim * trim_nodes / ((1 + math.sqrt(2)) * eps * a):.3g} times over)"
-            ),
             "reserve_time_s": f"π / ω_p = {reserve_time:.4g} s ({reserve_nodes} nodes before "
             "the trim; the first plan flies half the longest that fits, up to it)",
         }
@@ -381,7 +327,6 @@ class MpcPolicy:
             pointing_gate_deg=POINTING_GATE_DEG,
             trim_gate_deg=math.degrees(trim_gate),
             pointing_threshold_fraction=W * a_trim / a,
-            taper_fractions=taper,
             reserve_time_s=reserve_nodes * Ts,
             reserve_nodes=reserve_nodes,
             derivation=derivation,
@@ -427,7 +372,6 @@ class MpcPolicy:
             box_fraction=min(shrink(self.box_fraction), 0.999),
             replan_band=shrink(self.replan_band),
             trim_fraction=shrink(self.trim_fraction),
-            taper_fractions=tuple(shrink(c) for c in self.taper_fractions),
             margin_scale=s,
         )
 
@@ -442,7 +386,7 @@ class MpcPolicy:
             "thrust_fraction", "plan_rate_fraction", "pointing_rate_fraction", "box_fraction",
             "replan_band", "trim_time_s", "trim_nodes", "trim_fraction", "pointing_gate_deg",
             "trim_gate_deg", "pointing_threshold_fraction", "final_nodes", "margin_scale",
-            "reserve_time_s", "reserve_nodes", "taper_fractions",
+            "reserve_time_s", "reserve_nodes",
         )  # fmt: skip
         return {k: getattr(self, k) for k in keys} | {
             "tracker_time_constant_s": self.inputs.get("tracker_time_constant_s"),

@@ -738,8 +738,7 @@ class MpcGuidance:
         margins = self.scenario.with_overrides(
             {**slow, "guidance.a_max_mps2": g.a_max_mps2 * policy.thrust_fraction}
         )
-        trim = {"trim_nodes": policy.trim_nodes, "trim_fraction": policy.trim_fraction,
-                "taper_fractions": policy.taper_fractions}  # fmt: skip
+        trim = {"trim_nodes": policy.trim_nodes, "trim_fraction": policy.trim_fraction}
         return margins, self.scenario.with_overrides(slow), trim
 
     def _rung0(self, policy: MpcPolicy) -> Planner:

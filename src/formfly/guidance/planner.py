@@ -365,10 +365,6 @@ class PlanOptions:
     #: execution error in its last intervals is a fraction of one full-thrust interval's.
     trim_nodes: int = 0
     trim_fraction: float = 1.0
-    #: A taper before the trim phase: caps on the nodes just before it, fractions of a_max,
-    #: the node before the trim first, so that each node's execution error is one the nodes
-    #: after it can still correct (:attr:`formfly.policy.MpcPolicy.taper_fractions`).
-    taper_fractions: tuple[float, ...] = ()
     #: A time reserve: the ``reserve_nodes`` nodes before the trim phase (before t_f without
     #: one) coast (at most THRUST_ON_FRACTION of a_max), so that the plan's burns end that
     #: much earlier and the closed loop can give the time back to a late correction
@@ -540,16 +536,13 @@ class Planner:
         o = self.options
         self._sigma_cap = None
         self._chain_from = None
-        if o.trim_nodes <= 0 and o.reserve_nodes <= 0 and not o.taper_fractions:
+        if o.trim_nodes <= 0 and o.reserve_nodes <= 0:
             return
         self._sigma_cap = np.ones(self.n)
         trim = max(0, self.n - o.trim_nodes)
         if o.trim_nodes > 0:
             self._sigma_cap[trim:] = o.trim_fraction
             self._chain_from = trim
-        for j, cap in enumerate(o.taper_fractions[:trim]):
-            self._sigma_cap[trim - 1 - j] = cap
-        trim -= min(len(o.taper_fractions), trim)  # (the reserve coasts before the taper)
         # (a coast by the planner's own measure, THRUST_ON_FRACTION of a_max, not a cap of
         # zero: the banded interior point keeps its cones' interiors, and a cone of none
         # left its duality gap no bound on the objective, 2.6e-4 above the optimum at 1e-4)
