@@ -14,6 +14,7 @@ from tolerances import cone_slack, row_slack
 
 from formfly import Formation
 from formfly.cli import main
+from formfly.constants import MU_EARTH
 from formfly.core.dynamics import relative_jacobian, relative_rhs
 from formfly.core.thrust import include_angles
 from formfly.guidance import PlanOptions, plan
@@ -573,7 +574,7 @@ def test_the_reaching_reference_flies_into_the_box(paper, a_km, e, m_deg, r, v, 
     e = min(e, 1.0 - 6578.0 / a_km)  # (perigee above 200 km)
     rng = np.random.default_rng(seed)
     u, w = rng.normal(size=(2, 3))
-    period = 2.0 * math.pi * math.sqrt((a_km * 1e3) ** 3 / 3.986004418e14)
+    period = 2.0 * math.pi * math.sqrt((a_km * 1e3) ** 3 / MU_EARTH)
     N = int(np.clip(orbits * period / Ts, 10, 1500))
     orbit = {"a_km": a_km, "e": e, "mean_anomaly_deg": m_deg}
     scn = paper.with_overrides(

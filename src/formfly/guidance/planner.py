@@ -57,6 +57,7 @@ from formfly.guidance.program import (
     count_unflyable,
     count_unreachable,
     largest_fitting_n,
+    least_norm,
     program_memory_bytes,
     project_flyable,
     solve,
@@ -826,20 +827,22 @@ class Planner:
         if reference is not None:
             return self._finish(*self._successive(start, x0, d0, k_start, reference, True))
         run, chosen = self._successive(start, x0, d0, k_start, np.zeros((self.n, 3)), False)
-        if not run.history and chosen.solution is not None:
-            if chosen.solution.status == "infeasible":
-                # an infeasible first pass about the natural motion is no proof: that motion may
-                # drift hundreds of km from the target (run 296 of the random study's seed 2
-                # at N = 1100: 188 km in 5.5 h on an e = 0.09 orbit), and the model's
-                # second-order error there alone put the least peak thrust that reaches the box
-                # 3.7 % above a_max. The verdict is the one about a trajectory that ends at the
-                # target.
-                reach = self.reaching_reference(x0, k_start)
-                if reach is not None:
-                    again, chosen = self._successive(start, x0, d0, k_start, reach, False)
-                    again.solve_time += run.solve_time
-                    again.first_reference = "reaching"
-                    run = again
+        first_pass_infeasible = (
+            not run.history
+            and chosen.solution is not None
+            and chosen.solution.status == "infeasible"
+        )
+        # an infeasible first pass about the natural motion is no proof: that motion may drift
+        # hundreds of km from the target (run 296 of the random study's seed 2 at N = 1100:
+        # 188 km in 5.5 h on an e = 0.09 orbit), and the model's second-order error there alone
+        # put the least peak thrust that reaches the box 3.7 % above a_max. The verdict is the
+        # one about a trajectory that ends at the target.
+        reach = self.reaching_reference(x0, k_start) if first_pass_infeasible else None
+        if reach is not None:
+            again, chosen = self._successive(start, x0, d0, k_start, reach, False)
+            again.solve_time += run.solve_time
+            again.first_reference = "reaching"
+            run = again
         return self._finish(run, chosen)
 
     def reaching_reference(self, x0: ArrayLike, k_start: int = 0) -> Array | None:
@@ -886,11 +889,7 @@ class Planner:
                 break
             tmap = condense(discretize(self.grid, x, a, self.hold, k_start))
             G = P[:, None] * tmap.G[:, 3 * k_start :]
-            try:
-                correction = G.T @ np.linalg.solve(G @ G.T, -miss)
-            except np.linalg.LinAlgError:  # (fewer than six independent directions left)
-                correction = np.linalg.lstsq(G, -miss, rcond=None)[0]
-            a[k_start:] += correction.reshape(-1, 3)
+            a[k_start:] += least_norm(G, -miss).reshape(-1, 3)
         return None if best is None else best[1]
 
     def _successive(

@@ -195,13 +195,21 @@ class Scaling:
         """
         P = self.state_weights()
         G = P[:, None] * data.G[:, 3 * data.k_start :]  # (the live nodes' columns)
-        try:  # (the least-norm solution through the 6 × 6 normal matrix: 6× faster)
-            a_ls = G.T @ np.linalg.solve(G @ G.T, -P * data.offset)
-        except np.linalg.LinAlgError:  # (fewer than six independent directions left)
-            a_ls = np.linalg.lstsq(G, -P * data.offset, rcond=None)[0]
-        a_ls = a_ls.reshape(-1, 3)
+        a_ls = least_norm(G, -P * data.offset).reshape(-1, 3)
         need = float(np.sum(np.linalg.norm(a_ls, axis=1)))  # Δv_ref / Δt, m/s²
         return float(min(data.a_max, max(need, 1e-3 * data.a_max)))
+
+
+def least_norm(G: Array, b: Array) -> Array:
+    """The x of least 2-norm with G x = b, for a wide G of few rows (a terminal map: 6).
+
+    Through the normal matrix, x = Gᵀ (G Gᵀ)⁻¹ b (6× faster than a least-squares solve of
+    the whole G); by least squares where G Gᵀ is singular (fewer than six independent
+    directions left)."""
+    try:
+        return G.T @ np.linalg.solve(G @ G.T, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(G, b, rcond=None)[0]
 
 
 @lru_cache(maxsize=16)
